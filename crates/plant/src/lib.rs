@@ -1,0 +1,13 @@
+#![doc = include_str!("../README.md")]
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+
+pub mod disturbance;
+pub mod esc;
+mod model;
+mod params;
+mod state;
+
+pub use disturbance::{Disturbance, DisturbanceValue, NoDisturbance, PaperDisturbances};
+pub use model::Plant;
+pub use params::{Derived, Feasibility, Infeasible, Params, D4_SHAPE_MAX, MAX_REASONS, RPM_3000};
+pub use state::State;

@@ -1,0 +1,145 @@
+//! The plant dynamics (4)-(20) and their fixed-step RK4 integration.
+
+use crate::{Disturbance, Params, State};
+use nalgebra::{Vector3, Vector4};
+
+/// The quadrotor with its propellers, motors and disturbances.
+///
+/// Inputs are the *applied* armature voltages, after the ESC nonlinearity (18)-(19) (see
+/// [`crate::esc::applied_voltage`]).
+#[derive(Clone, Debug)]
+pub struct Plant<D> {
+    /// Physical parameters.
+    pub params: Params,
+    /// Disturbance model.
+    pub disturbance: D,
+    /// `G_5` of (17), cached.
+    g5: f64,
+    /// `1 / (J_r r^2 + J_m eta)` of (20), cached.
+    inv_jeq: f64,
+}
+
+impl<D: Disturbance> Plant<D> {
+    /// A plant with the given parameters and disturbance model.
+    pub fn new(params: Params, disturbance: D) -> Self {
+        Self {
+            g5: params.g5(),
+            inv_jeq: 1.0 / params.motor_inertia(),
+            params,
+            disturbance,
+        }
+    }
+
+    /// Total thrust `T = b sum w_i^2`, eq. (7), N. Written `w |w|` so that a propeller turning
+    /// backwards pushes down; identical to (7) for the nonnegative speeds of Assumption 4.
+    #[inline]
+    pub fn thrust(&self, prop: &Vector4<f64>) -> f64 {
+        self.params.b * prop.iter().map(|w| w * w.abs()).sum::<f64>()
+    }
+
+    /// Body torques `u_3` of (13), N m.
+    #[inline]
+    pub fn torques(&self, prop: &Vector4<f64>) -> Vector3<f64> {
+        let p = &self.params;
+        let sq = prop.map(|w| w * w.abs());
+        Vector3::new(
+            p.l * p.b * (-sq[1] + sq[3]),
+            p.l * p.b * (-sq[0] + sq[2]),
+            p.k * (-sq[0] + sq[1] - sq[2] + sq[3]),
+        )
+    }
+
+    /// The time derivative of the state at `t_s` (s) with applied voltages `u` (V).
+    ///
+    /// Corrections to the printed model, each from the project's errata:
+    /// - (5): drag opposes motion and gravity is not divided by the mass:
+    ///   `f_1 = -(1/m) [D_x x'|x'|, D_y y'|y'|, D_z z'|z'|] - [0, 0, g]`;
+    /// - (17): `G_5 = C_m / (R_a (J_r r^2 + J_m eta))` when
+    ///   [`Params::g5_includes_inertia`] is set;
+    /// - squares of speeds are written `w |w|`, identical for `w >= 0`.
+    pub fn derivative(&self, t_s: f64, x: &State, u: &Vector4<f64>) -> State {
+        let p = &self.params;
+        let d = self.disturbance.eval(t_s, x);
+
+        // (4)-(7): position.
+        let (sphi, cphi) = libm::sincos(x.euler[0]);
+        let (sth, cth) = libm::sincos(x.euler[1]);
+        let (spsi, cpsi) = libm::sincos(x.euler[2]);
+        let t_over_m = self.thrust(&x.prop) / p.m;
+        let v = &x.velocity;
+        let inv_m = 1.0 / p.m;
+        let f1 = Vector3::new(
+            -inv_m * p.dx * v[0] * v[0].abs(),
+            -inv_m * p.dy * v[1] * v[1].abs(),
+            -inv_m * p.dz * v[2] * v[2].abs() - p.g,
+        );
+        let u1 = Vector3::new(
+            cphi * sth * cpsi + sphi * spsi,
+            cphi * sth * spsi - sphi * cpsi,
+            cphi * cth,
+        ) * t_over_m;
+        let accel = f1 + u1 + d.d1;
+
+        // (8)-(10): Euler angles, G_2 of (9).
+        let (pr, qr, rr) = (x.rates[0], x.rates[1], x.rates[2]);
+        let tth = sth / cth;
+        let euler_dot = Vector3::new(
+            pr + (sphi * qr + cphi * rr) * tth,
+            cphi * qr - sphi * rr,
+            (sphi * qr + cphi * rr) / cth,
+        ) + d.d2;
+
+        // (11)-(13): body rates.
+        let tau = self.torques(&x.prop);
+        let rates_dot = Vector3::new(
+            (p.jy - p.jz) / p.jx * qr * rr + tau[0] / p.jx,
+            (p.jz - p.jx) / p.jy * pr * rr + tau[1] / p.jy,
+            (p.jx - p.jy) / p.jz * pr * qr + tau[2] / p.jz,
+        ) + d.d3;
+
+        // (14)-(16): propellers, driven by the motor load torque u_4.
+        let inv_ir = 1.0 / p.ir;
+        let prop_dot =
+            Vector4::from_fn(|i, _| (p.u4(x.motor[i]) - p.prop_drag(x.prop[i])) * inv_ir + d.d4[i]);
+
+        // (17)-(20): motors.
+        let motor_dot = Vector4::from_fn(|i, _| {
+            let we = x.motor[i];
+            -(p.cm * p.ce * p.eta / p.ra * we + p.n * p.r * we * we.abs()) * self.inv_jeq
+                + self.g5 * u[i]
+                + d.d5[i]
+        });
+
+        State {
+            position: x.velocity,
+            velocity: accel,
+            euler: euler_dot,
+            rates: rates_dot,
+            prop: prop_dot,
+            motor: motor_dot,
+        }
+    }
+
+    /// One classical RK4 step of `h_s` seconds from `(t_s, x)` with the voltages `u` held.
+    #[inline]
+    pub fn rk4(&self, t_s: f64, x: &State, u: &Vector4<f64>, h_s: f64) -> State {
+        let k1 = self.derivative(t_s, x, u);
+        let k2 = self.derivative(t_s + 0.5 * h_s, &(*x + k1 * (0.5 * h_s)), u);
+        let k3 = self.derivative(t_s + 0.5 * h_s, &(*x + k2 * (0.5 * h_s)), u);
+        let k4 = self.derivative(t_s + h_s, &(*x + k3 * h_s), u);
+        *x + (k1 + (k2 + k3) * 2.0 + k4) * (h_s / 6.0)
+    }
+
+    /// Advance one control tick of `dt_s` seconds in `substeps` equal RK4 steps, the applied
+    /// voltages `u` (V) held over the whole tick (zero-order hold). `substeps` of 0 is taken
+    /// as 1.
+    pub fn step(&self, t_s: f64, x: &State, u: &Vector4<f64>, dt_s: f64, substeps: u32) -> State {
+        let n = substeps.max(1);
+        let h = dt_s / f64::from(n);
+        let mut s = *x;
+        for i in 0..n {
+            s = self.rk4(t_s + f64::from(i) * h, &s, u, h);
+        }
+        s
+    }
+}
