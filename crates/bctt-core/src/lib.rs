@@ -1,1 +1,16 @@
-//! placeholder
+#![doc = include_str!("../README.md")]
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+
+mod bctt;
+pub mod config;
+pub mod constraints;
+mod model;
+pub mod pd;
+pub mod reference;
+pub mod sat;
+
+pub use bctt::{Bctt, Command, Measurement, Reference, Saturation, Signal, StepError};
+pub use config::{Config, ConfigError, ConfigErrorKind, Extraction, Gains, Options, Priority};
+pub use model::{Hover, NominalModel, RPM_3000};
+pub use pd::{Pd, PdCommand, PdGains};
+pub use reference::{PaperTrajectory, Trajectory};

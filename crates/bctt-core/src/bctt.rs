@@ -1,0 +1,643 @@
+//! The BCTTC controller: five sub-controllers in cascade within one [`Bctt::step`].
+
+use crate::config::{Config, Gains};
+use crate::constraints::{extract, rotor_squares, torque_levels};
+use crate::sat::{esc, sat, sat_a};
+use core::fmt;
+use nalgebra::{Matrix3, Vector3, Vector4};
+
+type V3 = Vector3<f32>;
+type V4 = Vector4<f32>;
+
+/// A full-state measurement (the paper's controller is full-state feedback).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Measurement {
+    /// `chi_11`: position, earth frame, z up, m.
+    pub position: [f32; 3],
+    /// `chi_12`: velocity, earth frame, m/s.
+    pub velocity: [f32; 3],
+    /// `chi_2`: roll, pitch, yaw, rad. Roll and pitch must lie strictly inside (-pi/2, pi/2)
+    /// (Assumption 1); yaw may be any finite angle.
+    pub euler: [f32; 3],
+    /// `chi_3`: body rates p, q, r, rad/s.
+    pub rates: [f32; 3],
+    /// `chi_4`: propeller speeds, rad/s.
+    pub prop: [f32; 4],
+    /// `chi_5`: motor speeds, rad/s.
+    pub motor: [f32; 4],
+}
+
+impl Measurement {
+    /// At rest at `position`, level, propellers at `w` and motors at `we`.
+    pub fn at_rest(position: [f32; 3], w: f32, we: f32) -> Self {
+        Self {
+            position,
+            prop: [w; 4],
+            motor: [we; 4],
+            ..Self::default()
+        }
+    }
+}
+
+/// One sample of the reference trajectory (Assumption 2: bounded with bounded derivatives).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Reference {
+    /// `chi_11d`: desired position, m.
+    pub position: [f32; 3],
+    /// `chi_11d'`: its derivative, m/s (the feed-forward of (68)).
+    pub velocity: [f32; 3],
+    /// `chi_11d''`: its second derivative, m/s^2 (used by no stage of the BCTTC, which filters
+    /// instead; offered to other controllers).
+    pub acceleration: [f32; 3],
+    /// `psi_d`: desired yaw, rad.
+    pub yaw: f32,
+    /// `psi_d'`: its derivative, rad/s.
+    pub yaw_rate: f32,
+}
+
+impl Reference {
+    /// Hold `position` at yaw `yaw` (rad).
+    pub fn hover(position: [f32; 3], yaw: f32) -> Self {
+        Self {
+            position,
+            yaw,
+            ..Self::default()
+        }
+    }
+}
+
+/// Which input was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum Signal {
+    /// `Measurement::position`.
+    Position,
+    /// `Measurement::velocity`.
+    Velocity,
+    /// `Measurement::euler`.
+    Euler,
+    /// `Measurement::rates`.
+    Rates,
+    /// `Measurement::prop`.
+    Prop,
+    /// `Measurement::motor`.
+    Motor,
+    /// Any field of the [`Reference`].
+    Reference,
+    /// An internal value overflowed (inputs finite but so large that the control law did not
+    /// stay finite).
+    Internal,
+}
+
+/// Why a step was refused. The controller's state is left exactly as it was.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum StepError {
+    /// A NaN or infinite input, or an overflow inside the step.
+    NonFinite(Signal),
+    /// Finite but outside the model's domain: |roll| or |pitch| >= pi/2, where `G_2` of (9) is
+    /// singular (Assumption 1).
+    OutOfDomain(Signal),
+}
+
+impl fmt::Display for StepError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NonFinite(s) => write!(f, "non-finite {s:?}"),
+            Self::OutOfDomain(s) => write!(f, "{s:?} outside the model's domain"),
+        }
+    }
+}
+
+impl core::error::Error for StepError {}
+
+/// Which stages hit their saturation this step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Saturation {
+    /// Some `v_1id` outside its level of (51).
+    pub position: bool,
+    /// `m |u_1d|` above the thrust cap, (74).
+    pub thrust: bool,
+    /// `[roll, pitch, yaw]` torque demand `v_3id` outside its level of (34)-(36), (50).
+    pub torque: [bool; 3],
+    /// Some `v_4id` outside its level of (49).
+    pub propeller: bool,
+    /// Some `v_5i` outside the ESC input range `[0, u_5^m]`.
+    pub voltage: bool,
+}
+
+/// The output of one step: the motor commands and what led to them.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Command {
+    /// The four nominal armature voltages `v_5` of (112), V, inside `[0, u_5^m]`.
+    pub voltages: [f32; 4],
+    /// Desired thrust `T_d`, N.
+    pub t_d: f32,
+    /// `chi_2d = [phi_d, theta_d, psi_d]`, rad.
+    pub chi2d: [f32; 3],
+    /// `chi_3d = u_2d` of (79), rad/s.
+    pub chi3d: [f32; 3],
+    /// Saturated torque demand `u_3d` of (50), N m.
+    pub u3d: [f32; 3],
+    /// Radicands of (100) before any clamp, rad^2/s^2.
+    pub rotor_squares: [f32; 4],
+    /// `chi_4d` of (100), rad/s.
+    pub chi4d: [f32; 4],
+    /// Saturated propeller torque demand `u_4d` of (49), N m.
+    pub u4d: [f32; 4],
+    /// `chi_5d = sqrt(eta u_4d / (n r))`, rad/s.
+    pub chi5d: [f32; 4],
+    /// Saturation flags.
+    pub saturation: Saturation,
+}
+
+/// Constants of the discrete-time laws, computed once from the configuration.
+///
+/// Every first-order law `x' = a (u - x)` is stepped with its exact zero-order-hold form
+/// `x+ = e^(-a dt) x + (1 - e^(-a dt)) u`; `decay` holds the `e^(-a dt)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Consts {
+    p11: V3,
+    p12: V3,
+    p2: V3,
+    p3: V3,
+    p4: V4,
+    p5: V4,
+    k11: V3,
+    k12: V3,
+    k2: V3,
+    k4: V4,
+    k5: V4,
+    /// `1 / epsilon_i`, the filters' own derivative gains.
+    inv_eps: [f32; 5],
+    /// `e^(-dt / epsilon_i)`, filters (66), (75), (91), (101), (108).
+    filt: [f32; 5],
+    /// `e^(-dt)`, mu_1 of (70).
+    mu1: f32,
+    /// `e^(-dt / J_i)`, mu_3 of (93) (rate G_3).
+    mu3: V3,
+    /// `e^(-dt / I_r)`, mu_4 of (106) (rate G_4 = 1/I_r, 16 667 1/s for the consistent set).
+    mu4: f32,
+    /// `e^(-dt G_5)`, mu_5 of (113).
+    mu5: f32,
+    /// `e^(-gamma_i1 dt)` for L_1..L_5 and their targets' gains `kappa_Li / gamma_i1`.
+    l_decay: [f32; 5],
+    l_gain: [f32; 5],
+    /// The same for rho_1, rho_3, rho_4.
+    rho_decay: [f32; 3],
+    rho_gain: [f32; 3],
+    inv_width: f32,
+    beta: [f32; 4],
+    /// Model terms.
+    inv_m: f32,
+    drag: V3,
+    inertia: V3,
+    inv_inertia: V3,
+    t_max: f32,
+    t_cap: f32,
+    /// Level of u_11d, u_12d and half-range of u_13d: `4 b (w^m)^2 / m` (51).
+    u1_level: f32,
+    b_over_k: f32,
+    half_l: f32,
+    w_max_sq: f32,
+    /// `n r (w_e^m)^2 / eta` (31).
+    u4_max: f32,
+    /// `eta / (n r)`, for `chi_5d` from (16).
+    eta_over_nr: f32,
+    inv_ir: f32,
+    g5: f32,
+    inv_jeq: f32,
+    /// `C_m C_e eta / R_a`.
+    back_emf: f32,
+    nr: f32,
+}
+
+impl Consts {
+    fn new(cfg: &Config) -> Self {
+        let m = cfg.model();
+        let g: &Gains = cfg.gains();
+        let dt = cfg.dt();
+        let e = |rate: f32| libm::expf(-rate * dt);
+        let inertia = V3::from(m.inertia);
+        let t_max = m.thrust_max();
+        Self {
+            p11: g.p11.into(),
+            p12: g.p12.into(),
+            p2: g.p2.into(),
+            p3: g.p3.into(),
+            p4: g.p4.into(),
+            p5: g.p5.into(),
+            k11: g.k11.into(),
+            k12: g.k12.into(),
+            k2: g.k2.into(),
+            k4: g.k4.into(),
+            k5: g.k5.into(),
+            inv_eps: g.filter_tc.map(|t| 1.0 / t),
+            filt: g.filter_tc.map(|t| e(1.0 / t)),
+            mu1: e(1.0),
+            mu3: inertia.map(|j| e(1.0 / j)),
+            mu4: e(1.0 / m.ir),
+            mu5: e(m.g5()),
+            l_decay: g.gamma_l.map(e),
+            l_gain: core::array::from_fn(|i| g.kappa_l[i] / g.gamma_l[i]),
+            rho_decay: g.gamma_rho.map(e),
+            rho_gain: core::array::from_fn(|i| g.kappa_rho[i] / g.gamma_rho[i]),
+            inv_width: 1.0 / g.tanh_width,
+            beta: g.beta,
+            inv_m: 1.0 / m.m,
+            drag: m.drag.into(),
+            inertia,
+            inv_inertia: inertia.map(|j| 1.0 / j),
+            t_max,
+            t_cap: cfg.options().thrust_reserve * t_max,
+            u1_level: t_max / m.m,
+            b_over_k: m.b / m.k,
+            half_l: 0.5 * m.l,
+            w_max_sq: m.w_max * m.w_max,
+            u4_max: m.u4_max(),
+            eta_over_nr: m.eta / (m.n * m.r),
+            inv_ir: 1.0 / m.ir,
+            g5: m.g5(),
+            inv_jeq: 1.0 / m.motor_inertia(),
+            back_emf: m.cm * m.ce * m.eta / m.ra,
+            nr: m.n * m.r,
+        }
+    }
+}
+
+/// The controller's dynamic state: filters, compensators, adaptive estimates, integrals.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct State {
+    // Position, (63)-(70).
+    xbar12: V3,
+    mu1: V3,
+    int11: V3,
+    int12: V3,
+    l1: f32,
+    rho1: f32,
+    // Euler angles, (75)-(80).
+    xbar2: V3,
+    int2: V3,
+    l2: f32,
+    // Body rates, (88)-(93).
+    xbar3: V3,
+    mu3: V3,
+    l3: f32,
+    rho3: f32,
+    // Propellers, (101)-(106).
+    xbar4: V4,
+    mu4: V4,
+    int4: V4,
+    l4: f32,
+    rho4: f32,
+    // Motors, (108)-(113).
+    xbar5: V4,
+    mu5: V4,
+    int5: V4,
+    l5: f32,
+}
+
+/// The BCTTC controller: a validated [`Config`], its precomputed constants, and its state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bctt {
+    config: Config,
+    c: Consts,
+    s: State,
+}
+
+/// `x+ = a x + (1 - a) u`: the exact zero-order-hold step of `x' = rate (u - x)` with
+/// `a = e^(-rate dt)`.
+#[inline(always)]
+fn zoh(x: f32, a: f32, target: f32) -> f32 {
+    target + a * (x - target)
+}
+
+#[inline(always)]
+fn zoh3(x: &V3, a: f32, target: &V3) -> V3 {
+    target + (x - target) * a
+}
+
+#[inline(always)]
+fn zoh4(x: &V4, a: f32, target: &V4) -> V4 {
+    target + (x - target) * a
+}
+
+fn finite(v: &[f32]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+pub(crate) fn check(m: &Measurement, r: &Reference) -> Result<(), StepError> {
+    use Signal::*;
+    for (sig, v) in [
+        (Position, &m.position[..]),
+        (Velocity, &m.velocity[..]),
+        (Euler, &m.euler[..]),
+        (Rates, &m.rates[..]),
+        (Prop, &m.prop[..]),
+        (Motor, &m.motor[..]),
+    ] {
+        if !finite(v) {
+            return Err(StepError::NonFinite(sig));
+        }
+    }
+    if !(finite(&r.position)
+        && finite(&r.velocity)
+        && finite(&r.acceleration)
+        && r.yaw.is_finite()
+        && r.yaw_rate.is_finite())
+    {
+        return Err(StepError::NonFinite(Reference));
+    }
+    let half_pi = core::f32::consts::FRAC_PI_2;
+    if m.euler[0].abs() >= half_pi || m.euler[1].abs() >= half_pi {
+        return Err(StepError::OutOfDomain(Euler));
+    }
+    Ok(())
+}
+
+impl Bctt {
+    /// A controller started at `initial`: every command filter's output at the measured
+    /// value of its signal (so `e_12, e_2, e_3, e_4, e_5` start at zero), compensators,
+    /// adaptive estimates and integrals at zero.
+    pub fn new(config: Config, initial: &Measurement) -> Self {
+        let mut b = Self {
+            c: Consts::new(&config),
+            config,
+            s: State::default(),
+        };
+        b.reset(initial);
+        b
+    }
+
+    /// Restart from `initial` as [`Bctt::new`] does.
+    pub fn reset(&mut self, initial: &Measurement) {
+        self.s = State {
+            xbar12: initial.velocity.into(),
+            xbar2: initial.euler.into(),
+            xbar3: initial.rates.into(),
+            xbar4: initial.prop.into(),
+            xbar5: initial.motor.into(),
+            ..State::default()
+        };
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// One control period: the five sub-controllers in cascade order, then every filter,
+    /// compensator, adaptive law and integral advanced by `dt`.
+    ///
+    /// A non-finite or out-of-domain input returns an error and leaves the state exactly as
+    /// it was; so does an internal overflow. The returned voltages always lie in
+    /// `[0, u_5^m]`.
+    pub fn step(
+        &mut self,
+        meas: &Measurement,
+        reference: &Reference,
+    ) -> Result<Command, StepError> {
+        check(meas, reference)?;
+        let (cmd, next) = self.compute(meas, reference);
+        let ok = finite(&cmd.voltages)
+            && finite(&cmd.rotor_squares)
+            && finite(&cmd.chi5d)
+            && state_finite(&next);
+        if !ok {
+            return Err(StepError::NonFinite(Signal::Internal));
+        }
+        self.s = next;
+        Ok(cmd)
+    }
+
+    /// The control law; pure: reads `self`, returns the command and the next state.
+    fn compute(&self, meas: &Measurement, reference: &Reference) -> (Command, State) {
+        let c = &self.c;
+        let s = &self.s;
+        let opt = self.config.options();
+        let dt = self.config.dt();
+        let model = self.config.model();
+        let mut n = *s;
+        let mut sat_flags = Saturation::default();
+        let tanh_w = |v: f32| libm::tanhf(v * c.inv_width);
+
+        let chi11 = V3::from(meas.position);
+        let chi12 = V3::from(meas.velocity);
+        let chi2 = V3::from(meas.euler);
+        let chi3 = V3::from(meas.rates);
+        let chi4 = V4::from(meas.prop);
+        let chi5 = V4::from(meas.motor);
+
+        // ---- A. Position virtual controller, (58)-(70). ----
+        // (63), (64), (67): errors and integral sliding surfaces.
+        let e11 = chi11 - V3::from(reference.position);
+        let s11 = e11 + c.k11.component_mul(&s.int11);
+        let e12 = chi12 - s.xbar12 - s.mu1;
+        // (68): the virtual velocity.
+        let chi12d = -c.p11.component_mul(&s11) + V3::from(reference.velocity)
+            - c.k11.component_mul(&e11)
+            - e12;
+        // (66): the filter's own derivative, (chi_12d - xbar_12d) / epsilon_1.
+        let xbar12_dot = (chi12d - s.xbar12) * c.inv_eps[0];
+        let s12 = e12 + c.k12.component_mul(&s.int12);
+        // (5) with the errata: drag opposes motion, gravity not divided by m.
+        let f1 = V3::new(
+            -c.inv_m * c.drag[0] * chi12[0] * chi12[0].abs(),
+            -c.inv_m * c.drag[1] * chi12[1] * chi12[1].abs(),
+            -c.inv_m * c.drag[2] * chi12[2] * chi12[2].abs() - model.g,
+        );
+        let th12 = s12.map(tanh_w);
+        // (69).
+        let v1d = -c.p12.component_mul(&s12) - f1 + xbar12_dot
+            - s.mu1
+            - c.k12.component_mul(&e12)
+            - th12 * (s.l1 + s.rho1);
+        // (51) and (58): saturated and smooth desired position control.
+        let lv = c.u1_level;
+        let centres = V3::new(0.0, 0.0, 0.5 * lv);
+        let ranges = V3::new(lv, lv, 0.5 * lv);
+        let u1d = V3::from_fn(|i, _| sat(v1d[i], centres[i], ranges[i]));
+        let g1 = V3::from_fn(|i, _| sat_a(v1d[i], centres[i], ranges[i]));
+        sat_flags.position = u1d != v1d;
+        // (70), stepped exactly: mu_1' = -mu_1 + (g_1 - v_1d).
+        n.mu1 = zoh3(&s.mu1, c.mu1, &(g1 - v1d));
+        let sigma1 = s12.dot(&th12);
+        n.l1 = zoh(s.l1, c.l_decay[0], c.l_gain[0] * sigma1);
+        n.rho1 = zoh(s.rho1, c.rho_decay[0], c.rho_gain[0] * sigma1);
+        n.xbar12 = zoh3(&s.xbar12, c.filt[0], &chi12d);
+        n.int11 = s.int11 + e11 * dt;
+        n.int12 = s.int12 + e12 * dt;
+
+        // ---- Thrust and attitude extraction, (73)-(74). ----
+        let att = extract(
+            &u1d,
+            reference.yaw,
+            model.m,
+            c.t_cap,
+            opt.extraction,
+            opt.max_tilt,
+        );
+        sat_flags.thrust = att.saturated;
+        let t_d = att.t_d;
+
+        // ---- B. Euler angle virtual controller, (75)-(80). ----
+        let chi2d = V3::new(att.phi_d, att.theta_d, reference.yaw);
+        let e2 = chi2 - s.xbar2; // (76)
+        let y2 = s.xbar2 - chi2d; // (77)
+        let s2 = e2 + c.k2.component_mul(&s.int2); // (78)
+        let xbar2_dot = -y2 * c.inv_eps[1]; // (75)
+        let th2 = s2.map(tanh_w);
+        let (sphi, cphi) = libm::sincosf(chi2[0]);
+        let (sth, cth) = libm::sincosf(chi2[1]);
+        // G_2 of (9) and its inverse (no division: the inverse of (9) is polynomial in the
+        // sines and cosines).
+        let tth = sth / cth;
+        let g2 = Matrix3::new(
+            1.0,
+            sphi * tth,
+            cphi * tth,
+            0.0,
+            cphi,
+            -sphi,
+            0.0,
+            sphi / cth,
+            cphi / cth,
+        );
+        let g2_inv = Matrix3::new(
+            1.0,
+            0.0,
+            -sth,
+            0.0,
+            cphi,
+            sphi * cth,
+            0.0,
+            -sphi,
+            cphi * cth,
+        );
+        // (79).
+        let chi3d = g2_inv
+            * (xbar2_dot - c.k2.component_mul(&e2) - c.p2.component_mul(&s2) + y2 * c.beta[0]
+                - th2 * s.l2);
+        n.l2 = zoh(s.l2, c.l_decay[1], c.l_gain[1] * s2.dot(&th2)); // (80)
+        n.xbar2 = zoh3(&s.xbar2, c.filt[1], &chi2d);
+        n.int2 = s.int2 + e2 * dt;
+
+        // ---- C. Angular velocity virtual controller, (83)-(93). ----
+        let e3 = chi3 - s.xbar3 - s.mu3; // (89)
+        let y3 = s.xbar3 + s.mu3 - chi3d; // (90)
+        let s3 = e3; // (88)
+        let xbar3_dot = (chi3d - s.xbar3) * c.inv_eps[2]; // (91), the filter's own derivative
+        let th3 = s3.map(tanh_w);
+        let j = &c.inertia;
+        // (12).
+        let f3 = V3::new(
+            (j[1] - j[2]) / j[0] * chi3[1] * chi3[2],
+            (j[2] - j[0]) / j[1] * chi3[0] * chi3[2],
+            (j[0] - j[1]) / j[2] * chi3[0] * chi3[1],
+        );
+        // (92): G_3^-1 = diag(J).
+        let v3d = (xbar3_dot
+            - f3
+            - g2.transpose() * s2
+            - c.p3.component_mul(&s3)
+            - c.inv_inertia.component_mul(&s.mu3)
+            + y3 * c.beta[1]
+            - th3 * (s.l3 + s.rho3))
+            .component_mul(j);
+        // (34)-(36), (50), (83).
+        let u3m = torque_levels(t_d, c.t_max, c.b_over_k, c.half_l, opt.priority, &v3d);
+        let u3d = V3::from_fn(|i, _| sat(v3d[i], 0.0, u3m[i]));
+        let g3 = V3::from_fn(|i, _| sat_a(v3d[i], 0.0, u3m[i]));
+        sat_flags.torque = core::array::from_fn(|i| u3d[i] != v3d[i]);
+        // (93): mu_3' = G_3 (g_3 - v_3d - mu_3), exact per axis.
+        n.mu3 = V3::from_fn(|i, _| zoh(s.mu3[i], c.mu3[i], g3[i] - v3d[i]));
+        let sigma3 = s3.dot(&th3);
+        n.l3 = zoh(s.l3, c.l_decay[2], c.l_gain[2] * sigma3);
+        n.rho3 = zoh(s.rho3, c.rho_decay[1], c.rho_gain[1] * sigma3);
+        n.xbar3 = zoh3(&s.xbar3, c.filt[2], &chi3d);
+
+        // ---- D. Propeller speed virtual controller, (95)-(106) with (100). ----
+        let squares = rotor_squares(t_d, &u3d, model.b, model.k, model.l);
+        let chi4d = squares.map(|q| libm::sqrtf(q.clamp(0.0, c.w_max_sq)));
+        let e4 = chi4 - s.xbar4 - s.mu4; // (102)
+        let y4 = s.xbar4 + s.mu4 - chi4d; // (103)
+        let s4 = e4 + c.k4.component_mul(&s.int4); // (104)
+        let xbar4_dot = (chi4d - s.xbar4) * c.inv_eps[3]; // (101)
+        let th4 = s4.map(tanh_w);
+        // (15), squares as w|w| (identical for w >= 0).
+        let f4 = chi4.map(|w| -(model.k * w * w.abs() + model.c * w) * c.inv_ir);
+        // (105): G_4^-1 = I_r.
+        let v4d =
+            (xbar4_dot - f4 - c.k4.component_mul(&e4) - c.p4.component_mul(&s4) - s.mu4 * c.inv_ir
+                + y4 * c.beta[2]
+                - th4 * (s.l4 + s.rho4))
+                * model.ir;
+        let half4 = 0.5 * c.u4_max;
+        let u4d = v4d.map(|v| sat(v, half4, half4)); // (49)
+        let g4 = v4d.map(|v| sat_a(v, half4, half4)); // (95)
+        sat_flags.propeller = u4d != v4d;
+        // (106): mu_4' = G_4 (g_4 - v_4d - mu_4); G_4 dt = 16.7 at 1 kHz, hence exact.
+        n.mu4 = zoh4(&s.mu4, c.mu4, &(g4 - v4d));
+        let sigma4 = s4.dot(&th4);
+        n.l4 = zoh(s.l4, c.l_decay[3], c.l_gain[3] * sigma4);
+        n.rho4 = zoh(s.rho4, c.rho_decay[2], c.rho_gain[2] * sigma4);
+        n.xbar4 = zoh4(&s.xbar4, c.filt[3], &chi4d);
+        n.int4 = s.int4 + e4 * dt;
+
+        // ---- E. Servo motor actual controller, (108)-(113). ----
+        // chi_5d from (16): w_ed = sqrt(eta u_4d / (n r)), in [0, w_e^m].
+        let chi5d = u4d.map(|u| libm::sqrtf(u * c.eta_over_nr).min(model.we_max));
+        let e5 = chi5 - s.xbar5 - s.mu5; // (109)
+        let y5 = s.xbar5 + s.mu5 - chi5d; // (110)
+        let s5 = e5 + c.k5.component_mul(&s.int5); // (111)
+        let xbar5_dot = (chi5d - s.xbar5) * c.inv_eps[4]; // (108)
+        let th5 = s5.map(tanh_w);
+        let f5 = chi5.map(|we| -(c.back_emf * we + c.nr * we * we.abs()) * c.inv_jeq); // (20)
+                                                                                       // (112).
+        let v5 =
+            (xbar5_dot - f5 - c.k5.component_mul(&e5) - c.p5.component_mul(&s5) - s.mu5 * c.g5
+                + y5 * c.beta[3]
+                - th5 * s.l5)
+                / c.g5;
+        // (113): mu_5' = G_5 (u_5(v_5) - v_5 - mu_5), with u_5 the ESC model (18)-(19).
+        let u5 = v5.map(|v| esc(v, model.u_dead, model.u_max));
+        n.mu5 = zoh4(&s.mu5, c.mu5, &(u5 - v5));
+        n.l5 = zoh(s.l5, c.l_decay[4], c.l_gain[4] * s5.dot(&th5));
+        n.xbar5 = zoh4(&s.xbar5, c.filt[4], &chi5d);
+        n.int5 = s.int5 + e5 * dt;
+
+        let voltages = v5.map(|v| v.clamp(0.0, model.u_max));
+        sat_flags.voltage = voltages != v5;
+
+        let cmd = Command {
+            voltages: voltages.into(),
+            t_d,
+            chi2d: chi2d.into(),
+            chi3d: chi3d.into(),
+            u3d: u3d.into(),
+            rotor_squares: squares.into(),
+            chi4d: chi4d.into(),
+            u4d: u4d.into(),
+            chi5d: chi5d.into(),
+            saturation: sat_flags,
+        };
+        (cmd, n)
+    }
+}
+
+fn state_finite(s: &State) -> bool {
+    let v3 = [
+        s.xbar12, s.mu1, s.int11, s.int12, s.xbar2, s.int2, s.xbar3, s.mu3,
+    ];
+    let v4 = [s.xbar4, s.mu4, s.int4, s.xbar5, s.mu5, s.int5];
+    let sc = [s.l1, s.rho1, s.l2, s.l3, s.rho3, s.l4, s.rho4, s.l5];
+    v3.iter().all(|v| finite(v.as_slice()))
+        && v4.iter().all(|v| finite(v.as_slice()))
+        && finite(&sc)
+}

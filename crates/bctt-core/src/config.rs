@@ -1,0 +1,337 @@
+//! Configuration apart from state: gains, options, the nominal model, validated once.
+
+use crate::NominalModel;
+use core::fmt;
+
+/// The user-defined parameters of Section IV, one per symbol of the paper.
+///
+/// Units: `P`, `K` and `beta` are 1/s (each sliding or filter error decays at that rate);
+/// `tanh_width` (`epsilon` of (69)) carries the unit of the surface it divides; the filter time
+/// constants `epsilon_1 .. epsilon_5` of (66), (75), (91), (101), (108) are seconds; `gamma` is
+/// 1/s; `kappa` is the adaptation gain of (70), (80), (93), (106), (113), 1/s per unit of
+/// `s^T tanh(s / epsilon)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Gains {
+    /// `P_11` of (68), position surface.
+    pub p11: [f32; 3],
+    /// `P_12` of (69), velocity surface.
+    pub p12: [f32; 3],
+    /// `P_2` of (79), Euler-angle surface.
+    pub p2: [f32; 3],
+    /// `P_3` of (92), body-rate surface.
+    pub p3: [f32; 3],
+    /// `P_4` of (105), propeller-speed surface.
+    pub p4: [f32; 4],
+    /// `P_5` of (112), motor-speed surface.
+    pub p5: [f32; 4],
+    /// `K_11` of (67), integral gain of the position surface.
+    pub k11: [f32; 3],
+    /// `K_12` of (67), integral gain of the velocity surface.
+    pub k12: [f32; 3],
+    /// `K_2` of (78).
+    pub k2: [f32; 3],
+    /// `K_4` of (104).
+    pub k4: [f32; 4],
+    /// `K_5` of (111).
+    pub k5: [f32; 4],
+    /// `beta_2 .. beta_5` of (79), (92), (105), (112).
+    pub beta: [f32; 4],
+    /// `gamma_11, gamma_21, gamma_31, gamma_41, gamma_51`: leakage of `L_1 .. L_5`.
+    pub gamma_l: [f32; 5],
+    /// `gamma_12, gamma_32, gamma_42`: leakage of `rho_1, rho_3, rho_4`.
+    pub gamma_rho: [f32; 3],
+    /// `kappa_L1 .. kappa_L5`: adaptation gains of `L_1 .. L_5`.
+    pub kappa_l: [f32; 5],
+    /// `kappa_rho1, kappa_rho3, kappa_rho4`: adaptation gains of `rho_1, rho_3, rho_4`.
+    pub kappa_rho: [f32; 3],
+    /// `epsilon` of (69), (79), (92), (105), (112): the width of every `tanh(s / epsilon)`.
+    pub tanh_width: f32,
+    /// `epsilon_1 .. epsilon_5`: command-filter time constants, s.
+    pub filter_tc: [f32; 5],
+}
+
+impl Gains {
+    /// Section VI exactly as printed. On the consistent plant these diverge at about 15 s
+    /// (saturation deadlock, an inverted time-scale separation with `P_2 = 100` above
+    /// `P_4 = 1`, and yaw's first claim on the thrust margin; see the errata).
+    pub const fn paper() -> Self {
+        Self {
+            p11: [10.0; 3],
+            p12: [10.0; 3],
+            p2: [100.0; 3],
+            p3: [10.0; 3],
+            p4: [1.0; 4],
+            p5: [10.0; 4],
+            k11: [0.01; 3],
+            k12: [0.01; 3],
+            k2: [0.01; 3],
+            k4: [0.01; 4],
+            k5: [0.01; 4],
+            beta: [1.0; 4],
+            gamma_l: [1.0; 5],
+            gamma_rho: [2.0; 3],
+            kappa_l: [1.0; 5],
+            kappa_rho: [2.0; 3],
+            tanh_width: 1.0,
+            filter_tc: [0.01; 5],
+        }
+    }
+
+    /// The known working starting point of the errata: `P_2 = diag(5, 5, 2)`,
+    /// `P_11 = P_12 = I`, `epsilon_1 = 0.5`, every other gain as printed. Use with
+    /// [`Options::baseline`] (thrust reserve 0.85, roll/pitch first).
+    pub const fn baseline() -> Self {
+        let mut g = Self::paper();
+        g.p11 = [1.0; 3];
+        g.p12 = [1.0; 3];
+        g.p2 = [5.0, 5.0, 2.0];
+        g.filter_tc[0] = 0.5;
+        g
+    }
+}
+
+/// Which torque axis claims the thrust margin first, eqs. (34)-(36).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Priority {
+    /// As printed: `u_33^m` from `T_d` alone, roll and pitch get what the yaw demand leaves.
+    YawFirst,
+    /// Roll and pitch get `(l/2) min(T_d, T_max - T_d)`, yaw the remainder (errata).
+    RollPitchFirst,
+}
+
+/// How the desired attitude is extracted from the position control, (73)-(74).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Extraction {
+    /// (74) as printed: `theta_d` divides by `cos psi_d cos phi_d`, singular at
+    /// `psi_d = +-pi/2` (reached by the paper's own yaw reference at t = 7.854 s). Arguments of
+    /// `asin` are clamped to [-1, 1].
+    Paper74,
+    /// The nonsingular equivalent: `phi_d = asin((u11 sin psi_d - u12 cos psi_d) / |u_1d|)`,
+    /// `theta_d = atan2(u11 cos psi_d + u12 sin psi_d, u13)`; identical to (74) wherever (74)
+    /// is defined and `T_d` is unsaturated.
+    Nonsingular,
+}
+
+/// The choices the paper leaves open.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Options {
+    /// Saturation priority of (34)-(36).
+    pub priority: Priority,
+    /// `T_d <= thrust_reserve * T_max`, in (0, 1]. A reserve below 1 keeps torque authority
+    /// at the top of the thrust range.
+    pub thrust_reserve: f32,
+    /// Attitude extraction.
+    pub extraction: Extraction,
+    /// The largest desired roll or pitch, rad, in (0, pi/2): Assumption 1 (21) asks for
+    /// angles strictly inside (-pi/2, pi/2), and `G_2` of (9) is singular at `theta = pi/2`.
+    pub max_tilt: f32,
+}
+
+impl Options {
+    /// As printed: yaw first, no thrust reserve; the nonsingular extraction (the default).
+    pub const fn paper() -> Self {
+        Self {
+            priority: Priority::YawFirst,
+            thrust_reserve: 1.0,
+            extraction: Extraction::Nonsingular,
+            max_tilt: DEFAULT_MAX_TILT,
+        }
+    }
+
+    /// The errata's working starting point: roll/pitch first, `T_d <= 0.85 T_max`.
+    pub const fn baseline() -> Self {
+        Self {
+            priority: Priority::RollPitchFirst,
+            thrust_reserve: 0.85,
+            extraction: Extraction::Nonsingular,
+            max_tilt: DEFAULT_MAX_TILT,
+        }
+    }
+}
+
+/// Default tilt limit: `pi/2 - 0.05` rad, so `cos theta_d >= 0.05`.
+pub const DEFAULT_MAX_TILT: f32 = core::f32::consts::FRAC_PI_2 - 0.05;
+
+/// What is wrong with a configuration value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum ConfigErrorKind {
+    /// NaN or infinite.
+    NonFinite,
+    /// Zero or negative where a positive value is required.
+    NonPositive,
+    /// Finite and positive, but outside its documented range.
+    OutOfRange,
+}
+
+/// A refused configuration, naming the offending field.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ConfigError {
+    /// The field, e.g. `"gains.p2"` or `"model.ir"`.
+    pub field: &'static str,
+    /// The element of an array field, 0-based.
+    pub index: Option<u8>,
+    /// What is wrong.
+    pub kind: ConfigErrorKind,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let what = match self.kind {
+            ConfigErrorKind::NonFinite => "is not finite",
+            ConfigErrorKind::NonPositive => "must be positive",
+            ConfigErrorKind::OutOfRange => "is out of range",
+        };
+        match self.index {
+            Some(i) => write!(f, "{}[{}] {}", self.field, i, what),
+            None => write!(f, "{} {}", self.field, what),
+        }
+    }
+}
+
+impl core::error::Error for ConfigError {}
+
+fn positive(field: &'static str, index: Option<u8>, v: f32) -> Result<(), ConfigError> {
+    let kind = if !v.is_finite() {
+        ConfigErrorKind::NonFinite
+    } else if v <= 0.0 {
+        ConfigErrorKind::NonPositive
+    } else {
+        return Ok(());
+    };
+    Err(ConfigError { field, index, kind })
+}
+
+fn all_positive(field: &'static str, v: &[f32]) -> Result<(), ConfigError> {
+    for (i, x) in v.iter().enumerate() {
+        positive(field, Some(i as u8), *x)?;
+    }
+    Ok(())
+}
+
+fn out_of_range(field: &'static str) -> ConfigError {
+    ConfigError {
+        field,
+        index: None,
+        kind: ConfigErrorKind::OutOfRange,
+    }
+}
+
+/// A validated, immutable controller configuration. Built once; [`crate::Bctt::step`] never
+/// validates it again.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Config {
+    model: NominalModel,
+    gains: Gains,
+    options: Options,
+    dt: f32,
+}
+
+impl Config {
+    /// Validate and build. Every gain, time constant, model value, limit and `dt_s` (the
+    /// control period, s) must be finite and positive; the dead zone may be zero but must be
+    /// below `u_max`; `thrust_reserve` must lie in (0, 1] and `max_tilt` in (0, pi/2).
+    pub fn try_new(
+        model: NominalModel,
+        gains: Gains,
+        options: Options,
+        dt_s: f32,
+    ) -> Result<Self, ConfigError> {
+        let m = &model;
+        for (name, v) in [
+            ("model.g", m.g),
+            ("model.m", m.m),
+            ("model.b", m.b),
+            ("model.k", m.k),
+            ("model.l", m.l),
+            ("model.c", m.c),
+            ("model.n", m.n),
+            ("model.r", m.r),
+            ("model.eta", m.eta),
+            ("model.cm", m.cm),
+            ("model.ce", m.ce),
+            ("model.jm", m.jm),
+            ("model.jr", m.jr),
+            ("model.ra", m.ra),
+            ("model.ir", m.ir),
+            ("model.w_max", m.w_max),
+            ("model.we_max", m.we_max),
+            ("model.u_max", m.u_max),
+        ] {
+            positive(name, None, v)?;
+        }
+        all_positive("model.drag", &m.drag)?;
+        all_positive("model.inertia", &m.inertia)?;
+        if !m.u_dead.is_finite() {
+            return Err(ConfigError {
+                field: "model.u_dead",
+                index: None,
+                kind: ConfigErrorKind::NonFinite,
+            });
+        }
+        if m.u_dead < 0.0 || m.u_dead >= m.u_max {
+            return Err(out_of_range("model.u_dead"));
+        }
+        let g = &gains;
+        all_positive("gains.p11", &g.p11)?;
+        all_positive("gains.p12", &g.p12)?;
+        all_positive("gains.p2", &g.p2)?;
+        all_positive("gains.p3", &g.p3)?;
+        all_positive("gains.p4", &g.p4)?;
+        all_positive("gains.p5", &g.p5)?;
+        all_positive("gains.k11", &g.k11)?;
+        all_positive("gains.k12", &g.k12)?;
+        all_positive("gains.k2", &g.k2)?;
+        all_positive("gains.k4", &g.k4)?;
+        all_positive("gains.k5", &g.k5)?;
+        all_positive("gains.beta", &g.beta)?;
+        all_positive("gains.gamma_l", &g.gamma_l)?;
+        all_positive("gains.gamma_rho", &g.gamma_rho)?;
+        all_positive("gains.kappa_l", &g.kappa_l)?;
+        all_positive("gains.kappa_rho", &g.kappa_rho)?;
+        positive("gains.tanh_width", None, g.tanh_width)?;
+        all_positive("gains.filter_tc", &g.filter_tc)?;
+        positive("options.thrust_reserve", None, options.thrust_reserve)?;
+        if options.thrust_reserve > 1.0 {
+            return Err(out_of_range("options.thrust_reserve"));
+        }
+        positive("options.max_tilt", None, options.max_tilt)?;
+        if options.max_tilt >= core::f32::consts::FRAC_PI_2 {
+            return Err(out_of_range("options.max_tilt"));
+        }
+        positive("dt", None, dt_s)?;
+        Ok(Self {
+            model,
+            gains,
+            options,
+            dt: dt_s,
+        })
+    }
+
+    /// The nominal model.
+    pub fn model(&self) -> &NominalModel {
+        &self.model
+    }
+
+    /// The gains.
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
+    /// The options.
+    pub fn options(&self) -> &Options {
+        &self.options
+    }
+
+    /// The control period, s.
+    pub fn dt(&self) -> f32 {
+        self.dt
+    }
+}

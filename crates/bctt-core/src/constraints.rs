@@ -1,0 +1,144 @@
+//! Backpropagating constraints: Proposition 1 levels (28)-(36), the thrust and attitude
+//! extraction (73)-(74), and the allocation (100).
+
+use crate::config::{Extraction, Priority};
+use crate::sat::sat;
+use nalgebra::{Vector3, Vector4};
+
+/// Saturation levels of `u_3`, eqs. (34)-(36): each `u_3i` is confined to `[-u_3i^m, u_3i^m]`
+/// by (32), (50).
+///
+/// `t_d` is the desired thrust (the errata: (34)-(36) must use `T_d`, not `T`), `t_max`
+/// is `4 b (w^m)^2`, `b_over_k` the ratio of thrust to drag factor, `half_l` is `l / 2`, and
+/// `v3d` the unsaturated torque demand of (92) (only its roll and pitch parts are used, by the
+/// roll/pitch-first split).
+///
+/// - [`Priority::YawFirst`], as printed: `u_33^m = (k/b) min(T_d, T_max - T_d)` (34); then
+///   `u_32^m = (l/2) min(T_d - (b/k) u_33d, T_max - T_d + (b/k) u_33d)` (35) and
+///   `u_31^m = (l/2) min(T_d + (b/k) u_33d, T_max - T_d - (b/k) u_33d)` (36), with `u_33d` the
+///   yaw torque saturated by (34) (the paper writes `u_33`). Yaw gets the first claim.
+/// - [`Priority::RollPitchFirst`] (errata): `u_31^m = u_32^m = (l/2) min(T_d, T_max - T_d)`
+///   and `u_33^m = (k/b) max(0, min(T_d - 2a/l, T_max - T_d - 2a/l))`,
+///   `a = max(min(|v_31d|, u_31^m), min(|v_32d|, u_32^m))`.
+///
+/// In both, every radicand of (100) lies in `[0, (w^m)^2]` (up to round-off) for any
+/// `u_3d` inside the levels.
+#[inline]
+pub fn torque_levels(
+    t_d: f32,
+    t_max: f32,
+    b_over_k: f32,
+    half_l: f32,
+    priority: Priority,
+    v3d: &Vector3<f32>,
+) -> Vector3<f32> {
+    let margin = t_d.min(t_max - t_d).max(0.0);
+    match priority {
+        Priority::YawFirst => {
+            let u33m = margin / b_over_k;
+            let yaw = b_over_k * sat(v3d[2], 0.0, u33m);
+            let u32m = half_l * (t_d - yaw).min(t_max - t_d + yaw).max(0.0);
+            let u31m = half_l * (t_d + yaw).min(t_max - t_d - yaw).max(0.0);
+            Vector3::new(u31m, u32m, u33m)
+        }
+        Priority::RollPitchFirst => {
+            let rp = half_l * margin;
+            let a = v3d[0].abs().min(rp).max(v3d[1].abs().min(rp));
+            let used = a / half_l;
+            let u33m = (t_d - used).min(t_max - t_d - used).max(0.0) / b_over_k;
+            Vector3::new(rp, rp, u33m)
+        }
+    }
+}
+
+/// The four radicands of (100), the desired rotor squares `w_id^2`, rad^2/s^2:
+///
+/// `w_1d^2 = -u_32d/(2lb) - u_33d/(4k) + T_d/(4b)`,
+/// `w_2d^2 = -u_31d/(2lb) + u_33d/(4k) + T_d/(4b)`,
+/// `w_3d^2 =  u_32d/(2lb) - u_33d/(4k) + T_d/(4b)`,
+/// `w_4d^2 =  u_31d/(2lb) + u_33d/(4k) + T_d/(4b)`.
+///
+/// (100) carries the arm length `l` that (42) omits; (13) shows (100) is right.
+#[inline]
+pub fn rotor_squares(t_d: f32, u3d: &Vector3<f32>, b: f32, k: f32, l: f32) -> Vector4<f32> {
+    let roll = u3d[0] / (2.0 * l * b);
+    let pitch = u3d[1] / (2.0 * l * b);
+    let yaw = u3d[2] / (4.0 * k);
+    let base = t_d / (4.0 * b);
+    Vector4::new(
+        base - pitch - yaw,
+        base - roll + yaw,
+        base + pitch - yaw,
+        base + roll + yaw,
+    )
+}
+
+/// The result of the extraction (73)-(74).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Attitude {
+    /// Desired thrust `T_d`, N, in `[0, reserve * T_max]`.
+    pub t_d: f32,
+    /// Desired roll `phi_d`, rad.
+    pub phi_d: f32,
+    /// Desired pitch `theta_d`, rad.
+    pub theta_d: f32,
+    /// True when `m |u_1d|` exceeded the thrust cap.
+    pub saturated: bool,
+}
+
+/// Thrust and attitude extraction, eqs. (73)-(74).
+///
+/// `u1d` is the saturated position control of (51) (m/s^2), `psi_d` the yaw reference, `m`
+/// the mass, `t_cap = reserve * 4 b (w^m)^2`. `T_d = sat(m |u_1d|; t_cap/2, t_cap/2)` is (74)'s
+/// first line with the reserve. Both roll and pitch are clamped to `[-max_tilt, max_tilt]`
+/// (Assumption 1).
+///
+/// [`Extraction::Paper74`] evaluates (74) literally, with its `asin` arguments clamped to
+/// [-1, 1] and the division by `cos psi_d cos phi_d` guarded; where `T_d` saturates it
+/// inflates the angles (it divides by `T_d`, not by `m |u_1d|`).
+/// [`Extraction::Nonsingular`] uses the direction of `u_1d` alone.
+#[inline]
+pub fn extract(
+    u1d: &Vector3<f32>,
+    psi_d: f32,
+    m: f32,
+    t_cap: f32,
+    extraction: Extraction,
+    max_tilt: f32,
+) -> Attitude {
+    let norm = u1d.norm();
+    let t_raw = m * norm;
+    let t_d = sat(t_raw, 0.5 * t_cap, 0.5 * t_cap);
+    let (spsi, cpsi) = libm::sincosf(psi_d);
+    let (phi, theta) = if norm <= f32::MIN_POSITIVE * 1e6 {
+        (0.0, 0.0)
+    } else {
+        match extraction {
+            Extraction::Nonsingular => {
+                let sphi = ((u1d[0] * spsi - u1d[1] * cpsi) / norm).clamp(-1.0, 1.0);
+                let phi = libm::asinf(sphi);
+                let theta = libm::atan2f(u1d[0] * cpsi + u1d[1] * spsi, u1d[2]);
+                (phi, theta)
+            }
+            Extraction::Paper74 => {
+                let inv_t = if t_d > 0.0 { m / t_d } else { 0.0 };
+                let sphi = (inv_t * (spsi * u1d[0] - cpsi * u1d[1])).clamp(-1.0, 1.0);
+                let phi = libm::asinf(sphi);
+                let den = cpsi * libm::cosf(phi);
+                let num = inv_t * u1d[0] - spsi * sphi;
+                let arg = if den.abs() > f32::EPSILON {
+                    num / den
+                } else {
+                    num.signum()
+                };
+                (phi, libm::asinf(arg.clamp(-1.0, 1.0)))
+            }
+        }
+    };
+    Attitude {
+        t_d,
+        phi_d: phi.clamp(-max_tilt, max_tilt),
+        theta_d: theta.clamp(-max_tilt, max_tilt),
+        saturated: t_raw > t_cap,
+    }
+}

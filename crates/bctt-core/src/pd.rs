@@ -1,0 +1,181 @@
+//! The PD baseline of Section VI, made to mean what it evidently intends.
+//!
+//! As printed, `U_1 = K_p1 (chi_11 - chi_11d) + K_d1 (...)` is positive feedback and has no
+//! gravity term, and the derivative term reads `chi_12' - chi_12d'` (accelerations). This
+//! implementation uses negative feedback on the position and velocity errors with gravity
+//! feed-forward, `U_1 = -K_p1 e_11 - K_d1 (chi_12 - chi_11d') + [0, 0, g]`; `T = m |U_1|`,
+//! `phi_d` and `theta_d` from `U_1` by the nonsingular form of (74); the attitude PD acts on the
+//! Euler angles and their rates `G_2(chi_2) chi_3`, with `phi_d' = theta_d' = 0` (the PD has no
+//! derivative of the extracted angles) and `psi_d'` from the reference. The torques
+//! `U_2, U_3, U_4` and `T` are mapped to rotor squares by the inverse of (7), (13), i.e. (100);
+//! every negative square is counted (the paper's Fig. 15) and clipped to `[0, (w^m)^2]`. An
+//! open-loop ESC mapping, the steady-state inverse of the motor and propeller chain, turns the
+//! desired propeller speeds into voltages.
+
+use crate::bctt::{Measurement, Reference, StepError};
+use crate::config::Extraction;
+use crate::constraints::{extract, rotor_squares};
+use crate::NominalModel;
+use nalgebra::{Vector3, Vector4};
+
+/// PD gains of Section VI. Units: `kp1` 1/s^2, `kd1` 1/s (accelerations per metre and per m/s);
+/// `kp2..kp4` N m/rad, `kd2..kd4` N m s/rad.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PdGains {
+    /// Position gain per axis.
+    pub kp1: [f32; 3],
+    /// Velocity gain per axis.
+    pub kd1: [f32; 3],
+    /// Roll proportional gain.
+    pub kp2: f32,
+    /// Roll derivative gain.
+    pub kd2: f32,
+    /// Pitch proportional gain.
+    pub kp3: f32,
+    /// Pitch derivative gain.
+    pub kd3: f32,
+    /// Yaw proportional gain.
+    pub kp4: f32,
+    /// Yaw derivative gain.
+    pub kd4: f32,
+}
+
+impl PdGains {
+    /// Section VI as printed. With the sign and gravity errata fixed they still diverge
+    /// (about t = 15 s) behind an open-loop ESC and demand a negative rotor square in most
+    /// ticks: what the paper compared against.
+    pub const fn paper() -> Self {
+        Self {
+            kp1: [20.0, 100.0, 150.0],
+            kd1: [10.0; 3],
+            kp2: 1.0,
+            kd2: 0.3,
+            kp3: 1.0,
+            kd3: 0.3,
+            kp4: 1.5,
+            kd4: 0.5,
+        }
+    }
+
+    /// Gains that fly behind the open-loop ESC without disturbances (errata): the PD used for
+    /// the Table II analog.
+    pub const fn flying() -> Self {
+        Self {
+            kp1: [0.5; 3],
+            kd1: [1.0; 3],
+            kp2: 0.15,
+            kd2: 0.1,
+            kp3: 0.15,
+            kd3: 0.1,
+            kp4: 0.1,
+            kd4: 0.1,
+        }
+    }
+}
+
+/// The output of one PD step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PdCommand {
+    /// Nominal ESC input voltages, V, in `[0, u_5^m]`.
+    pub voltages: [f32; 4],
+    /// The rotor squares the PD asked for, before clipping, rad^2/s^2.
+    pub rotor_squares: [f32; 4],
+    /// How many of them were negative.
+    pub negative_squares: u8,
+    /// Desired thrust `m |U_1|`, N.
+    pub thrust: f32,
+    /// `[phi_d, theta_d, psi_d]`, rad.
+    pub chi2d: [f32; 3],
+}
+
+/// The PD baseline controller. Stateless but for its counters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pd {
+    model: NominalModel,
+    gains: PdGains,
+    max_tilt: f32,
+    negative_ticks: u32,
+}
+
+impl Pd {
+    /// A PD with the given nominal model and gains.
+    pub fn new(model: NominalModel, gains: PdGains) -> Self {
+        Self {
+            model,
+            gains,
+            max_tilt: crate::config::DEFAULT_MAX_TILT,
+            negative_ticks: 0,
+        }
+    }
+
+    /// How many steps demanded at least one negative rotor square.
+    pub fn negative_square_ticks(&self) -> u32 {
+        self.negative_ticks
+    }
+
+    /// One step. Inputs are checked as by [`crate::Bctt::step`]; on error nothing changes.
+    pub fn step(
+        &mut self,
+        meas: &Measurement,
+        reference: &Reference,
+    ) -> Result<PdCommand, StepError> {
+        crate::bctt::check(meas, reference)?;
+        let m = &self.model;
+        let g = &self.gains;
+        let e11 = Vector3::from(meas.position) - Vector3::from(reference.position);
+        let e12 = Vector3::from(meas.velocity) - Vector3::from(reference.velocity);
+        let u1 = -Vector3::from(g.kp1).component_mul(&e11)
+            - Vector3::from(g.kd1).component_mul(&e12)
+            + Vector3::new(0.0, 0.0, m.g);
+        // No thrust cap: the PD knows nothing of the actuator limits (that is the point).
+        let att = extract(
+            &u1,
+            reference.yaw,
+            m.m,
+            f32::INFINITY,
+            Extraction::Nonsingular,
+            self.max_tilt,
+        );
+        let thrust = m.m * u1.norm();
+        let [phi, theta, psi] = meas.euler;
+        let [p, q, r] = meas.rates;
+        let (sphi, cphi) = libm::sincosf(phi);
+        let (sth, cth) = libm::sincosf(theta);
+        // Euler rates G_2(chi_2) chi_3, (8)-(9).
+        let phi_dot = p + (sphi * q + cphi * r) * sth / cth;
+        let theta_dot = cphi * q - sphi * r;
+        let psi_dot = (sphi * q + cphi * r) / cth;
+        let u2 = -g.kp2 * (phi - att.phi_d) - g.kd2 * phi_dot;
+        let u3 = -g.kp3 * (theta - att.theta_d) - g.kd3 * theta_dot;
+        let u4 = -g.kp4 * (psi - reference.yaw) - g.kd4 * (psi_dot - reference.yaw_rate);
+        let squares = rotor_squares(thrust, &Vector3::new(u2, u3, u4), m.b, m.k, m.l);
+        let negative = squares.iter().filter(|q| **q < 0.0).count() as u8;
+        let w_max_sq = m.w_max * m.w_max;
+        let volts: Vector4<f32> = squares.map(|sq| {
+            let w = libm::sqrtf(sq.clamp(0.0, w_max_sq));
+            let we = m.motor_speed_for_prop(w).min(m.we_max);
+            let applied = m.steady_voltage(we);
+            if applied > 0.0 {
+                (applied + m.u_dead).min(m.u_max)
+            } else {
+                0.0
+            }
+        });
+        let cmd = PdCommand {
+            voltages: volts.into(),
+            rotor_squares: squares.into(),
+            negative_squares: negative,
+            thrust,
+            chi2d: [att.phi_d, att.theta_d, reference.yaw],
+        };
+        if !(cmd.voltages.iter().all(|v| v.is_finite()) && thrust.is_finite()) {
+            return Err(StepError::NonFinite(crate::bctt::Signal::Internal));
+        }
+        if negative > 0 {
+            self.negative_ticks = self.negative_ticks.saturating_add(1);
+        }
+        Ok(cmd)
+    }
+}
