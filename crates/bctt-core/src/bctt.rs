@@ -641,3 +641,237 @@ fn state_finite(s: &State) -> bool {
         && v4.iter().all(|v| finite(v.as_slice()))
         && finite(&sc)
 }
+
+#[cfg(test)]
+mod tests {
+    //! Each sub-controller against values worked by hand from the paper's formulas, with the
+    //! baseline gains: P11 = P12 = 1, K = 0.01, P2 = (5, 5, 2), P3 = 10, P4 = 1, P5 = 10,
+    //! beta = 1, epsilon = 1, epsilon_1 = 0.5, epsilon_2..5 = 0.01.
+    use super::*;
+    use crate::{Gains, NominalModel, Options};
+
+    const DT: f32 = 1e-3;
+
+    fn model() -> NominalModel {
+        NominalModel::consistent()
+    }
+
+    fn ctrl_at(meas: &Measurement) -> Bctt {
+        let cfg = Config::try_new(model(), Gains::baseline(), Options::baseline(), DT).unwrap();
+        Bctt::new(cfg, meas)
+    }
+
+    fn hover_meas() -> Measurement {
+        let h = model().hover();
+        Measurement::at_rest([0.0, 0.0, 2.0], h.w, h.we)
+    }
+
+    fn close(a: f32, b: f32, rel: f32) -> bool {
+        (a - b).abs() <= rel * b.abs().max(1e-6)
+    }
+
+    #[test]
+    fn hover_is_held_with_every_error_zero() {
+        let m = model();
+        let h = m.hover();
+        let meas = hover_meas();
+        let mut c = ctrl_at(&meas);
+        let cmd = c
+            .step(&meas, &Reference::hover([0.0, 0.0, 2.0], 0.0))
+            .unwrap();
+        // (69) with every error zero: v_1d = -f_1 = [0, 0, g], so T_d = m g (74).
+        assert!(close(cmd.t_d, m.m * m.g, 1e-6), "{}", cmd.t_d);
+        assert_eq!(cmd.chi2d, [0.0; 3]);
+        assert_eq!(cmd.chi3d, [0.0; 3]);
+        assert_eq!(cmd.u3d, [0.0; 3]);
+        for i in 0..4 {
+            // (100): w_d^2 = T_d / (4 b); (105): v_4d = k w^2 + c w; (16): chi_5d = w_e.
+            assert!(close(cmd.rotor_squares[i], m.m * m.g / (4.0 * m.b), 1e-5));
+            assert!(close(cmd.chi4d[i], h.w, 1e-5));
+            assert!(close(cmd.chi5d[i], h.we, 1e-5));
+            // (112): v_5 = -f_5(w_e) / G_5, the applied hover voltage (8.51 V).
+            assert!(
+                close(cmd.voltages[i], h.voltage, 1e-4),
+                "{}",
+                cmd.voltages[i]
+            );
+            assert!(close(cmd.voltages[i], 8.511, 1e-3));
+        }
+        // (113), stepped exactly: mu_5 = (1 - e^(-G5 dt)) (u_5(v_5) - v_5) = -(1 - e^-0.349) 0.2.
+        let expect = -(1.0 - libm::expf(-m.g5() * DT)) * m.u_dead;
+        for i in 0..4 {
+            assert!(
+                close(c.s.mu5[i], expect, 1e-3),
+                "{} vs {}",
+                c.s.mu5[i],
+                expect
+            );
+        }
+        assert_eq!(cmd.saturation, Saturation::default());
+    }
+
+    #[test]
+    fn position_stage_and_extraction_by_hand() {
+        let m = model();
+        let meas = hover_meas();
+        let mut c = ctrl_at(&meas);
+        // x one metre ahead of the reference, at rest.
+        let mut r = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        r.position[0] = -1.0;
+        let cmd = c.step(&meas, &r).unwrap();
+        // (63) e11 = [1, 0, 0]; (67) s11 = e11; (68) chi_12d = -(P11 + K11) e11 = -1.01;
+        // (66) xbar'_12d = -1.01 / 0.5 = -2.02; (69) v_1d = [-2.02, 0, g].
+        let v1 = [-2.02f32, 0.0, m.g];
+        let norm = libm::sqrtf(v1[0] * v1[0] + v1[2] * v1[2]);
+        assert!(close(cmd.t_d, m.m * norm, 1e-5), "{}", cmd.t_d); // 6.5077 N
+        assert!(close(cmd.t_d, 6.5077, 1e-4));
+        // Nonsingular (74) with psi_d = 0: phi_d = 0, theta_d = atan2(-2.02, g) = -0.20315.
+        assert!(cmd.chi2d[0].abs() < 1e-7);
+        assert!(close(cmd.chi2d[1], libm::atan2f(-2.02, m.g), 1e-5));
+        assert!(close(cmd.chi2d[1], -0.203_15, 1e-4), "{}", cmd.chi2d[1]);
+        // The filter (66) moved by (1 - e^(-dt/0.5)) of the way to chi_12d.
+        let a = 1.0 - libm::expf(-DT / 0.5);
+        assert!(close(c.s.xbar12[0], -1.01 * a, 1e-5));
+    }
+
+    #[test]
+    fn euler_stage_by_hand() {
+        let meas0 = hover_meas();
+        let mut c = ctrl_at(&meas0);
+        let mut meas = meas0;
+        meas.euler[0] = 0.05;
+        let cmd = c
+            .step(&meas, &Reference::hover([0.0, 0.0, 2.0], 0.0))
+            .unwrap();
+        // (76) e2 = [0.05, 0, 0], (77) y2 = 0, (78) s2 = e2; (79):
+        // u_2d = G_2^-1 [-(K2 + P2) e2] and the first column of G_2^-1 is [1, 0, 0].
+        assert!(
+            close(cmd.chi3d[0], -(0.01 + 5.0) * 0.05, 1e-5),
+            "{}",
+            cmd.chi3d[0]
+        );
+        assert!(cmd.chi3d[1].abs() < 1e-6 && cmd.chi3d[2].abs() < 1e-6);
+        // (80): L_2 = (1 - e^(-dt)) (kappa/gamma) s2^T tanh(s2).
+        let sigma = 0.05 * libm::tanhf(0.05);
+        assert!(close(c.s.l2, (1.0 - libm::expf(-DT)) * sigma, 1e-4));
+    }
+
+    #[test]
+    fn rate_stage_levels_and_allocation_by_hand() {
+        let m = model();
+        let meas0 = hover_meas();
+        let mut c = ctrl_at(&meas0);
+        let mut meas = meas0;
+        meas.rates[0] = 0.1;
+        let cmd = c
+            .step(&meas, &Reference::hover([0.0, 0.0, 2.0], 0.0))
+            .unwrap();
+        // (89) e3 = [0.1, 0, 0] = s3 (88); chi_3d = 0, y3 = 0, f3 = 0 (q = r = 0);
+        // (92) v_3d = J_x (-P3 s3) = 0.015 * -1 = -0.015 N m, inside its level (36).
+        assert!(close(cmd.u3d[0], -0.015, 1e-4), "{}", cmd.u3d[0]);
+        // (100): the roll torque moves w2^2 and w4^2 by -+ u31 / (2 l b).
+        let base = cmd.t_d / (4.0 * m.b);
+        let roll = -0.015 / (2.0 * m.l * m.b);
+        assert!(close(cmd.rotor_squares[1], base - roll, 1e-4));
+        assert!(close(cmd.rotor_squares[3], base + roll, 1e-4));
+        assert!(close(cmd.rotor_squares[0], base, 1e-5));
+        // (93): mu_3 = (1 - e^(-dt/Jx)) (g_3 - v_3d); g_3 = sat_a(v_3d; 0, u31m).
+        let u31m = 0.5 * m.l * (m.m * m.g).min(m.thrust_max() - m.m * m.g);
+        let g3 = u31m * libm::tanhf(-0.015 / u31m);
+        let expect = (1.0 - libm::expf(-DT / 0.015)) * (g3 + 0.015);
+        assert!(
+            close(c.s.mu3[0], expect, 1e-3),
+            "{} vs {expect}",
+            c.s.mu3[0]
+        );
+    }
+
+    #[test]
+    fn propeller_stage_by_hand() {
+        let m = model();
+        let h = m.hover();
+        let meas0 = hover_meas();
+        let mut c = ctrl_at(&meas0);
+        let mut meas = meas0;
+        meas.prop[0] = h.w + 1.0;
+        let cmd = c
+            .step(&meas, &Reference::hover([0.0, 0.0, 2.0], 0.0))
+            .unwrap();
+        // (102) e4 = 1 = s4 (104); y4 = 0; (105):
+        // v_4d = I_r [-f_4(w) - K4 e4 - P4 s4 - tanh(s4) * 0] = k w^2 + c w - I_r (1.01).
+        let w = h.w + 1.0;
+        let v4 = m.k * w * w + m.c * w - m.ir * 1.01;
+        assert!(close(cmd.u4d[0], v4, 1e-5), "{} vs {v4}", cmd.u4d[0]);
+        // (16): chi_5d = sqrt(eta u_4d / (n r)).
+        assert!(close(
+            cmd.chi5d[0],
+            libm::sqrtf(m.eta * v4 / (m.n * m.r)),
+            1e-5
+        ));
+    }
+
+    #[test]
+    fn motor_stage_by_hand() {
+        let m = model();
+        let h = m.hover();
+        let meas0 = hover_meas();
+        let mut c = ctrl_at(&meas0);
+        let mut meas = meas0;
+        meas.motor[2] = h.we + 1.0;
+        let cmd = c
+            .step(&meas, &Reference::hover([0.0, 0.0, 2.0], 0.0))
+            .unwrap();
+        // (109) e5 = 1 = s5 (111), y5 = 0; (112) with L5 = 0:
+        // v_5 = (-f_5(w_e) - K5 - P5) / G5 = V_steady(w_e) - 10.01 / G5.
+        let v5 = m.steady_voltage(h.we + 1.0) - 10.01 / m.g5();
+        assert!(
+            close(cmd.voltages[2], v5, 1e-4),
+            "{} vs {v5}",
+            cmd.voltages[2]
+        );
+        assert!(close(cmd.voltages[0], h.voltage, 1e-4));
+    }
+
+    #[test]
+    fn yaw_first_levels_follow_34_36() {
+        let m = model();
+        let t_max = m.thrust_max();
+        let t_d = 0.5 * t_max;
+        let bk = m.b / m.k;
+        let v3d = Vector3::new(0.0, 0.0, 1.0);
+        let u = torque_levels(t_d, t_max, bk, 0.5 * m.l, crate::Priority::YawFirst, &v3d);
+        // (34): u33m = (k/b) min(T, Tmax - T) = (k/b) T_max / 2.
+        assert!(close(u[2], t_max / (2.0 * bk), 1e-6));
+        // (35)-(36) with the yaw demand saturated at u33m: one of the pair loses everything.
+        assert!(u[0].abs() < 1e-6 && u[1].abs() < 1e-6, "{u:?}");
+    }
+
+    #[test]
+    fn bad_input_is_refused_and_changes_nothing() {
+        let meas = hover_meas();
+        let mut c = ctrl_at(&meas);
+        let r = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        c.step(&meas, &r).unwrap();
+        let before = c.clone();
+        let mut bad = meas;
+        bad.rates[1] = f32::NAN;
+        assert_eq!(c.step(&bad, &r), Err(StepError::NonFinite(Signal::Rates)));
+        bad = meas;
+        bad.euler[1] = 1.6;
+        assert_eq!(c.step(&bad, &r), Err(StepError::OutOfDomain(Signal::Euler)));
+        let mut rb = r;
+        rb.yaw = f32::INFINITY;
+        assert_eq!(
+            c.step(&meas, &rb),
+            Err(StepError::NonFinite(Signal::Reference))
+        );
+        assert_eq!(c, before);
+    }
+
+    #[test]
+    fn size_of_the_controller() {
+        let n = core::mem::size_of::<Bctt>();
+        std::println!("size_of::<Bctt>() = {n} bytes");
+        assert!(n <= 2048, "{n}");
+    }
+}

@@ -121,17 +121,23 @@ pub fn extract(
                 (phi, theta)
             }
             Extraction::Paper74 => {
-                let inv_t = if t_d > 0.0 { m / t_d } else { 0.0 };
-                let sphi = (inv_t * (spsi * u1d[0] - cpsi * u1d[1])).clamp(-1.0, 1.0);
-                let phi = libm::asinf(sphi);
-                let den = cpsi * libm::cosf(phi);
-                let num = inv_t * u1d[0] - spsi * sphi;
-                let arg = if den.abs() > f32::EPSILON {
+                // Evaluated in f64: (74) divides by cos(psi_d) cos(phi_d) and takes an asin
+                // whose slope grows without bound near +-1, so f32 would add round-off that
+                // belongs to the formula's conditioning, not to the vehicle.
+                let (spsi, cpsi) = (f64::from(spsi), f64::from(cpsi));
+                let (u11, u12) = (f64::from(u1d[0]), f64::from(u1d[1]));
+                let t = f64::from(t_d);
+                let inv_t = if t > 0.0 { f64::from(m) / t } else { 0.0 };
+                let sphi = (inv_t * (spsi * u11 - cpsi * u12)).clamp(-1.0, 1.0);
+                let phi = libm::asin(sphi);
+                let den = cpsi * libm::cos(phi);
+                let num = inv_t * u11 - spsi * sphi;
+                let arg = if den.abs() > 1e-12 {
                     num / den
                 } else {
                     num.signum()
                 };
-                (phi, libm::asinf(arg.clamp(-1.0, 1.0)))
+                (phi as f32, libm::asin(arg.clamp(-1.0, 1.0)) as f32)
             }
         }
     };

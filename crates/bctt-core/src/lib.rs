@@ -12,5 +12,6 @@ pub mod sat;
 pub use bctt::{Bctt, Command, Measurement, Reference, Saturation, Signal, StepError};
 pub use config::{Config, ConfigError, ConfigErrorKind, Extraction, Gains, Options, Priority};
 pub use model::{Hover, NominalModel, RPM_3000};
+pub use nalgebra;
 pub use pd::{Pd, PdCommand, PdGains};
 pub use reference::{PaperTrajectory, Trajectory};

@@ -9,5 +9,6 @@ mod state;
 
 pub use disturbance::{Disturbance, DisturbanceValue, NoDisturbance, PaperDisturbances};
 pub use model::Plant;
+pub use nalgebra;
 pub use params::{Derived, Feasibility, Infeasible, Params, D4_SHAPE_MAX, MAX_REASONS, RPM_3000};
 pub use state::State;

@@ -1,0 +1,95 @@
+//! Errors that name the file, the line and the field.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// A refused input file (or flag value): where, which field, and why.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FileError {
+    /// The file (or `<command line>` for a flag).
+    pub path: PathBuf,
+    /// 1-based line, when known.
+    pub line: Option<usize>,
+    /// The offending field, when known.
+    pub field: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl FileError {
+    /// An error at byte `offset` of `src`.
+    pub fn at(
+        path: &Path,
+        src: &str,
+        offset: Option<usize>,
+        field: Option<&str>,
+        message: impl Into<String>,
+    ) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            line: offset.map(|o| line_of(src, o)),
+            field: field.map(str::to_owned),
+            message: message.into(),
+        }
+    }
+
+    /// A `toml` parse or type error, with its span turned into a line and the field name
+    /// recovered from the message or the text at the span.
+    pub fn from_toml(path: &Path, src: &str, err: &toml::de::Error) -> Self {
+        let offset = err.span().map(|s| s.start);
+        let msg = err.message().trim().to_owned();
+        let field = field_from_message(&msg).or_else(|| offset.and_then(|o| key_at_line(src, o)));
+        Self::at(path, src, offset, field.as_deref(), msg)
+    }
+}
+
+impl fmt::Display for FileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.path.display())?;
+        if let Some(l) = self.line {
+            write!(f, ":{l}")?;
+        }
+        if let Some(field) = &self.field {
+            write!(f, ": field `{field}`")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for FileError {}
+
+/// 1-based line number of byte `offset` in `src`.
+pub fn line_of(src: &str, offset: usize) -> usize {
+    let end = offset.min(src.len());
+    src.as_bytes()[..end]
+        .iter()
+        .filter(|b| **b == b'\n')
+        .count()
+        + 1
+}
+
+/// The key of a `key = value` line that contains byte `offset`.
+fn key_at_line(src: &str, offset: usize) -> Option<String> {
+    let end = offset.min(src.len());
+    let start = src[..end].rfind('\n').map_or(0, |i| i + 1);
+    let line = src[start..].lines().next()?;
+    let (key, _) = line.split_once('=')?;
+    let key = key.trim().trim_matches('"');
+    (!key.is_empty()).then(|| key.to_owned())
+}
+
+/// `unknown field `x`` and `missing field `x`` name their field in backticks.
+fn field_from_message(msg: &str) -> Option<String> {
+    for pre in [
+        "unknown field `",
+        "missing field `",
+        "duplicate field `",
+        "duplicate key `",
+    ] {
+        if let Some(i) = msg.find(pre) {
+            let rest = &msg[i + pre.len()..];
+            return rest.split('`').next().map(str::to_owned);
+        }
+    }
+    None
+}
