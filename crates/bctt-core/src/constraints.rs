@@ -124,9 +124,15 @@ pub fn extract(
                 // Evaluated in f64: (74) divides by cos(psi_d) cos(phi_d) and takes an asin
                 // whose slope grows without bound near +-1, so f32 would add round-off that
                 // belongs to the formula's conditioning, not to the vehicle.
-                let (spsi, cpsi) = (f64::from(spsi), f64::from(cpsi));
-                let (u11, u12) = (f64::from(u1d[0]), f64::from(u1d[1]));
-                let t = f64::from(t_d);
+                // sin and cos of psi_d in f64 too: (74) relies on sin^2 + cos^2 = 1, which f32
+                // values miss by up to 5e-8, and amplifies that near |cos phi_d| = 0.05.
+                let (spsi, cpsi) = libm::sincos(f64::from(psi_d));
+                let (u11, u12, u13) = (f64::from(u1d[0]), f64::from(u1d[1]), f64::from(u1d[2]));
+                // T_d again in f64: with cos(phi_d) small, (74) amplifies the f32 round-off of
+                // T_d some 2000 times (through cos(asin(.)) in the denominator).
+                let norm64 = libm::sqrt(u11 * u11 + u12 * u12 + u13 * u13);
+                let cap = f64::from(t_cap);
+                let t = (f64::from(m) * norm64).clamp(0.0, cap);
                 let inv_t = if t > 0.0 { f64::from(m) / t } else { 0.0 };
                 let sphi = (inv_t * (spsi * u11 - cpsi * u12)).clamp(-1.0, 1.0);
                 let phi = libm::asin(sphi);
