@@ -1,7 +1,21 @@
-//! The software-in-the-loop harness of the BCTTC flight firmware: plant parameter sets and
-//! files, and (as the command-line tool `firmware-sim`) the reports built on them.
+//! The software-in-the-loop harness of the BCTTC flight firmware.
+//!
+//! [`hal`] implements the embedded-hal traits the firmware is generic over (ESC channels,
+//! sensors, battery, a simulated clock) on top of the plant; [`sim`] steps the real firmware
+//! loop at a fixed rate against the simulated motors; [`cli`] is the `firmware-sim` command
+//! line (INTERFACES.md): flights, comparisons with the PD baseline, logs, metrics and plots.
 
+pub mod atomic;
+pub mod cli;
 pub mod fileerr;
+pub mod gains_file;
+pub mod hal;
+pub mod metrics;
 pub mod params_file;
+pub mod plots;
+pub mod report;
+pub mod scenario;
+pub mod sim;
 
 pub use fileerr::FileError;
+pub use sim::SimError;

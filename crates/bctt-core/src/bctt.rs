@@ -215,6 +215,10 @@ struct Consts {
     inv_jeq: f32,
     /// `C_m C_e eta / R_a`.
     back_emf: f32,
+    /// Applied voltage that holds `w_e^m` against the nominal load, V.
+    v_hold_we_max: f32,
+    /// `1 / (G_5 dt)`, V per rad/s.
+    inv_g5_dt: f32,
     nr: f32,
 }
 
@@ -266,6 +270,8 @@ impl Consts {
             g5: m.g5(),
             inv_jeq: 1.0 / m.motor_inertia(),
             back_emf: m.cm * m.ce * m.eta / m.ra,
+            v_hold_we_max: m.steady_voltage(m.we_max),
+            inv_g5_dt: 1.0 / (m.g5() * dt),
             nr: m.n * m.r,
         }
     }
@@ -612,7 +618,16 @@ impl Bctt {
         n.xbar5 = zoh4(&s.xbar5, c.filt[4], &chi5d);
         n.int5 = s.int5 + e5 * dt;
 
-        let voltages = v5.map(|v| v.clamp(0.0, model.u_max));
+        let voltages = V4::from_fn(|i, _| {
+            let mut v = v5[i];
+            if opt.speed_guard {
+                // (28) enforced: the applied voltage that holds w_e^m, plus what closes the
+                // remaining gap in one tick, plus the dead zone the ESC will subtract.
+                let cap = model.u_dead + c.v_hold_we_max + (model.we_max - chi5[i]) * c.inv_g5_dt;
+                v = v.min(cap);
+            }
+            v.clamp(0.0, model.u_max)
+        });
         sat_flags.voltage = voltages != v5;
 
         let cmd = Command {

@@ -129,26 +129,36 @@ pub struct Options {
     /// The largest desired roll or pitch, rad, in (0, pi/2): Assumption 1 (21) asks for
     /// angles strictly inside (-pi/2, pi/2), and `G_2` of (9) is singular at `theta = pi/2`.
     pub max_tilt: f32,
+    /// Enforce the motor-speed bound (28) `w_e <= w_e^m` on the command: the voltage may not
+    /// exceed what holds `w_e^m` plus what closes the gap `w_e^m - w_e` within one tick,
+    /// `v_5 <= u_5^0 + V_ss(w_e^m) + (w_e^m - w_e) / (G_5 dt)`. Proposition 1 asserts (28)
+    /// but nothing in (108)-(113) enforces it: after a full-voltage climb the literal
+    /// `mu_5` has wound up and the motor overshoots `w_e^m` by about 0.6 %.
+    pub speed_guard: bool,
 }
 
 impl Options {
-    /// As printed: yaw first, no thrust reserve; the nonsingular extraction (the default).
+    /// As printed: yaw first, no thrust reserve, no speed guard; the nonsingular extraction
+    /// (the default).
     pub const fn paper() -> Self {
         Self {
             priority: Priority::YawFirst,
             thrust_reserve: 1.0,
             extraction: Extraction::Nonsingular,
             max_tilt: DEFAULT_MAX_TILT,
+            speed_guard: false,
         }
     }
 
-    /// The errata's working starting point: roll/pitch first, `T_d <= 0.85 T_max`.
+    /// The errata's working starting point: roll/pitch first, `T_d <= 0.85 T_max`; with the
+    /// speed guard.
     pub const fn baseline() -> Self {
         Self {
             priority: Priority::RollPitchFirst,
             thrust_reserve: 0.85,
             extraction: Extraction::Nonsingular,
             max_tilt: DEFAULT_MAX_TILT,
+            speed_guard: true,
         }
     }
 }

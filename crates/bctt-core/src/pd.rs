@@ -3,8 +3,9 @@
 //! As printed, `U_1 = K_p1 (chi_11 - chi_11d) + K_d1 (...)` is positive feedback and has no
 //! gravity term, and the derivative term reads `chi_12' - chi_12d'` (accelerations). This
 //! implementation uses negative feedback on the position and velocity errors with gravity
-//! feed-forward, `U_1 = -K_p1 e_11 - K_d1 (chi_12 - chi_11d') + [0, 0, g]`; `T = m |U_1|`,
-//! `phi_d` and `theta_d` from `U_1` by the nonsingular form of (74); the attitude PD acts on the
+//! feed-forward, `U_1 = -K_p1 e_11 - K_d1 (chi_12 - chi_11d') + [0, 0, g]`; `T = m |U_1|`
+//! saturated as (74)'s first line does, `phi_d` and `theta_d` from `U_1` by the nonsingular
+//! form of (74); the attitude PD acts on the
 //! Euler angles and their rates `G_2(chi_2) chi_3`, with `phi_d' = theta_d' = 0` (the PD has no
 //! derivative of the extracted angles) and `psi_d'` from the reference. The torques
 //! `U_2, U_3, U_4` and `T` are mapped to rotor squares by the inverse of (7), (13), i.e. (100);
@@ -82,9 +83,11 @@ pub struct PdCommand {
     pub voltages: [f32; 4],
     /// The rotor squares the PD asked for, before clipping, rad^2/s^2.
     pub rotor_squares: [f32; 4],
-    /// How many of them were negative.
+    /// Desired propeller speeds after clipping the squares, rad/s.
+    pub propeller_speeds: [f32; 4],
+    /// How many of the squares were negative.
     pub negative_squares: u8,
-    /// Desired thrust `m |U_1|`, N.
+    /// Desired thrust `sat(m |U_1|)` of (74), N.
     pub thrust: f32,
     /// `[phi_d, theta_d, psi_d]`, rad.
     pub chi2d: [f32; 3],
@@ -129,16 +132,17 @@ impl Pd {
         let u1 = -Vector3::from(g.kp1).component_mul(&e11)
             - Vector3::from(g.kd1).component_mul(&e12)
             + Vector3::new(0.0, 0.0, m.g);
-        // No thrust cap: the PD knows nothing of the actuator limits (that is the point).
+        // T and the angles from U_1 "according to (74)": T = sat(m |U_1|; 2 b w^2, 2 b w^2).
+        // The torques get no such care: the PD knows nothing of the rotor-square constraints.
         let att = extract(
             &u1,
             reference.yaw,
             m.m,
-            f32::INFINITY,
+            m.thrust_max(),
             Extraction::Nonsingular,
             self.max_tilt,
         );
-        let thrust = m.m * u1.norm();
+        let thrust = att.t_d;
         let [phi, theta, psi] = meas.euler;
         let [p, q, r] = meas.rates;
         let (sphi, cphi) = libm::sincosf(phi);
@@ -153,8 +157,8 @@ impl Pd {
         let squares = rotor_squares(thrust, &Vector3::new(u2, u3, u4), m.b, m.k, m.l);
         let negative = squares.iter().filter(|q| **q < 0.0).count() as u8;
         let w_max_sq = m.w_max * m.w_max;
-        let volts: Vector4<f32> = squares.map(|sq| {
-            let w = libm::sqrtf(sq.clamp(0.0, w_max_sq));
+        let speeds: Vector4<f32> = squares.map(|sq| libm::sqrtf(sq.clamp(0.0, w_max_sq)));
+        let volts: Vector4<f32> = speeds.map(|w| {
             let we = m.motor_speed_for_prop(w).min(m.we_max);
             let applied = m.steady_voltage(we);
             if applied > 0.0 {
@@ -166,6 +170,7 @@ impl Pd {
         let cmd = PdCommand {
             voltages: volts.into(),
             rotor_squares: squares.into(),
+            propeller_speeds: speeds.into(),
             negative_squares: negative,
             thrust,
             chi2d: [att.phi_d, att.theta_d, reference.yaw],

@@ -1,1 +1,338 @@
-//! placeholder
+//! The flight-controller loop that runs the BCTTC (or the PD baseline) on a flight
+//! controller: `no_std`, no allocation, generic over embedded-hal 1.0.
+//!
+//! One [`FlightLoop::tick`], called every `dt` by a timer interrupt (or by the simulator):
+//!
+//! 1. read the full state from a [`StateSource`] and the supply voltage from a
+//!    [`BatterySensor`], and sample the [`Trajectory`] at `t = ticks * dt`;
+//! 2. step the controller ([`FlightController`]), which returns four armature voltages already
+//!    inside the ESC input range;
+//! 3. convert volts to duty cycles with the measured supply voltage and write them through
+//!    [`embedded_hal::pwm::SetDutyCycle`], one channel per ESC.
+//!
+//! Any error (a controller that refuses its input, a sensor or battery reading that fails or
+//! is not finite, an ESC write that fails) latches a [`Fault`] and commands zero throttle from
+//! then on. The loop must be armed first ([`FlightLoop::arm`]): zero throttle held for a set time
+//! through [`embedded_hal::delay::DelayNs`], as ESCs require before they accept throttle.
+//! A fixed ring buffer ([`heapless::HistoryBuf`]) keeps the most recent telemetry frames.
+//! Nothing here knows the plant.
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+
+mod fmt;
+
+use bctt_core::{Bctt, Measurement, Pd, Reference, Saturation, StepError, Trajectory};
+use embedded_hal::delay::DelayNs;
+use embedded_hal::pwm::SetDutyCycle;
+use heapless::HistoryBuf;
+
+pub use bctt_core;
+pub use embedded_hal;
+pub use heapless;
+
+/// A source of full-state measurements (the BCTTC is full-state feedback).
+pub trait StateSource {
+    /// Why a reading failed.
+    type Error;
+    /// The latest state estimate.
+    fn read(&mut self) -> Result<Measurement, Self::Error>;
+}
+
+/// The supply voltage the ESCs chop.
+pub trait BatterySensor {
+    /// Why a reading failed.
+    type Error;
+    /// Battery voltage, V.
+    fn voltage(&mut self) -> Result<f32, Self::Error>;
+}
+
+/// What a controller hands the loop each tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ControlOutput {
+    /// Armature voltage per motor, V, in `[0, u_5^m]`.
+    pub voltages: [f32; 4],
+    /// Desired total thrust, N.
+    pub thrust: f32,
+    /// The rotor squares the controller asked for, before any clamp, rad^2/s^2.
+    pub rotor_squares: [f32; 4],
+    /// Desired `[phi, theta, psi]`, rad.
+    pub chi2d: [f32; 3],
+    /// Desired propeller speeds, rad/s.
+    pub chi4d: [f32; 4],
+    /// Saturation flags (all clear for controllers without backpropagated constraints).
+    pub saturation: Saturation,
+}
+
+/// A control law the loop can fly.
+pub trait FlightController {
+    /// One control period. On error the controller's state must be unchanged.
+    fn control(
+        &mut self,
+        meas: &Measurement,
+        reference: &Reference,
+    ) -> Result<ControlOutput, StepError>;
+}
+
+impl FlightController for Bctt {
+    #[inline]
+    fn control(
+        &mut self,
+        meas: &Measurement,
+        reference: &Reference,
+    ) -> Result<ControlOutput, StepError> {
+        let c = self.step(meas, reference)?;
+        Ok(ControlOutput {
+            voltages: c.voltages,
+            thrust: c.t_d,
+            rotor_squares: c.rotor_squares,
+            chi2d: c.chi2d,
+            chi4d: c.chi4d,
+            saturation: c.saturation,
+        })
+    }
+}
+
+impl FlightController for Pd {
+    #[inline]
+    fn control(
+        &mut self,
+        meas: &Measurement,
+        reference: &Reference,
+    ) -> Result<ControlOutput, StepError> {
+        let c = self.step(meas, reference)?;
+        Ok(ControlOutput {
+            voltages: c.voltages,
+            thrust: c.thrust,
+            rotor_squares: c.rotor_squares,
+            chi2d: c.chi2d,
+            chi4d: c.propeller_speeds,
+            saturation: Saturation::default(),
+        })
+    }
+}
+
+/// Why the loop stopped flying. Latched: once set, every tick commands zero throttle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Fault {
+    /// The controller refused its input (non-finite or out-of-domain measurement or reference).
+    Controller(StepError),
+    /// The state source failed.
+    Sensor,
+    /// The battery reading failed, was not finite, or was not positive.
+    Battery,
+    /// Writing a duty cycle failed; the index of the ESC.
+    Esc(u8),
+}
+
+/// One telemetry frame, kept in the ring buffer.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Frame {
+    /// Tick number.
+    pub tick: u32,
+    /// Commanded voltages, V.
+    pub voltages: [f32; 4],
+    /// Duty cycles written.
+    pub duties: [u16; 4],
+    /// Measured supply, V.
+    pub battery_v: f32,
+    /// Desired thrust, N.
+    pub thrust: f32,
+    /// Saturation flags.
+    pub saturation: Saturation,
+}
+
+/// What one tick did, for the caller (a simulator logs it; firmware may ignore it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct TickReport {
+    /// Time of this tick, `ticks * dt`, s.
+    pub t_s: f32,
+    /// The reference the controller tracked.
+    pub reference: Reference,
+    /// The controller output, when it ran.
+    pub output: Option<ControlOutput>,
+    /// Duty cycles written.
+    pub duties: [u16; 4],
+    /// The latched fault, if any.
+    pub fault: Option<Fault>,
+}
+
+/// `volts / supply` as a duty cycle out of `max`, rounded to nearest, clipped to `[0, max]`.
+/// A voltage above the supply gets full duty: the ESC cannot deliver more than the battery.
+#[inline]
+pub fn volts_to_duty(volts: f32, supply_v: f32, max: u16) -> u16 {
+    let frac = (volts / supply_v).clamp(0.0, 1.0);
+    // frac in [0, 1] (NaN clamps to NaN, and `as` maps NaN to 0).
+    (frac * f32::from(max) + 0.5) as u16
+}
+
+/// The flight loop. `N` telemetry frames are kept (4 KiB of loop fits about 64).
+pub struct FlightLoop<C, E, S, B, T, const N: usize> {
+    controller: C,
+    escs: [E; 4],
+    sensors: S,
+    battery: B,
+    trajectory: T,
+    dt_s: f32,
+    ticks: u32,
+    armed: bool,
+    fault: Option<Fault>,
+    telemetry: HistoryBuf<Frame, N>,
+}
+
+impl<C, E, S, B, T, const N: usize> FlightLoop<C, E, S, B, T, N>
+where
+    C: FlightController,
+    E: SetDutyCycle,
+    S: StateSource,
+    B: BatterySensor,
+    T: Trajectory,
+{
+    /// A disarmed loop ticking every `dt_s` seconds.
+    pub fn new(
+        controller: C,
+        escs: [E; 4],
+        sensors: S,
+        battery: B,
+        trajectory: T,
+        dt_s: f32,
+    ) -> Self {
+        Self {
+            controller,
+            escs,
+            sensors,
+            battery,
+            trajectory,
+            dt_s,
+            ticks: 0,
+            armed: false,
+            fault: None,
+            telemetry: HistoryBuf::new(),
+        }
+    }
+
+    /// Arm: command zero throttle on every ESC and hold it for `hold_ms` milliseconds, then
+    /// accept ticks. A failed ESC write latches [`Fault::Esc`] and leaves the loop disarmed.
+    pub fn arm<D: DelayNs>(&mut self, delay: &mut D, hold_ms: u32) -> Result<(), Fault> {
+        self.write_zero()?;
+        delay.delay_ms(hold_ms);
+        self.armed = true;
+        fmt::info!("armed after {} ms of zero throttle", hold_ms);
+        Ok(())
+    }
+
+    /// One control period. Never panics: every failure latches a fault and zero throttle.
+    pub fn tick(&mut self) -> TickReport {
+        let t_s = self.ticks as f32 * self.dt_s;
+        let reference = self.trajectory.sample(t_s);
+        let mut report = TickReport {
+            t_s,
+            reference,
+            output: None,
+            duties: [0; 4],
+            fault: self.fault,
+        };
+        if !self.armed || self.fault.is_some() {
+            // A failing write while already faulted changes nothing we could act on.
+            let _ = self.write_zero();
+            self.ticks = self.ticks.wrapping_add(1);
+            return report;
+        }
+        match self.run(&reference) {
+            Ok((out, duties, battery_v)) => {
+                report.output = Some(out);
+                report.duties = duties;
+                self.telemetry.write(Frame {
+                    tick: self.ticks,
+                    voltages: out.voltages,
+                    duties,
+                    battery_v,
+                    thrust: out.thrust,
+                    saturation: out.saturation,
+                });
+            }
+            Err(f) => {
+                fmt::error!("fault latched at tick {}: {}", self.ticks, f);
+                self.fault = Some(f);
+                let _ = self.write_zero();
+                report.fault = Some(f);
+            }
+        }
+        self.ticks = self.ticks.wrapping_add(1);
+        report
+    }
+
+    fn run(&mut self, reference: &Reference) -> Result<(ControlOutput, [u16; 4], f32), Fault> {
+        let meas = self.sensors.read().map_err(|_| Fault::Sensor)?;
+        let vb = self.battery.voltage().map_err(|_| Fault::Battery)?;
+        if !(vb.is_finite() && vb > 0.0) {
+            return Err(Fault::Battery);
+        }
+        let out = self
+            .controller
+            .control(&meas, reference)
+            .map_err(Fault::Controller)?;
+        let mut duties = [0u16; 4];
+        for (i, esc) in self.escs.iter_mut().enumerate() {
+            duties[i] = volts_to_duty(out.voltages[i], vb, esc.max_duty_cycle());
+            esc.set_duty_cycle(duties[i])
+                .map_err(|_| Fault::Esc(i as u8))?;
+        }
+        Ok((out, duties, vb))
+    }
+
+    fn write_zero(&mut self) -> Result<(), Fault> {
+        for (i, esc) in self.escs.iter_mut().enumerate() {
+            esc.set_duty_cycle_fully_off()
+                .map_err(|_| Fault::Esc(i as u8))?;
+        }
+        Ok(())
+    }
+
+    /// The latched fault, if any.
+    pub fn fault(&self) -> Option<Fault> {
+        self.fault
+    }
+
+    /// Whether [`FlightLoop::arm`] has completed.
+    pub fn is_armed(&self) -> bool {
+        self.armed
+    }
+
+    /// Ticks run since construction.
+    pub fn ticks(&self) -> u32 {
+        self.ticks
+    }
+
+    /// The control period, s.
+    pub fn dt_s(&self) -> f32 {
+        self.dt_s
+    }
+
+    /// The most recent telemetry frames.
+    pub fn telemetry(&self) -> &HistoryBuf<Frame, N> {
+        &self.telemetry
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &C {
+        &self.controller
+    }
+
+    /// The ESC channels.
+    pub fn escs(&self) -> &[E; 4] {
+        &self.escs
+    }
+
+    /// The state source (a simulator feeds it between ticks).
+    pub fn sensors_mut(&mut self) -> &mut S {
+        &mut self.sensors
+    }
+
+    /// The battery sensor.
+    pub fn battery_mut(&mut self) -> &mut B {
+        &mut self.battery
+    }
+}

@@ -1,0 +1,397 @@
+//! The command line of `firmware-sim` (INTERFACES.md).
+
+use crate::fileerr::FileError;
+use crate::gains_file::{self, DEFAULT_GAINS};
+use crate::plots::{self, Trace};
+use crate::report;
+use crate::scenario::{apply_dist_scale, Scenario};
+use crate::sim::{self, nominal_from, ControllerSpec, CsvLog, FlightResult, FlightSpec, Observer};
+use crate::{params_file, SimError};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Software-in-the-loop harness for the BCTTC quadrotor firmware.
+#[derive(Parser, Debug)]
+#[command(name = "firmware-sim", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// One closed-loop flight; prints a metrics table (or JSON).
+    Run(RunArgs),
+    /// BCTTC and the PD baseline on the same flight: a Table II analog.
+    Compare(FlightArgs),
+    /// The plant parameters, the limits derived from them, and a feasibility verdict (exit
+    /// status 1 when infeasible).
+    Params {
+        /// `consistent` (Table I with the errata corrected), `paper-literal` (as printed), or
+        /// a TOML file.
+        #[arg(long, default_value = "consistent")]
+        params: String,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Which controller flies.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControllerKind {
+    /// The backpropagating-constraints controller.
+    Bcttc,
+    /// The PD baseline of Section VI behind an open-loop ESC.
+    Pd,
+}
+
+/// Options shared by `run` and `compare`.
+#[derive(Args, Debug, Clone, Default)]
+pub struct FlightArgs {
+    /// `paper` (Section VI), `paper-cold-start`, `hover`, or a scenario TOML file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Plant parameters: `consistent`, `paper-literal`, or a TOML file [default: the
+    /// scenario's, else consistent].
+    #[arg(long)]
+    pub params: Option<String>,
+    /// BCTTC gains: `paper`, `baseline`, or a TOML file [default: the scenario's, else
+    /// baseline].
+    #[arg(long)]
+    pub gains: Option<String>,
+    /// PD gains: `flying` (flies behind the open-loop ESC) or `paper` (Section VI).
+    #[arg(long, default_value = "flying")]
+    pub pd_gains: String,
+    /// Scale single disturbances, e.g. `d2=0.3,d3=0.3` (1 = Section VI).
+    #[arg(long)]
+    pub dist_scale: Option<String>,
+    /// Control rate of the firmware loop, Hz [default: the scenario's, 1000].
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Simulated seconds [default: the scenario's, 100].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// RK4 substeps of the plant per control tick [default: the scenario's, 2].
+    #[arg(long)]
+    pub substeps: Option<u32>,
+    /// Turn d1..d5 off.
+    #[arg(long)]
+    pub no_disturbances: bool,
+    /// Write the figures (SVG) into this directory.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+    /// Print the metrics as one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Options of `run`.
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Shared flight options.
+    #[command(flatten)]
+    pub flight: FlightArgs,
+    /// Which controller flies.
+    #[arg(long, value_enum, default_value = "bcttc")]
+    pub controller: ControllerKind,
+    /// Write the CSV log (one row per control tick) to this file.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+}
+
+/// A command-line failure with its exit status.
+#[derive(Debug)]
+pub enum CliError {
+    /// A bad argument or file: exit 2.
+    Input(FileError),
+    /// The simulation could not run: exit 2.
+    Sim(SimError),
+}
+
+impl std::fmt::Display for CliError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Input(e) => write!(f, "{e}"),
+            Self::Sim(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+fn flag_error(flag: &str, message: String) -> CliError {
+    CliError::Input(FileError {
+        path: "<command line>".into(),
+        line: None,
+        field: Some(flag.into()),
+        message,
+    })
+}
+
+/// Build the flight a set of options describes.
+pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightSpec, CliError> {
+    let mut sc = Scenario::resolve(&a.scenario).map_err(CliError::Input)?;
+    let params_spec = a
+        .params
+        .clone()
+        .or(sc.params.clone())
+        .unwrap_or_else(|| "consistent".into());
+    let np = params_file::resolve(&params_spec).map_err(CliError::Input)?;
+    let nominal = nominal_from(&np.params);
+    let controller = match controller {
+        ControllerKind::Bcttc => {
+            let g = a
+                .gains
+                .clone()
+                .or(sc.gains.clone())
+                .unwrap_or_else(|| DEFAULT_GAINS.into());
+            let ng = gains_file::resolve(&g, &nominal).map_err(CliError::Input)?;
+            ControllerSpec::Bcttc {
+                name: ng.name,
+                gains: Box::new(ng.gains),
+                options: ng.options,
+            }
+        }
+        ControllerKind::Pd => {
+            let g = gains_file::pd_preset(&a.pd_gains).map_err(CliError::Input)?;
+            ControllerSpec::Pd {
+                name: a.pd_gains.clone(),
+                gains: g,
+            }
+        }
+    };
+    if let Some(r) = a.rate {
+        if !(r.is_finite() && (10.0..=1e6).contains(&r)) {
+            return Err(flag_error("--rate", format!("{r} is not in [10, 1e6] Hz")));
+        }
+        sc.rate_hz = r;
+    }
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0 && d <= 1e6) {
+            return Err(flag_error(
+                "--duration",
+                format!("{d} is not in (0, 1e6] s"),
+            ));
+        }
+        sc.duration_s = d;
+    }
+    if let Some(n) = a.substeps {
+        if !(1..=10_000).contains(&n) {
+            return Err(flag_error(
+                "--substeps",
+                format!("{n} is not in [1, 10000]"),
+            ));
+        }
+        sc.substeps = n;
+    }
+    if a.no_disturbances {
+        sc.disturbances = [0.0; 5];
+    }
+    if let Some(s) = &a.dist_scale {
+        apply_dist_scale(s, &mut sc.disturbances).map_err(CliError::Input)?;
+    }
+    Ok(FlightSpec {
+        scenario: sc.name.clone(),
+        params_name: np.name,
+        initial: sc.initial_state(&np.params),
+        params: np.params,
+        nominal,
+        controller,
+        trajectory: sc.trajectory,
+        disturbances: sc.disturbances,
+        rate_hz: sc.rate_hz,
+        duration_s: sc.duration_s,
+        substeps: sc.substeps,
+        battery_v: sc.battery_v,
+        arm_ms: 100,
+    })
+}
+
+/// A progress bar that appears only once a flight has taken more than a second of wall time.
+pub struct Progress {
+    bar: indicatif::ProgressBar,
+    start: Instant,
+    shown: bool,
+}
+
+impl Progress {
+    /// A hidden bar labelled `label`.
+    pub fn new(label: &str) -> Self {
+        let bar = indicatif::ProgressBar::with_draw_target(
+            Some(0),
+            indicatif::ProgressDrawTarget::hidden(),
+        );
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:40}] {percent:>3}% {elapsed_precise} (eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(label.to_owned());
+        Self {
+            bar,
+            start: Instant::now(),
+            shown: false,
+        }
+    }
+
+    /// Report `done` of `total`.
+    pub fn update(&mut self, done: u64, total: u64) {
+        if !self.shown && self.start.elapsed().as_secs_f64() > 1.0 {
+            self.bar
+                .set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            self.shown = true;
+        }
+        self.bar.set_length(total);
+        self.bar.set_position(done);
+    }
+
+    /// Remove the bar.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// Fly one spec with progress, an optional log and an optional trace for plots.
+pub fn fly_reporting(
+    spec: &FlightSpec,
+    log: Option<&Path>,
+    trace: Option<&mut Trace>,
+    label: &str,
+) -> Result<(FlightResult, f64), CliError> {
+    let mut progress = Progress::new(label);
+    let t0 = Instant::now();
+    let mut on_progress = |d, t| progress.update(d, t);
+    let mut no_trace = ();
+    let trace: &mut dyn Observer = match trace {
+        Some(t) => t,
+        None => &mut no_trace,
+    };
+    let result = match log {
+        Some(path) => {
+            let file = crate::atomic::AtomicFile::create(path).map_err(|e| {
+                flag_error("--log", format!("cannot write {}: {e}", path.display()))
+            })?;
+            let mut csv = CsvLog::new(std::io::BufWriter::with_capacity(1 << 20, file))
+                .map_err(|e| CliError::Sim(SimError::Io(e)))?;
+            let r =
+                sim::fly(spec, &mut (&mut csv, trace), &mut on_progress).map_err(CliError::Sim)?;
+            let w = csv.finish().map_err(|e| CliError::Sim(SimError::Io(e)))?;
+            let file = w
+                .into_inner()
+                .map_err(|e| CliError::Sim(SimError::Io(e.into_error())))?;
+            file.commit().map_err(|e| CliError::Sim(SimError::Io(e)))?;
+            r
+        }
+        None => sim::fly(spec, trace, &mut on_progress).map_err(CliError::Sim)?,
+    };
+    progress.finish();
+    Ok((result, t0.elapsed().as_secs_f64()))
+}
+
+fn write_plots(
+    dir: &Path,
+    f: impl FnOnce() -> Result<Vec<PathBuf>, Box<dyn std::error::Error>>,
+) -> Result<(), CliError> {
+    let files = f().map_err(|e| {
+        flag_error(
+            "--plots",
+            format!("cannot write figures into {}: {e}", dir.display()),
+        )
+    })?;
+    for f in files {
+        eprintln!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+fn check_plot_dir(dir: &Option<PathBuf>) -> Result<(), CliError> {
+    if let Some(d) = dir {
+        std::fs::create_dir_all(d)
+            .map_err(|e| flag_error("--plots", format!("cannot create {}: {e}", d.display())))?;
+    }
+    Ok(())
+}
+
+fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
+    let spec = flight_spec(&a.flight, a.controller)?;
+    check_plot_dir(&a.flight.plots)?;
+    let ticks = (spec.duration_s * spec.rate_hz).round() as u64;
+    let mut trace = a.flight.plots.as_ref().map(|_| Trace::new(ticks, 5000));
+    let (r, wall) = fly_reporting(
+        &spec,
+        a.log.as_deref(),
+        trace.as_mut(),
+        spec.controller.kind(),
+    )?;
+    if a.flight.json {
+        let _ = writeln!(out, "{}", report::to_json(&spec, &r, wall));
+    } else {
+        let _ = write!(out, "{}", report::to_table(&spec, &r, wall));
+    }
+    if let (Some(dir), Some(t)) = (&a.flight.plots, &trace) {
+        write_plots(dir, || {
+            plots::flight_figures(dir, spec.controller.kind(), &t.rows, &spec.params)
+        })?;
+    }
+    Ok(report::passed(&spec, &r))
+}
+
+fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
+    let sb = flight_spec(a, ControllerKind::Bcttc)?;
+    let sp = flight_spec(a, ControllerKind::Pd)?;
+    check_plot_dir(&a.plots)?;
+    let ticks = (sb.duration_s * sb.rate_hz).round() as u64;
+    let mut tb = a.plots.as_ref().map(|_| Trace::new(ticks, 5000));
+    let mut tp = a.plots.as_ref().map(|_| Trace::new(ticks, 5000));
+    let (rb, wb) = fly_reporting(&sb, None, tb.as_mut(), "bcttc")?;
+    let (rp, wp) = fly_reporting(&sp, None, tp.as_mut(), "pd")?;
+    if a.json {
+        let v = serde_json::json!({"bcttc": report::to_json(&sb, &rb, wb), "pd": report::to_json(&sp, &rp, wp)});
+        let _ = writeln!(out, "{v}");
+    } else {
+        let _ = write!(out, "{}", report::compare_table((&sb, &rb), (&sp, &rp)));
+    }
+    if let (Some(dir), Some(tb), Some(tp)) = (&a.plots, &tb, &tp) {
+        write_plots(dir, || {
+            let mut f = plots::flight_figures(dir, "bcttc", &tb.rows, &sb.params)?;
+            f.extend(plots::flight_figures(dir, "pd", &tp.rows, &sp.params)?);
+            f.extend(plots::compare_figures(dir, &tb.rows, &tp.rows)?);
+            Ok(f)
+        })?;
+    }
+    // The comparison passes when the BCTTC flight does; the PD is shown, not judged.
+    Ok(report::passed(&sb, &rb))
+}
+
+/// Run a parsed command line, printing to `out`; returns the exit status.
+pub fn execute(cli: &Cli, out: &mut dyn Write) -> ExitCode {
+    let result = match &cli.command {
+        Command::Run(a) => run(a, out),
+        Command::Compare(a) => compare(a, out),
+        Command::Params { params, json } => match params_file::resolve(params) {
+            Ok(np) => {
+                if *json {
+                    let _ = writeln!(out, "{}", params_file::to_json(&np));
+                } else {
+                    let _ = write!(out, "{}", params_file::to_table(&np));
+                }
+                Ok(np.params.feasibility([1.0; 5]).is_feasible())
+            }
+            Err(e) => Err(CliError::Input(e)),
+        },
+    };
+    match result {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,207 @@
+//! Controller gains by preset name or from a TOML file.
+//!
+//! Presets: `paper` (Section VI as printed, yaw-first, no thrust reserve), `baseline` (the
+//! known working starting point: roll/pitch first, reserve 0.85). A file starts from a preset
+//! (`base = "baseline"`, the default) and overrides any gain under its `Gains` field name
+//! (`p11, p12, p2, p3, p4, p5, k11, k12, k2, k4, k5, beta, gamma_l, gamma_rho, kappa_l,
+//! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =
+//! "yaw-first" | "roll-pitch-first"`, `thrust_reserve`, `extraction = "nonsingular" |
+//! "paper74"`, `max_tilt`, `speed_guard`). The result is validated by `Config::try_new`; a refused value is
+//! reported with the file, line and field.
+
+use crate::fileerr::FileError;
+use bctt_core::{Config, Extraction, Gains, NominalModel, Options, PdGains, Priority};
+use serde::Deserialize;
+use std::path::Path;
+use toml::Spanned;
+
+/// The preset the README's commands fly when `--gains` is not given.
+pub const DEFAULT_GAINS: &str = "baseline";
+
+/// Gains, options and the name they go by.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NamedGains {
+    /// Preset name or file path.
+    pub name: String,
+    /// Gains.
+    pub gains: Gains,
+    /// Options.
+    pub options: Options,
+}
+
+fn preset(name: &str) -> Option<(Gains, Options)> {
+    match name {
+        "paper" => Some((Gains::paper(), Options::paper())),
+        "baseline" => Some((Gains::baseline(), Options::baseline())),
+        _ => None,
+    }
+}
+
+/// PD gains by preset: `flying` (the default, flies behind the open-loop ESC) or `paper`.
+pub fn pd_preset(name: &str) -> Result<PdGains, FileError> {
+    match name {
+        "flying" => Ok(PdGains::flying()),
+        "paper" => Ok(PdGains::paper()),
+        _ => Err(FileError {
+            path: "<command line>".into(),
+            line: None,
+            field: Some("--pd-gains".into()),
+            message: format!("unknown PD gains `{name}` (expected `flying` or `paper`)"),
+        }),
+    }
+}
+
+/// A preset name or a TOML file; `model` is used to validate the result.
+pub fn resolve(spec: &str, model: &NominalModel) -> Result<NamedGains, FileError> {
+    if let Some((gains, options)) = preset(spec) {
+        return Ok(NamedGains {
+            name: spec.to_owned(),
+            gains,
+            options,
+        });
+    }
+    let path = Path::new(spec);
+    if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+        return Err(FileError {
+            path: "<command line>".into(),
+            line: None,
+            field: Some("--gains".into()),
+            message: format!(
+                "unknown gains `{spec}` (expected `paper`, `baseline` or a .toml file)"
+            ),
+        });
+    }
+    let src = std::fs::read_to_string(path).map_err(|e| FileError {
+        path: path.to_path_buf(),
+        line: None,
+        field: None,
+        message: format!("cannot read: {e}"),
+    })?;
+    let (gains, options) = parse(path, &src, model)?;
+    Ok(NamedGains {
+        name: spec.to_owned(),
+        gains,
+        options,
+    })
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OptionsFile {
+    priority: Option<Spanned<String>>,
+    thrust_reserve: Option<f32>,
+    extraction: Option<Spanned<String>>,
+    max_tilt: Option<f32>,
+    speed_guard: Option<bool>,
+}
+
+macro_rules! gains_file {
+    ($($field:ident : $ty:ty),* $(,)?) => {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct File {
+            base: Option<Spanned<String>>,
+            options: Option<OptionsFile>,
+            $($field: Option<$ty>,)*
+        }
+
+        fn apply(file: &File, g: &mut Gains) {
+            $(if let Some(v) = file.$field { g.$field = v; })*
+        }
+    };
+}
+
+gains_file! {
+    p11: [f32; 3], p12: [f32; 3], p2: [f32; 3], p3: [f32; 3], p4: [f32; 4], p5: [f32; 4],
+    k11: [f32; 3], k12: [f32; 3], k2: [f32; 3], k4: [f32; 4], k5: [f32; 4], beta: [f32; 4],
+    gamma_l: [f32; 5], gamma_rho: [f32; 3], kappa_l: [f32; 5], kappa_rho: [f32; 3],
+    tanh_width: f32, filter_tc: [f32; 5],
+}
+
+/// Parse a gains file's text.
+pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Options), FileError> {
+    let file: File = toml::from_str(src).map_err(|e| FileError::from_toml(path, src, &e))?;
+    let (mut gains, mut options) = match &file.base {
+        Some(b) => preset(b.get_ref()).ok_or_else(|| {
+            FileError::at(
+                path,
+                src,
+                Some(b.span().start),
+                Some("base"),
+                format!(
+                    "unknown base `{}` (expected `paper` or `baseline`)",
+                    b.get_ref()
+                ),
+            )
+        })?,
+        None => (Gains::baseline(), Options::baseline()),
+    };
+    apply(&file, &mut gains);
+    if let Some(o) = &file.options {
+        if let Some(p) = &o.priority {
+            options.priority = match p.get_ref().as_str() {
+                "yaw-first" => Priority::YawFirst,
+                "roll-pitch-first" => Priority::RollPitchFirst,
+                other => {
+                    return Err(FileError::at(
+                        path,
+                        src,
+                        Some(p.span().start),
+                        Some("priority"),
+                        format!(
+                        "unknown priority `{other}` (expected `yaw-first` or `roll-pitch-first`)"
+                    ),
+                    ))
+                }
+            };
+        }
+        if let Some(e) = &o.extraction {
+            options.extraction = match e.get_ref().as_str() {
+                "nonsingular" => Extraction::Nonsingular,
+                "paper74" => Extraction::Paper74,
+                other => {
+                    return Err(FileError::at(
+                        path,
+                        src,
+                        Some(e.span().start),
+                        Some("extraction"),
+                        format!(
+                            "unknown extraction `{other}` (expected `nonsingular` or `paper74`)"
+                        ),
+                    ))
+                }
+            };
+        }
+        if let Some(r) = o.thrust_reserve {
+            options.thrust_reserve = r;
+        }
+        if let Some(t) = o.max_tilt {
+            options.max_tilt = t;
+        }
+        if let Some(g) = o.speed_guard {
+            options.speed_guard = g;
+        }
+    }
+    // Validate with the controller's own rules, then point at the offending key.
+    Config::try_new(*model, gains, options, 1e-3).map_err(|e| {
+        let key = e.field.rsplit('.').next().unwrap_or(e.field);
+        let offset = find_key(src, key);
+        FileError::at(path, src, offset, Some(key), e.to_string())
+    })?;
+    Ok((gains, options))
+}
+
+/// Byte offset of `key = ..` at the start of a line, if present.
+fn find_key(src: &str, key: &str) -> Option<usize> {
+    let mut off = 0;
+    for line in src.split_inclusive('\n') {
+        let t = line.trim_start();
+        if let Some(rest) = t.strip_prefix(key) {
+            if rest.trim_start().starts_with('=') {
+                return Some(off + (line.len() - t.len()));
+            }
+        }
+        off += line.len();
+    }
+    None
+}

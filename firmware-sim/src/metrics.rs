@@ -1,0 +1,181 @@
+//! Tracking metrics (IAE, ITAE, RMS, worst error after 20 s) and constraint counters.
+
+use crate::sim::Row;
+use plant::Params;
+use serde_json::{json, Value};
+
+/// The tracked axes, in metric-array order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Axis {
+    /// x, m.
+    X = 0,
+    /// y, m.
+    Y = 1,
+    /// z, m.
+    Z = 2,
+    /// yaw, rad.
+    Psi = 3,
+}
+
+/// Axis names as in the JSON.
+pub const AXES: [&str; 4] = ["x", "y", "z", "psi"];
+
+/// After this time the worst error is recorded (`max_abs_after_20s`), s.
+pub const SETTLE_S: f64 = 20.0;
+
+/// Constraint counters: ticks in which each constraint was broken.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Violations {
+    /// A commanded voltage outside `[0, u_5^m]` or above the supply.
+    pub voltage: u64,
+    /// A motor speed above `w_e^m` (beyond the tolerance) or below zero.
+    pub motor_speed: u64,
+    /// A propeller speed above `w^m` (beyond the tolerance) or below zero.
+    pub propeller_speed: u64,
+    /// A rotor square demanded below zero (beyond f32 round-off, 1e-5 of `(w^m)^2`).
+    pub negative_square_demand: u64,
+    /// A non-finite command or state.
+    pub non_finite: u64,
+}
+
+impl Violations {
+    /// Constraint violations proper (negative-square demands are reported apart: they are
+    /// what the PD does and the BCTTC must not).
+    pub fn total(&self) -> u64 {
+        self.voltage
+            + self.motor_speed
+            + self.propeller_speed
+            + self.negative_square_demand
+            + self.non_finite
+    }
+}
+
+/// Metrics of one flight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Metrics {
+    dt: f64,
+    w_sq_tol: f64,
+    /// Integral of |e| dt per axis (m s, rad s).
+    pub iae: [f64; 4],
+    /// Integral of t |e| dt per axis (m s^2, rad s^2).
+    pub itae: [f64; 4],
+    sq: [f64; 4],
+    /// Root mean square error per axis.
+    pub rms: [f64; 4],
+    /// Largest |e| after [`SETTLE_S`] per axis.
+    pub max_abs_after_20s: [f64; 4],
+    /// Largest |e| over the whole flight.
+    pub max_abs: [f64; 4],
+    /// Constraint counters.
+    pub violations: Violations,
+    /// Ticks recorded.
+    pub ticks: u64,
+    /// Largest roll or pitch seen, rad.
+    pub max_tilt: f64,
+    /// Largest motor and propeller speeds seen, rad/s.
+    pub max_motor: f64,
+    /// Largest propeller speed seen, rad/s.
+    pub max_prop: f64,
+}
+
+impl Metrics {
+    /// Empty metrics for ticks of `dt` seconds.
+    pub fn new(dt: f64, w_max_sq: f64) -> Self {
+        Self {
+            dt,
+            w_sq_tol: 1e-5 * w_max_sq,
+            iae: [0.0; 4],
+            itae: [0.0; 4],
+            sq: [0.0; 4],
+            rms: [0.0; 4],
+            max_abs_after_20s: [0.0; 4],
+            max_abs: [0.0; 4],
+            violations: Violations::default(),
+            ticks: 0,
+            max_tilt: 0.0,
+            max_motor: 0.0,
+            max_prop: 0.0,
+        }
+    }
+
+    /// Record one tick (rectangle rule: the state at the start of the tick holds over it).
+    pub fn record(&mut self, row: &Row, p: &Params, supply_v: f64, speed_tol: f64) {
+        let e = Self::errors(row);
+        for (i, ei) in e.iter().enumerate() {
+            let a = ei.abs();
+            self.iae[i] += a * self.dt;
+            self.itae[i] += row.t * a * self.dt;
+            self.sq[i] += a * a * self.dt;
+            self.max_abs[i] = self.max_abs[i].max(a);
+            if row.t >= SETTLE_S {
+                self.max_abs_after_20s[i] = self.max_abs_after_20s[i].max(a);
+            }
+        }
+        self.ticks += 1;
+        let x = &row.x;
+        self.max_tilt = self.max_tilt.max(x.euler[0].abs()).max(x.euler[1].abs());
+        self.max_motor = self.max_motor.max(x.motor.max());
+        self.max_prop = self.max_prop.max(x.prop.max());
+        let v = &mut self.violations;
+        if !x.is_finite() {
+            v.non_finite += 1;
+        }
+        if x.motor
+            .iter()
+            .any(|w| *w > p.we_max * (1.0 + speed_tol) || *w < -speed_tol * p.we_max)
+        {
+            v.motor_speed += 1;
+        }
+        if x.prop
+            .iter()
+            .any(|w| *w > p.w_max * (1.0 + speed_tol) || *w < -speed_tol * p.w_max)
+        {
+            v.propeller_speed += 1;
+        }
+        if let Some(o) = &row.output {
+            if o.voltages.iter().any(|u| !u.is_finite()) {
+                v.non_finite += 1;
+            } else if o.voltages.iter().any(|u| {
+                let u = f64::from(*u);
+                u < 0.0 || u > p.u5_max || u > supply_v
+            }) {
+                v.voltage += 1;
+            }
+            if o.rotor_squares
+                .iter()
+                .any(|q| f64::from(*q) < -self.w_sq_tol)
+            {
+                v.negative_square_demand += 1;
+            }
+        }
+    }
+
+    /// Finish the RMS figures.
+    pub fn finish(&mut self) {
+        let t = self.ticks as f64 * self.dt;
+        for i in 0..4 {
+            self.rms[i] = if t > 0.0 {
+                (self.sq[i] / t).sqrt()
+            } else {
+                0.0
+            };
+        }
+    }
+
+    /// Per-axis object `{"x": .., "y": .., "z": .., "psi": ..}`.
+    pub fn axes(v: &[f64; 4]) -> Value {
+        json!({"x": v[0], "y": v[1], "z": v[2], "psi": v[3]})
+    }
+
+    /// The `violations` object.
+    pub fn violations_json(&self) -> Value {
+        let v = &self.violations;
+        json!({
+            "voltage": v.voltage,
+            "motor_speed": v.motor_speed,
+            "propeller_speed": v.propeller_speed,
+            "negative_square_demand": v.negative_square_demand,
+            "non_finite": v.non_finite,
+        })
+    }
+}

@@ -1,0 +1,429 @@
+//! Scenarios: named (`paper`, `paper-cold-start`, `hover`) or from a TOML file.
+//!
+//! ```toml
+//! trajectory = "paper"          # or "hover" (then hover_position, hover_yaw)
+//! duration_s = 100.0
+//! rate_hz = 1000.0
+//! substeps = 2                  # RK4 substeps per control tick
+//! battery_v = 14.8
+//! gains = "baseline"            # preset or gains file (the --gains flag wins)
+//! params = "consistent"         # preset or parameter file (the --params flag wins)
+//!
+//! [initial]
+//! position = [1.0, 0.0, 0.0]
+//! velocity = [0.0, 0.0, 0.0]
+//! euler = [0.0, 0.0, 0.0]
+//! rates = [0.0, 0.0, 0.0]
+//! actuators = "hover"           # "hover" or "stopped"; or give prop = [..] and motor = [..]
+//!
+//! [disturbances]                # scales, 1 = Section VI
+//! d1 = 1.0
+//! d2 = 1.0
+//! d3 = 1.0
+//! d4 = 1.0
+//! d5 = 1.0
+//! ```
+//!
+//! Every field is optional and defaults to the `paper` scenario's value. Unknown, mistyped
+//! and out-of-range values are refused with the file, line and field.
+
+use crate::fileerr::FileError;
+use crate::sim::Traj;
+use nalgebra::{Vector3, Vector4};
+use plant::{Params, State};
+use serde::Deserialize;
+use std::path::Path;
+use toml::Spanned;
+
+/// The propellers and motors at the start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Actuators {
+    /// At the hover operating point of the plant's parameters.
+    Hover,
+    /// Stopped.
+    Stopped,
+    /// Given speeds, rad/s.
+    Speeds {
+        /// Propellers.
+        prop: [f64; 4],
+        /// Motors.
+        motor: [f64; 4],
+    },
+}
+
+/// A flight scenario.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scenario {
+    /// Name for reports.
+    pub name: String,
+    /// Reference.
+    pub trajectory: Traj,
+    /// Initial position, m.
+    pub position: [f64; 3],
+    /// Initial velocity, m/s.
+    pub velocity: [f64; 3],
+    /// Initial Euler angles, rad.
+    pub euler: [f64; 3],
+    /// Initial body rates, rad/s.
+    pub rates: [f64; 3],
+    /// Initial actuator speeds.
+    pub actuators: Actuators,
+    /// Scales of d1..d5.
+    pub disturbances: [f64; 5],
+    /// Flight time, s.
+    pub duration_s: f64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// RK4 substeps per tick.
+    pub substeps: u32,
+    /// Supply voltage, V.
+    pub battery_v: f64,
+    /// Gains preset or file, if the scenario names one.
+    pub gains: Option<String>,
+    /// Parameter set, if the scenario names one.
+    pub params: Option<String>,
+}
+
+/// RK4 substeps per 1 kHz tick that keep every logged state within 1e-6 relative of a run with
+/// four times as many (measured by the `substeps_converge` test).
+pub const DEFAULT_SUBSTEPS: u32 = 2;
+
+impl Scenario {
+    /// Section VI completed as the errata say: start at [1, 0, 0], level, at rest, with the
+    /// propellers and motors at the hover operating point; every disturbance at full size.
+    pub fn paper() -> Self {
+        Self {
+            name: "paper".into(),
+            trajectory: Traj::Paper,
+            position: [1.0, 0.0, 0.0],
+            velocity: [0.0; 3],
+            euler: [0.0; 3],
+            rates: [0.0; 3],
+            actuators: Actuators::Hover,
+            disturbances: [1.0; 5],
+            duration_s: 100.0,
+            rate_hz: 1000.0,
+            substeps: DEFAULT_SUBSTEPS,
+            battery_v: 14.8,
+            gains: None,
+            params: None,
+        }
+    }
+
+    /// The paper's scenario with the motors stopped at t = 0.
+    pub fn paper_cold_start() -> Self {
+        Self {
+            name: "paper-cold-start".into(),
+            actuators: Actuators::Stopped,
+            ..Self::paper()
+        }
+    }
+
+    /// Hold [0, 0, 1] at zero yaw for 20 s from the hover point, no disturbances.
+    pub fn hover() -> Self {
+        Self {
+            name: "hover".into(),
+            trajectory: Traj::Hover(bctt_core::reference::Hover {
+                position: [0.0, 0.0, 1.0],
+                yaw: 0.0,
+            }),
+            position: [0.0, 0.0, 1.0],
+            disturbances: [0.0; 5],
+            duration_s: 20.0,
+            ..Self::paper()
+        }
+    }
+
+    /// A named scenario or a TOML file.
+    pub fn resolve(spec: &str) -> Result<Self, FileError> {
+        match spec {
+            "paper" => return Ok(Self::paper()),
+            "paper-cold-start" => return Ok(Self::paper_cold_start()),
+            "hover" => return Ok(Self::hover()),
+            _ => {}
+        }
+        let path = Path::new(spec);
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            return Err(FileError {
+                path: "<command line>".into(),
+                line: None,
+                field: Some("--scenario".into()),
+                message: format!(
+                    "unknown scenario `{spec}` (expected `paper`, `paper-cold-start`, `hover` or a .toml file)"
+                ),
+            });
+        }
+        let src = std::fs::read_to_string(path).map_err(|e| FileError {
+            path: path.to_path_buf(),
+            line: None,
+            field: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::parse(path, &src)
+    }
+
+    /// Parse a scenario file's text.
+    pub fn parse(path: &Path, src: &str) -> Result<Self, FileError> {
+        let f: File = toml::from_str(src).map_err(|e| FileError::from_toml(path, src, &e))?;
+        let mut s = Self::paper();
+        s.name = path.display().to_string();
+        let err = |sp: &std::ops::Range<usize>, field: &str, msg: String| {
+            FileError::at(path, src, Some(sp.start), Some(field), msg)
+        };
+        if let Some(t) = &f.trajectory {
+            s.trajectory = match t.get_ref().as_str() {
+                "paper" => Traj::Paper,
+                "hover" => {
+                    let pos = f
+                        .hover_position
+                        .as_ref()
+                        .map_or([0.0, 0.0, 1.0], |p| *p.get_ref());
+                    let yaw = f.hover_yaw.as_ref().map_or(0.0, |y| *y.get_ref());
+                    if let Some(p) = &f.hover_position {
+                        finite_all(path, src, p, "hover_position")?;
+                    }
+                    if let Some(y) = &f.hover_yaw {
+                        finite_all(
+                            path,
+                            src,
+                            &Spanned::new(y.span(), [*y.get_ref()]),
+                            "hover_yaw",
+                        )?;
+                    }
+                    Traj::Hover(bctt_core::reference::Hover {
+                        position: pos.map(|v| v as f32),
+                        yaw: yaw as f32,
+                    })
+                }
+                other => {
+                    return Err(err(
+                        &t.span(),
+                        "trajectory",
+                        format!("unknown trajectory `{other}` (expected `paper` or `hover`)"),
+                    ))
+                }
+            };
+        }
+        if let Some(d) = &f.duration_s {
+            let v = *d.get_ref();
+            if !(v.is_finite() && v > 0.0 && v <= 1e6) {
+                return Err(err(
+                    &d.span(),
+                    "duration_s",
+                    format!("{v} is not in (0, 1e6] s"),
+                ));
+            }
+            s.duration_s = v;
+        }
+        if let Some(r) = &f.rate_hz {
+            let v = *r.get_ref();
+            if !(v.is_finite() && (10.0..=1e6).contains(&v)) {
+                return Err(err(
+                    &r.span(),
+                    "rate_hz",
+                    format!("{v} is not in [10, 1e6] Hz"),
+                ));
+            }
+            s.rate_hz = v;
+        }
+        if let Some(n) = &f.substeps {
+            let v = *n.get_ref();
+            if !(1..=10_000).contains(&v) {
+                return Err(err(
+                    &n.span(),
+                    "substeps",
+                    format!("{v} is not in [1, 10000]"),
+                ));
+            }
+            s.substeps = v as u32;
+        }
+        if let Some(b) = &f.battery_v {
+            let v = *b.get_ref();
+            if !(v.is_finite() && v > 0.0) {
+                return Err(err(
+                    &b.span(),
+                    "battery_v",
+                    format!("{v} is not a positive voltage"),
+                ));
+            }
+            s.battery_v = v;
+        }
+        s.gains = f.gains.map(|g| g.into_inner());
+        s.params = f.params.map(|p| p.into_inner());
+        if let Some(i) = &f.initial {
+            for (field, v, dst) in [
+                ("position", &i.position, &mut s.position),
+                ("velocity", &i.velocity, &mut s.velocity),
+                ("euler", &i.euler, &mut s.euler),
+                ("rates", &i.rates, &mut s.rates),
+            ] {
+                if let Some(v) = v {
+                    finite_all(path, src, v, field)?;
+                    *dst = *v.get_ref();
+                }
+            }
+            if s.euler[0].abs() >= 1.5 || s.euler[1].abs() >= 1.5 {
+                let sp = i.euler.as_ref().map(|e| e.span()).unwrap_or(0..0);
+                return Err(err(
+                    &sp,
+                    "euler",
+                    "roll and pitch must be inside (-1.5, 1.5) rad".into(),
+                ));
+            }
+            match (&i.actuators, &i.prop, &i.motor) {
+                (Some(a), None, None) => {
+                    s.actuators = match a.get_ref().as_str() {
+                        "hover" => Actuators::Hover,
+                        "stopped" => Actuators::Stopped,
+                        other => {
+                            return Err(err(&a.span(), "actuators", format!("unknown actuators `{other}` (expected `hover` or `stopped`, or give prop and motor)")))
+                        }
+                    }
+                }
+                (None, Some(p), Some(m)) => {
+                    for (field, v) in [("prop", p), ("motor", m)] {
+                        finite_all(path, src, v, field)?;
+                        if v.get_ref().iter().any(|w| *w < 0.0) {
+                            return Err(err(&v.span(), field, "speeds must be non-negative".into()));
+                        }
+                    }
+                    s.actuators = Actuators::Speeds { prop: *p.get_ref(), motor: *m.get_ref() };
+                }
+                (None, None, None) => {}
+                (Some(a), _, _) => {
+                    return Err(err(&a.span(), "actuators", "give either `actuators` or both `prop` and `motor`".into()))
+                }
+                (None, Some(p), None) => return Err(err(&p.span(), "motor", "`prop` needs `motor` too".into())),
+                (None, None, Some(m)) => return Err(err(&m.span(), "prop", "`motor` needs `prop` too".into())),
+            }
+        }
+        if let Some(d) = &f.disturbances {
+            for (k, v) in [&d.d1, &d.d2, &d.d3, &d.d4, &d.d5].into_iter().enumerate() {
+                if let Some(v) = v {
+                    let x = *v.get_ref();
+                    let name = ["d1", "d2", "d3", "d4", "d5"][k];
+                    if !(x.is_finite() && x >= 0.0) {
+                        return Err(err(
+                            &v.span(),
+                            name,
+                            format!("scale {x} must be finite and non-negative"),
+                        ));
+                    }
+                    s.disturbances[k] = x;
+                }
+            }
+        }
+        Ok(s)
+    }
+
+    /// The initial plant state for a parameter set.
+    pub fn initial_state(&self, p: &Params) -> State {
+        let d = p.derived();
+        let (prop, motor) = match self.actuators {
+            Actuators::Hover => ([d.hover_w; 4], [d.hover_we; 4]),
+            Actuators::Stopped => ([0.0; 4], [0.0; 4]),
+            Actuators::Speeds { prop, motor } => (prop, motor),
+        };
+        State {
+            position: Vector3::from(self.position),
+            velocity: Vector3::from(self.velocity),
+            euler: Vector3::from(self.euler),
+            rates: Vector3::from(self.rates),
+            prop: Vector4::from(prop),
+            motor: Vector4::from(motor),
+        }
+    }
+}
+
+fn finite_all<const N: usize>(
+    path: &Path,
+    src: &str,
+    v: &Spanned<[f64; N]>,
+    field: &str,
+) -> Result<(), FileError> {
+    if v.get_ref().iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(FileError::at(
+            path,
+            src,
+            Some(v.span().start),
+            Some(field),
+            "every value must be finite",
+        ))
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    trajectory: Option<Spanned<String>>,
+    hover_position: Option<Spanned<[f64; 3]>>,
+    hover_yaw: Option<Spanned<f64>>,
+    duration_s: Option<Spanned<f64>>,
+    rate_hz: Option<Spanned<f64>>,
+    substeps: Option<Spanned<i64>>,
+    battery_v: Option<Spanned<f64>>,
+    gains: Option<Spanned<String>>,
+    params: Option<Spanned<String>>,
+    initial: Option<InitialFile>,
+    disturbances: Option<DistFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InitialFile {
+    position: Option<Spanned<[f64; 3]>>,
+    velocity: Option<Spanned<[f64; 3]>>,
+    euler: Option<Spanned<[f64; 3]>>,
+    rates: Option<Spanned<[f64; 3]>>,
+    actuators: Option<Spanned<String>>,
+    prop: Option<Spanned<[f64; 4]>>,
+    motor: Option<Spanned<[f64; 4]>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DistFile {
+    d1: Option<Spanned<f64>>,
+    d2: Option<Spanned<f64>>,
+    d3: Option<Spanned<f64>>,
+    d4: Option<Spanned<f64>>,
+    d5: Option<Spanned<f64>>,
+}
+
+/// Parse `--dist-scale d1=S,d2=S,..` onto `scales`.
+pub fn apply_dist_scale(spec: &str, scales: &mut [f64; 5]) -> Result<(), FileError> {
+    let bad = |msg: String| FileError {
+        path: "<command line>".into(),
+        line: None,
+        field: Some("--dist-scale".into()),
+        message: msg,
+    };
+    for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let (k, v) = part
+            .split_once('=')
+            .ok_or_else(|| bad(format!("`{part}` is not NAME=SCALE")))?;
+        let idx = match k.trim() {
+            "d1" => 0,
+            "d2" => 1,
+            "d3" => 2,
+            "d4" => 3,
+            "d5" => 4,
+            other => {
+                return Err(bad(format!(
+                    "unknown disturbance `{other}` (expected d1..d5)"
+                )))
+            }
+        };
+        let x: f64 = v
+            .trim()
+            .parse()
+            .map_err(|_| bad(format!("`{v}` is not a number")))?;
+        if !(x.is_finite() && x >= 0.0) {
+            return Err(bad(format!("scale {x} must be finite and non-negative")));
+        }
+        scales[idx] = x;
+    }
+    Ok(())
+}
