@@ -10,7 +10,6 @@ use crate::{params_file, SimError};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 use std::time::Instant;
 
 /// Software-in-the-loop harness for the BCTTC quadrotor firmware.
@@ -77,7 +76,8 @@ pub struct FlightArgs {
     /// Simulated seconds [default: the scenario's, 100].
     #[arg(long)]
     pub duration: Option<f64>,
-    /// RK4 substeps of the plant per control tick [default: the scenario's, 2].
+    /// RK4 substeps of the plant per control tick [default: the scenario's, else substeps of
+    /// at most 0.5 ms: 2 at 1 kHz].
     #[arg(long)]
     pub substeps: Option<u32>,
     /// Turn d1..d5 off.
@@ -186,7 +186,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
                 format!("{n} is not in [1, 10000]"),
             ));
         }
-        sc.substeps = n;
+        sc.substeps = Some(n);
     }
     if a.no_disturbances {
         sc.disturbances = [0.0; 5];
@@ -205,7 +205,9 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         disturbances: sc.disturbances,
         rate_hz: sc.rate_hz,
         duration_s: sc.duration_s,
-        substeps: sc.substeps,
+        substeps: sc
+            .substeps
+            .unwrap_or_else(|| crate::scenario::default_substeps(sc.rate_hz)),
         battery_v: sc.battery_v,
         arm_ms: 100,
     })
@@ -369,8 +371,10 @@ fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     Ok(report::passed(&sb, &rb))
 }
 
-/// Run a parsed command line, printing to `out`; returns the exit status.
-pub fn execute(cli: &Cli, out: &mut dyn Write) -> ExitCode {
+/// Run a parsed command line, printing to `out`; returns the exit status: 0 on a completed
+/// flight (or a feasible parameter set), 1 when the flight diverged or a constraint was
+/// violated (or the set is infeasible), 2 on bad arguments or a bad file.
+pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
     let result = match &cli.command {
         Command::Run(a) => run(a, out),
         Command::Compare(a) => compare(a, out),
@@ -387,11 +391,11 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> ExitCode {
         },
     };
     match result {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::from(1),
+        Ok(true) => 0,
+        Ok(false) => 1,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(2)
+            2
         }
     }
 }

@@ -6,5 +6,5 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    execute(&cli, &mut std::io::stdout().lock())
+    ExitCode::from(execute(&cli, &mut std::io::stdout().lock()))
 }

@@ -4,7 +4,7 @@
 //! trajectory = "paper"          # or "hover" (then hover_position, hover_yaw)
 //! duration_s = 100.0
 //! rate_hz = 1000.0
-//! substeps = 2                  # RK4 substeps per control tick
+//! substeps = 2                  # RK4 substeps per control tick (default: ticks of 0.5 ms or less)
 //! battery_v = 14.8
 //! gains = "baseline"            # preset or gains file (the --gains flag wins)
 //! params = "consistent"         # preset or parameter file (the --params flag wins)
@@ -74,8 +74,8 @@ pub struct Scenario {
     pub duration_s: f64,
     /// Control rate, Hz.
     pub rate_hz: f64,
-    /// RK4 substeps per tick.
-    pub substeps: u32,
+    /// RK4 substeps per tick; `None`: [`default_substeps`] of the rate.
+    pub substeps: Option<u32>,
     /// Supply voltage, V.
     pub battery_v: f64,
     /// Gains preset or file, if the scenario names one.
@@ -84,9 +84,16 @@ pub struct Scenario {
     pub params: Option<String>,
 }
 
-/// RK4 substeps per 1 kHz tick that keep every logged state within 1e-6 relative of a run with
-/// four times as many (measured by the `substeps_converge` test).
-pub const DEFAULT_SUBSTEPS: u32 = 2;
+/// The longest RK4 substep by default, s. At 0.5 ms every tick of a disturbed flight stays
+/// within 3e-8 relative of a run with four times as many substeps (the `default_substeps_converge`
+/// test measures it; the requirement is 1e-6), where 1 ms gives 4.5e-7.
+pub const MAX_SUBSTEP_S: f64 = 5e-4;
+
+/// RK4 substeps per tick at `rate_hz`: the fewest that keep substeps at or below
+/// [`MAX_SUBSTEP_S`] (2 at 1 kHz, 4 at 500 Hz, 1 at 2 kHz).
+pub fn default_substeps(rate_hz: f64) -> u32 {
+    ((1.0 / (rate_hz * MAX_SUBSTEP_S)) - 1e-9).ceil().max(1.0) as u32
+}
 
 impl Scenario {
     /// Section VI completed as the errata say: start at [1, 0, 0], level, at rest, with the
@@ -103,7 +110,7 @@ impl Scenario {
             disturbances: [1.0; 5],
             duration_s: 100.0,
             rate_hz: 1000.0,
-            substeps: DEFAULT_SUBSTEPS,
+            substeps: None,
             battery_v: 14.8,
             gains: None,
             params: None,
@@ -235,7 +242,7 @@ impl Scenario {
                     format!("{v} is not in [1, 10000]"),
                 ));
             }
-            s.substeps = v as u32;
+            s.substeps = Some(v as u32);
         }
         if let Some(b) = &f.battery_v {
             let v = *b.get_ref();

@@ -1,0 +1,249 @@
+//! `params`, parameter files, scenario files and gains files: the numbers, and refusals that
+//! name the file, the line and the field.
+
+use clap::Parser;
+use firmware_sim::cli::{execute, Cli};
+use firmware_sim::params_file;
+use firmware_sim::scenario::Scenario;
+use std::path::{Path, PathBuf};
+
+fn run_cli(args: &[&str]) -> (u8, String) {
+    let cli =
+        Cli::try_parse_from(std::iter::once("firmware-sim").chain(args.iter().copied())).unwrap();
+    let mut out = Vec::new();
+    let code = execute(&cli, &mut out);
+    (code, String::from_utf8(out).unwrap())
+}
+
+fn write(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bctt-files-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn near(v: &serde_json::Value, key: &str, want: f64, tol: f64) {
+    let got = v[key].as_f64().unwrap_or_else(|| panic!("{key} missing"));
+    assert!(
+        (got - want).abs() <= tol,
+        "{key} = {got}, want {want} +- {tol}"
+    );
+}
+
+#[test]
+fn params_json_reports_the_consistent_set() {
+    let (code, out) = run_cli(&["params", "--json"]);
+    assert_eq!(code, 0);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    near(&v, "thrust_to_weight", 1.94, 0.01);
+    near(&v, "hover_voltage", 8.51, 0.02);
+    near(&v, "we_at_full_voltage", 368.3, 0.5);
+    near(&v, "w_max", 314.16, 0.005);
+    near(&v, "we_max", 314.16, 0.005);
+    assert_eq!(v["feasible"], true);
+    assert_eq!(v["g5_includes_inertia"], true);
+    for k in [
+        "g",
+        "m",
+        "b",
+        "l",
+        "c",
+        "n",
+        "k",
+        "r",
+        "Cm",
+        "Ce",
+        "Jm",
+        "Jr",
+        "Ra",
+        "Ir",
+        "Dx",
+        "Dy",
+        "Dz",
+        "Jx",
+        "Jy",
+        "Jz",
+        "eta",
+        "u5_dead",
+        "u5_max",
+        "w_at_full_voltage",
+        "thrust_max",
+        "hover_nominal_voltage",
+    ] {
+        assert!(v[k].is_number(), "{k} missing");
+    }
+}
+
+#[test]
+fn params_paper_literal_is_refused_for_its_thrust() {
+    let (code, out) = run_cli(&["params", "--params", "paper-literal", "--json"]);
+    assert_eq!(code, 1);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["feasible"], false);
+    let reasons = v["reasons"].as_array().unwrap();
+    assert!(
+        reasons
+            .iter()
+            .any(|r| r.as_str().unwrap().contains("maximum thrust")),
+        "{reasons:?}"
+    );
+    let (code, table) = run_cli(&["params", "--params", "paper-literal"]);
+    assert_eq!(code, 1);
+    assert!(table.contains("cannot hover"));
+}
+
+const FULL: &str = "g = 9.806\nm = 0.65\nb = 3.13e-5\nl = 0.232\nc = 1e-5\nn = 7.0365e-7\nk = 7.5e-7\nr = 1\nCm = 0.08\nCe = 0.0415\nJm = 4e-4\nJr = 6e-3\nRa = 0.036\nIr = 6e-5\nDx = 1e-6\nDy = 1e-6\nDz = 1e-4\nJx = 0.015\nJy = 0.015\nJz = 0.026\neta = 0.9\nw_max = 314.159\nwe_max = 314.159\nu5_dead = 0.2\nu5_max = 14\ng5_includes_inertia = true\n";
+
+fn refused(path: &Path, field: &str, line: Option<usize>) {
+    let err = params_file::resolve(path.to_str().unwrap()).unwrap_err();
+    assert_eq!(err.field.as_deref(), Some(field), "{err}");
+    assert_eq!(err.line, line, "{err}");
+    let msg = err.to_string();
+    assert!(
+        msg.contains(path.to_str().unwrap()) && msg.contains(field),
+        "{msg}"
+    );
+    let (code, _) = run_cli(&["params", "--params", path.to_str().unwrap()]);
+    assert_eq!(code, 2);
+}
+
+#[test]
+fn a_complete_parameter_file_is_accepted() {
+    let p = write("full.toml", FULL);
+    let np = params_file::resolve(p.to_str().unwrap()).unwrap();
+    assert!((np.params.b - 3.13e-5).abs() < 1e-12);
+    assert!(np.params.feasibility([1.0; 5]).is_feasible());
+}
+
+#[test]
+fn parameter_files_with_bad_fields_are_refused_naming_file_line_field() {
+    // Missing: no line to point at.
+    refused(
+        &write("missing.toml", &FULL.replace("Ir = 6e-5\n", "")),
+        "Ir",
+        None,
+    );
+    // Unknown, line 27.
+    refused(
+        &write("unknown.toml", &format!("{FULL}Iz = 3\n")),
+        "Iz",
+        Some(27),
+    );
+    // Non-finite, line 2.
+    refused(
+        &write("nan.toml", &FULL.replace("m = 0.65", "m = nan")),
+        "m",
+        Some(2),
+    );
+    // Non-positive, line 14.
+    refused(
+        &write("neg.toml", &FULL.replace("Ir = 6e-5", "Ir = -6e-5")),
+        "Ir",
+        Some(14),
+    );
+    refused(
+        &write("zero.toml", &FULL.replace("Jz = 0.026", "Jz = 0")),
+        "Jz",
+        Some(20),
+    );
+    // Mistyped, line 5.
+    refused(
+        &write("type.toml", &FULL.replace("c = 1e-5", "c = \"small\"")),
+        "c",
+        Some(5),
+    );
+}
+
+#[test]
+fn a_based_parameter_file_overrides_some_fields() {
+    let p = write("based.toml", "base = \"consistent\"\nm = 0.7\n");
+    let np = params_file::resolve(p.to_str().unwrap()).unwrap();
+    assert_eq!(np.params.m, 0.7);
+    assert_eq!(np.params.b, 3.13e-5);
+}
+
+#[test]
+fn scenario_files_are_read_and_checked() {
+    let p = write(
+        "hover.toml",
+        "trajectory = \"hover\"\nhover_position = [0.0, 0.0, 2.0]\nduration_s = 2.0\n[initial]\nposition = [0.0, 0.0, 2.0]\n[disturbances]\nd1 = 0.0\nd2 = 0.0\nd3 = 0.0\nd4 = 0.0\nd5 = 0.0\n",
+    );
+    let (code, out) = run_cli(&["run", "--scenario", p.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 0, "{out}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["max_abs_after_20s"]["x"].as_f64().unwrap() == 0.0);
+    // Holding the start point: no lateral error at all; z sags about a centimetre while mu_5
+    // learns the dead zone (v_5 of (112) starts at the applied, not the nominal, voltage).
+    assert!(v["iae"]["x"].as_f64().unwrap() < 1e-6, "{v}");
+    assert!(v["iae"]["z"].as_f64().unwrap() < 0.05, "{v}");
+
+    let bad = write(
+        "bad.toml",
+        "duration_s = 10\nrate_hz = 1000\n[initial]\nposition = [1.0, 0.0]\n",
+    );
+    let err = Scenario::resolve(bad.to_str().unwrap()).unwrap_err();
+    assert_eq!(err.line, Some(4), "{err}");
+    assert_eq!(err.field.as_deref(), Some("position"), "{err}");
+    let bad = write("bad2.toml", "duration_s = -1\n");
+    let err = Scenario::resolve(bad.to_str().unwrap()).unwrap_err();
+    assert_eq!(
+        (err.line, err.field.as_deref()),
+        (Some(1), Some("duration_s")),
+        "{err}"
+    );
+    let bad = write("bad3.toml", "rate_hz = 1000\nwind = 3\n");
+    let err = Scenario::resolve(bad.to_str().unwrap()).unwrap_err();
+    assert_eq!(
+        (err.line, err.field.as_deref()),
+        (Some(2), Some("wind")),
+        "{err}"
+    );
+    let (code, _) = run_cli(&["run", "--scenario", bad.to_str().unwrap()]);
+    assert_eq!(code, 2);
+}
+
+#[test]
+fn gains_files_are_validated_by_the_controller() {
+    let ok = write(
+        "g.toml",
+        "base = \"baseline\"\np2 = [4.0, 4.0, 2.0]\n[options]\npriority = \"yaw-first\"\n",
+    );
+    let (code, _) = run_cli(&[
+        "run",
+        "--gains",
+        ok.to_str().unwrap(),
+        "--duration",
+        "1",
+        "--no-disturbances",
+    ]);
+    assert_eq!(code, 0);
+    let bad = write(
+        "gbad.toml",
+        "base = \"baseline\"\n\np3 = [10.0, -1.0, 10.0]\n",
+    );
+    let (code, _) = run_cli(&["run", "--gains", bad.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    let model = bctt_core::NominalModel::consistent();
+    let err = firmware_sim::gains_file::resolve(bad.to_str().unwrap(), &model).unwrap_err();
+    assert_eq!(
+        (err.line, err.field.as_deref()),
+        (Some(3), Some("p3")),
+        "{err}"
+    );
+}
+
+#[test]
+fn bad_flags_exit_2() {
+    for args in [
+        &["run", "--rate", "0"][..],
+        &["run", "--dist-scale", "d9=1"],
+        &["run", "--dist-scale", "d1=x"],
+        &["run", "--scenario", "nowhere"],
+        &["run", "--gains", "fast"],
+        &["run", "--pd-gains", "fast", "--controller", "pd"],
+    ] {
+        let (code, _) = run_cli(args);
+        assert_eq!(code, 2, "{args:?}");
+    }
+}

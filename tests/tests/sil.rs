@@ -1,0 +1,298 @@
+//! Closed-loop software-in-the-loop flights through the real firmware loop and the CLI.
+
+use clap::Parser;
+use firmware_sim::cli::{execute, flight_spec, Cli, ControllerKind, FlightArgs};
+use firmware_sim::sim::{self, CsvLog, Outcome, CSV_HEADER};
+use nalgebra::Vector4;
+use plant::{PaperDisturbances, Plant, State};
+use std::path::{Path, PathBuf};
+
+fn run_cli(args: &[&str]) -> (u8, String) {
+    let cli = Cli::try_parse_from(std::iter::once("firmware-sim").chain(args.iter().copied()))
+        .expect("arguments parse");
+    let mut out = Vec::new();
+    let code = execute(&cli, &mut out);
+    (code, String::from_utf8(out).expect("utf-8 output"))
+}
+
+fn json(args: &[&str]) -> (u8, serde_json::Value) {
+    let (code, out) = run_cli(args);
+    (
+        code,
+        serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}")),
+    )
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("bctt-sil-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn baseline_flies_the_paper_scenario_without_disturbances() {
+    let (code, v) = json(&[
+        "run",
+        "--scenario",
+        "paper",
+        "--params",
+        "consistent",
+        "--gains",
+        "baseline",
+        "--no-disturbances",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["completed"], true);
+    assert_eq!(v["rate_hz"], 1000.0);
+    assert_eq!(v["duration_s"], 100.0);
+    for k in [
+        "voltage",
+        "motor_speed",
+        "propeller_speed",
+        "negative_square_demand",
+        "non_finite",
+    ] {
+        assert_eq!(v["violations"][k], 0, "{k}: {v}");
+    }
+    // The ceilings: the errata's figures (2.43, 4.13, 6.82, 0.36) with a few per cent
+    // for a different discretisation.
+    for (axis, max) in [("x", 2.5), ("y", 4.2), ("z", 6.9), ("psi", 0.37)] {
+        let iae = v["iae"][axis].as_f64().unwrap();
+        assert!(iae <= max, "IAE {axis} = {iae} > {max}");
+    }
+}
+
+#[test]
+fn paper_gains_diverge_and_say_when() {
+    let (code, v) = json(&["run", "--gains", "paper", "--no-disturbances", "--json"]);
+    assert_eq!(code, 1);
+    assert_eq!(v["completed"], false);
+    let t = v["diverged_at_s"].as_f64().unwrap();
+    assert!(t > 0.5 && t < 100.0, "{t}");
+    assert!(v["divergence_reason"]
+        .as_str()
+        .unwrap()
+        .contains("position error"));
+    let (code, _) = run_cli(&["run", "--gains", "paper"]);
+    assert_eq!(code, 1);
+}
+
+#[test]
+fn both_pd_presets_fly_through_the_harness() {
+    let (code, v) = json(&[
+        "run",
+        "--controller",
+        "pd",
+        "--pd-gains",
+        "flying",
+        "--no-disturbances",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["controller"], "pd");
+    let (_, v) = json(&[
+        "run",
+        "--controller",
+        "pd",
+        "--pd-gains",
+        "paper",
+        "--no-disturbances",
+        "--json",
+    ]);
+    assert_eq!(
+        v["completed"], false,
+        "the paper's PD gains do not fly: {v}"
+    );
+    assert!(v["violations"]["negative_square_demand"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn compare_prints_both_controllers_and_their_ratio() {
+    let (code, v) = json(&["compare", "--no-disturbances", "--duration", "30", "--json"]);
+    assert_eq!(code, 0);
+    for c in ["bcttc", "pd"] {
+        assert_eq!(v[c]["controller"], c);
+        assert!(v[c]["iae"]["x"].as_f64().unwrap() > 0.0);
+    }
+    let (_, table) = run_cli(&["compare", "--no-disturbances", "--duration", "30"]);
+    assert!(
+        table.contains("IAE ratio") && table.contains("negative rotor squares"),
+        "{table}"
+    );
+}
+
+#[test]
+fn identical_runs_write_identical_logs() {
+    let a = tmp("a.csv");
+    let b = tmp("b.csv");
+    for p in [&a, &b] {
+        let (code, _) = run_cli(&[
+            "run",
+            "--duration",
+            "5",
+            "--dist-scale",
+            "d2=0.3,d3=0.3",
+            "--log",
+            p.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0);
+    }
+    let (ba, bb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert!(ba.len() > 100_000);
+    assert!(ba == bb, "logs differ");
+    assert!(String::from_utf8_lossy(&ba).starts_with(CSV_HEADER));
+}
+
+fn parse_rows(path: &Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(
+        &header[..29],
+        &CSV_HEADER.split(',').collect::<Vec<_>>()[..29]
+    );
+    lines
+        .map(|l| l.split(',').take(25).map(|v| v.parse().unwrap()).collect())
+        .collect()
+}
+
+/// The log is the physics: from each logged row (state at t, applied voltages over the tick),
+/// one plant tick reproduces the next logged state to 1e-9 relative.
+#[test]
+fn the_log_reintegrates_to_the_next_row() {
+    let path = tmp("physics.csv");
+    let (code, _) = run_cli(&[
+        "run",
+        "--duration",
+        "3",
+        "--dist-scale",
+        "d2=0.3,d3=0.3",
+        "--log",
+        path.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0);
+    let rows = parse_rows(&path);
+    let spec = flight_spec(
+        &FlightArgs {
+            dist_scale: Some("d2=0.3,d3=0.3".into()),
+            ..default_args()
+        },
+        ControllerKind::Bcttc,
+    )
+    .unwrap();
+    let plant = Plant::new(
+        spec.params,
+        PaperDisturbances {
+            scale: spec.disturbances,
+        },
+    );
+    let dt = 1.0 / spec.rate_hz;
+    let mut worst = 0.0f64;
+    for w in rows.windows(2) {
+        let x = State::from_array(w[0][1..21].try_into().unwrap());
+        let u = Vector4::new(w[0][21], w[0][22], w[0][23], w[0][24]);
+        let next = plant.step(w[0][0], &x, &u, dt, spec.substeps).to_array();
+        for (a, b) in next.iter().zip(&w[1][1..21]) {
+            worst = worst.max((a - b).abs() / b.abs().max(1.0));
+        }
+    }
+    assert!(worst <= 1e-9, "worst relative mismatch {worst}");
+}
+
+fn default_args() -> FlightArgs {
+    FlightArgs {
+        scenario: "paper".into(),
+        pd_gains: "flying".into(),
+        ..FlightArgs::default()
+    }
+}
+
+/// The default substeps keep every tick within 1e-6 relative of four times as many: each
+/// logged state of a disturbed flight re-integrated over one tick both ways, with every
+/// disturbance at full size in the re-integration (the harder case). Components are
+/// compared relative to max(|value|, its scale): 1 for positions, velocities, angles and
+/// rates; w^m for the speeds.
+#[test]
+fn default_substeps_converge() {
+    let spec = flight_spec(
+        &FlightArgs {
+            dist_scale: Some("d2=0.3,d3=0.3".into()),
+            duration: Some(20.0),
+            ..default_args()
+        },
+        ControllerKind::Bcttc,
+    )
+    .unwrap();
+    let mut rows = Vec::new();
+    struct Keep<'a>(&'a mut Vec<(f64, State, [f64; 4])>);
+    impl sim::Observer for Keep<'_> {
+        fn row(&mut self, r: &sim::Row) -> std::io::Result<()> {
+            self.0.push((r.t, r.x, r.u));
+            Ok(())
+        }
+    }
+    let r = sim::fly(&spec, &mut Keep(&mut rows), &mut |_, _| {}).unwrap();
+    assert_eq!(r.outcome, Outcome::Completed);
+    let plant = Plant::new(spec.params, PaperDisturbances { scale: [1.0; 5] });
+    let dt = 1.0 / spec.rate_hz;
+    let n = std::env::var("BCTT_SUBSTEPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(spec.substeps);
+    let scale: Vec<f64> = (0..20)
+        .map(|i| if i < 12 { 1.0 } else { spec.params.w_max })
+        .collect();
+    let mut worst = 0.0f64;
+    for (t, x, u) in &rows {
+        let a = plant.step(*t, x, &Vector4::from(*u), dt, n).to_array();
+        let b = plant.step(*t, x, &Vector4::from(*u), dt, 4 * n).to_array();
+        for i in 0..20 {
+            worst = worst.max((a[i] - b[i]).abs() / b[i].abs().max(scale[i]));
+        }
+    }
+    println!(
+        "substeps {n}: worst one-tick relative difference to {}: {worst:e}",
+        4 * n
+    );
+    assert!(worst <= 1e-6, "{worst}");
+}
+
+#[test]
+fn default_substeps_follow_the_rate() {
+    use firmware_sim::scenario::default_substeps;
+    assert_eq!(default_substeps(1000.0), 2);
+    assert_eq!(default_substeps(500.0), 4);
+    assert_eq!(default_substeps(2000.0), 1);
+    assert_eq!(default_substeps(300.0), 7);
+}
+
+#[test]
+fn a_log_that_cannot_be_written_fails_before_the_flight() {
+    let (code, _) = run_cli(&["run", "--log", "/nonexistent-dir/x.csv"]);
+    assert_eq!(code, 2);
+}
+
+#[test]
+fn csv_log_writes_a_header_and_a_row_per_tick() {
+    let mut buf = Vec::new();
+    let spec = flight_spec(
+        &FlightArgs {
+            duration: Some(0.01),
+            ..default_args()
+        },
+        ControllerKind::Bcttc,
+    )
+    .unwrap();
+    {
+        let mut log = CsvLog::new(&mut buf).unwrap();
+        sim::fly(&spec, &mut log, &mut |_, _| {}).unwrap();
+        log.finish().unwrap();
+    }
+    let text = String::from_utf8(buf).unwrap();
+    assert_eq!(text.lines().count(), 1 + 10);
+    assert!(text
+        .lines()
+        .skip(1)
+        .all(|l| l.split(',').count() == CSV_HEADER.split(',').count()));
+}
