@@ -334,8 +334,11 @@ fn zoh4(x: &V4, a: f32, target: &V4) -> V4 {
     target + (x - target) * a
 }
 
+/// True when every value is finite: `x * 0` is 0 for finite `x` and NaN otherwise, and the sum
+/// of zeros cannot overflow.
+#[inline]
 fn finite(v: &[f32]) -> bool {
-    v.iter().all(|x| x.is_finite())
+    v.iter().fold(0.0f32, |a, x| a + x * 0.0) == 0.0
 }
 
 pub(crate) fn check(m: &Measurement, r: &Reference) -> Result<(), StepError> {
@@ -431,7 +434,7 @@ impl Bctt {
         let model = self.config.model();
         let mut n = *s;
         let mut sat_flags = Saturation::default();
-        let tanh_w = |v: f32| libm::tanhf(v * c.inv_width);
+        let tanh_w = |v: f32| crate::sat::tanh_f32(v * c.inv_width);
 
         let chi11 = V3::from(meas.position);
         let chi12 = V3::from(meas.velocity);

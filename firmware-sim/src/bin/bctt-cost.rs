@@ -1,0 +1,115 @@
+//! The workload `scripts/cost.sh` measures under callgrind: one of
+//! `bctt` (10 000 `Bctt::step`), `pd` (10 000 PD steps) or `plant` (10 000 RK4 substeps), each
+//! replaying inputs recorded from a paper flight after a 5 s warm-up, so the controller state
+//! and the inputs are those of real flight. The measured loops are the `#[inline(never)]`
+//! functions `measure_*`; callgrind collects only inside them.
+
+use bctt_core::{Bctt, Measurement, Pd, PdGains, Reference};
+use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
+use firmware_sim::sim::{self, measure, Row};
+use nalgebra::Vector4;
+use plant::{PaperDisturbances, Plant, State};
+use std::hint::black_box;
+
+/// Steps measured.
+const N: usize = 10_000;
+/// Warm-up ticks before the measured window (5 s at 1 kHz).
+const WARMUP: usize = 5_000;
+
+struct Record(Vec<(Measurement, Reference, State, [f64; 4], f64)>);
+
+impl sim::Observer for Record {
+    fn row(&mut self, r: &Row) -> std::io::Result<()> {
+        self.0.push((measure(&r.x), r.reference, r.x, r.u, r.t));
+        Ok(())
+    }
+}
+
+#[inline(never)]
+fn measure_bctt(c: &mut Bctt, inputs: &[(Measurement, Reference, State, [f64; 4], f64)]) -> f32 {
+    let mut acc = 0.0;
+    for (m, r, ..) in inputs {
+        if let Ok(cmd) = c.step(black_box(m), black_box(r)) {
+            acc += cmd.voltages[0];
+        }
+    }
+    acc
+}
+
+#[inline(never)]
+fn measure_pd(c: &mut Pd, inputs: &[(Measurement, Reference, State, [f64; 4], f64)]) -> f32 {
+    let mut acc = 0.0;
+    for (m, r, ..) in inputs {
+        if let Ok(cmd) = c.step(black_box(m), black_box(r)) {
+            acc += cmd.voltages[0];
+        }
+    }
+    acc
+}
+
+#[inline(never)]
+fn measure_plant(
+    p: &Plant<PaperDisturbances>,
+    inputs: &[(Measurement, Reference, State, [f64; 4], f64)],
+    h: f64,
+) -> f64 {
+    let mut acc = 0.0;
+    for (_, _, x, u, t) in inputs {
+        let next = p.rk4(*t, black_box(x), &Vector4::from(*u), black_box(h));
+        acc += next.position[2];
+    }
+    acc
+}
+
+fn main() {
+    let what = std::env::args().nth(1).unwrap_or_else(|| "bctt".into());
+    // The paper flight, every disturbance at full size but d2 and d3 at 0.3 (what the baseline
+    // gains survive).
+    let args = FlightArgs {
+        scenario: "paper".into(),
+        pd_gains: "flying".into(),
+        dist_scale: Some("d2=0.3,d3=0.3".into()),
+        duration: Some(((WARMUP + N) as f64 + 1.0) / 1000.0),
+        ..FlightArgs::default()
+    };
+    let spec = flight_spec(&args, ControllerKind::Bcttc).expect("paper scenario");
+    let mut rec = Record(Vec::with_capacity(WARMUP + N + 2));
+    sim::fly(&spec, &mut rec, &mut |_, _| {}).expect("flight");
+    let rows = &rec.0;
+    let dt = 1.0 / spec.rate_hz;
+    let out = match what.as_str() {
+        "bctt" => {
+            let mut c = build(&spec, dt);
+            for (m, r, ..) in &rows[..WARMUP] {
+                let _ = c.step(m, r);
+            }
+            f64::from(measure_bctt(&mut c, &rows[WARMUP..WARMUP + N]))
+        }
+        "pd" => {
+            let mut pd = Pd::new(spec.nominal, PdGains::flying());
+            f64::from(measure_pd(&mut pd, &rows[WARMUP..WARMUP + N]))
+        }
+        "plant" => {
+            let p = Plant::new(
+                spec.params,
+                PaperDisturbances {
+                    scale: spec.disturbances,
+                },
+            );
+            measure_plant(&p, &rows[WARMUP..WARMUP + N], dt / f64::from(spec.substeps))
+        }
+        other => {
+            eprintln!("unknown workload `{other}` (bctt, pd or plant)");
+            std::process::exit(2);
+        }
+    };
+    println!("{what} {N} {out}");
+}
+
+/// A BCTTC at the flight's start, as the harness builds it.
+fn build(spec: &sim::FlightSpec, dt: f64) -> Box<Bctt> {
+    match sim::build_controller(spec, dt as f32).expect("controller") {
+        sim::AnyController::Bctt(c) => c,
+        sim::AnyController::Pd(_) => unreachable!("the spec is a BCTTC flight"),
+    }
+}

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Deterministic cost figures: instructions per step counted by callgrind (repeatable for the
+# same binary and inputs whatever else the machine does), struct sizes, and the footprint of
+# the no_std proof binary. Output: one `name number` a line (INTERFACES.md).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+command -v valgrind >/dev/null || { echo "cost.sh: valgrind is required" >&2; exit 2; }
+cargo build --release -q -p firmware-sim --bin bctt-cost --bin bctt-sizes
+cargo build --release -q --manifest-path nostd-proof/Cargo.toml
+
+bin=target/release/bctt-cost
+steps=10000
+out=$(mktemp -d)
+trap 'rm -rf "$out"' EXIT
+
+per_step() {
+    local what=$1 fn=$2
+    valgrind --tool=callgrind --callgrind-out-file="$out/$what.cg" \
+        --toggle-collect="*$fn*" "$bin" "$what" >/dev/null 2>"$out/$what.log"
+    local total
+    total=$(grep -E '^(summary|totals):' "$out/$what.cg" | head -1 | awk '{print $2}')
+    echo $(( (total + steps / 2) / steps ))
+}
+
+echo "bctt_step_instructions $(per_step bctt measure_bctt)"
+echo "pd_step_instructions $(per_step pd measure_pd)"
+echo "plant_substep_instructions $(per_step plant measure_plant)"
+target/release/bctt-sizes
+read -r text data bss _ < <(size nostd-proof/target/release/bctt-nostd-proof | tail -1)
+echo "nostd_text_bytes $text"
+echo "nostd_bss_bytes $bss"
