@@ -28,6 +28,8 @@ pub enum Command {
     Run(RunArgs),
     /// BCTTC and the PD baseline on the same flight: a Table II analog.
     Compare(FlightArgs),
+    /// Monte Carlo: many randomized flights on every core; a summary table (or JSON).
+    Batch(BatchArgs),
     /// The plant parameters, the limits derived from them, and a feasibility verdict (exit
     /// status 1 when infeasible).
     Params {
@@ -103,6 +105,20 @@ pub struct RunArgs {
     /// Write the CSV log (one row per control tick) to this file.
     #[arg(long)]
     pub log: Option<PathBuf>,
+}
+
+/// Options of `batch`.
+#[derive(Args, Debug, Clone)]
+pub struct BatchArgs {
+    /// Shared flight options (the base flight every run varies).
+    #[command(flatten)]
+    pub flight: FlightArgs,
+    /// Number of flights.
+    #[arg(long)]
+    pub runs: u64,
+    /// Seed of the batch: flight `i` draws from `(seed, i)` alone.
+    #[arg(long)]
+    pub seed: u64,
 }
 
 /// A command-line failure with its exit status.
@@ -203,6 +219,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         controller,
         trajectory: sc.trajectory,
         disturbances: sc.disturbances,
+        disturbance_phase: [0.0; 5],
         rate_hz: sc.rate_hz,
         duration_s: sc.duration_s,
         substeps: sc
@@ -371,6 +388,25 @@ fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     Ok(report::passed(&sb, &rb))
 }
 
+fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
+    if a.runs == 0 {
+        return Err(flag_error("--runs", "at least one flight".into()));
+    }
+    let spec = flight_spec(&a.flight, ControllerKind::Bcttc)?;
+    let v = crate::batch::run_with_progress(&spec, a.runs, a.seed, &[], 0.0);
+    if a.flight.json {
+        let _ = writeln!(out, "{v}");
+    } else {
+        let _ = write!(out, "{}", crate::batch::table(&v));
+    }
+    let clean = v["panics"] == 0
+        && v["refused"] == 0
+        && v["non_finite_commands"] == 0
+        && v["commands_out_of_range"] == 0
+        && v["completed_fraction"] == 1.0;
+    Ok(clean)
+}
+
 /// Run a parsed command line, printing to `out`; returns the exit status: 0 on a completed
 /// flight (or a feasible parameter set), 1 when the flight diverged or a constraint was
 /// violated (or the set is infeasible), 2 on bad arguments or a bad file.
@@ -378,6 +414,7 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
     let result = match &cli.command {
         Command::Run(a) => run(a, out),
         Command::Compare(a) => compare(a, out),
+        Command::Batch(a) => batch(a, out),
         Command::Params { params, json } => match params_file::resolve(params) {
             Ok(np) => {
                 if *json {

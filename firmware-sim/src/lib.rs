@@ -6,6 +6,7 @@
 //! line (INTERFACES.md): flights, comparisons with the PD baseline, logs, metrics and plots.
 
 pub mod atomic;
+pub mod batch;
 pub mod cli;
 pub mod fileerr;
 pub mod gains_file;

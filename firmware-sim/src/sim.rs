@@ -100,6 +100,8 @@ pub struct FlightSpec {
     pub initial: State,
     /// Scales of d1..d5.
     pub disturbances: [f64; 5],
+    /// Phases of d1..d5, rad (0 = Section VI).
+    pub disturbance_phase: [f64; 5],
     /// Control rate, Hz.
     pub rate_hz: f64,
     /// Flight time, s.
@@ -388,6 +390,7 @@ pub fn fly(
         spec.params,
         PaperDisturbances {
             scale: spec.disturbances,
+            phase: spec.disturbance_phase,
         },
     );
     let controller = build_controller(spec, dt as f32)?;
@@ -483,15 +486,19 @@ fn lost(x: &State, r: &Reference) -> Option<String> {
 }
 
 impl Metrics {
-    /// Axis errors of a row: actual minus reference for x, y, z, psi.
+    /// Axis errors of a row: actual minus reference for x, y, z, psi; the yaw error wrapped
+    /// into [-pi, pi] (a heading a full turn away is the same heading).
     pub fn errors(row: &Row) -> [f64; 4] {
         let r = &row.reference;
         let e = |a: f64, b: f32| a - f64::from(b);
+        let pi = core::f64::consts::PI;
+        let yaw = e(row.x.euler[2], r.yaw);
+        let yaw = yaw - 2.0 * pi * ((yaw + pi) / (2.0 * pi)).floor();
         [
             e(row.x.position[0], r.position[0]),
             e(row.x.position[1], r.position[1]),
             e(row.x.position[2], r.position[2]),
-            e(row.x.euler[2], r.yaw),
+            yaw,
         ]
     }
 }

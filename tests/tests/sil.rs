@@ -181,12 +181,7 @@ fn the_log_reintegrates_to_the_next_row() {
         ControllerKind::Bcttc,
     )
     .unwrap();
-    let plant = Plant::new(
-        spec.params,
-        PaperDisturbances {
-            scale: spec.disturbances,
-        },
-    );
+    let plant = Plant::new(spec.params, PaperDisturbances::scaled(spec.disturbances));
     let dt = 1.0 / spec.rate_hz;
     let mut worst = 0.0f64;
     for w in rows.windows(2) {
@@ -234,7 +229,7 @@ fn default_substeps_converge() {
     }
     let r = sim::fly(&spec, &mut Keep(&mut rows), &mut |_, _| {}).unwrap();
     assert_eq!(r.outcome, Outcome::Completed);
-    let plant = Plant::new(spec.params, PaperDisturbances { scale: [1.0; 5] });
+    let plant = Plant::new(spec.params, PaperDisturbances::FULL);
     let dt = 1.0 / spec.rate_hz;
     let n = std::env::var("BCTT_SUBSTEPS")
         .ok()

@@ -334,6 +334,17 @@ fn zoh4(x: &V4, a: f32, target: &V4) -> V4 {
     target + (x - target) * a
 }
 
+/// `a` wrapped into [-pi, pi].
+#[inline]
+pub(crate) fn wrap_pi(a: f32) -> f32 {
+    use core::f32::consts::PI;
+    if (-PI..=PI).contains(&a) {
+        a
+    } else {
+        a - 2.0 * PI * libm::floorf((a + PI) / (2.0 * PI))
+    }
+}
+
 /// True when every value is finite: `x * 0` is 0 for finite `x` and NaN otherwise, and the sum
 /// of zeros cannot overflow.
 #[inline]
@@ -497,7 +508,11 @@ impl Bctt {
 
         // ---- B. Euler angle virtual controller, (75)-(80). ----
         let chi2d = V3::new(att.phi_d, att.theta_d, reference.yaw);
-        let e2 = chi2 - s.xbar2; // (76)
+        // (76), with the yaw component wrapped into [-pi, pi]: an attitude estimate reports yaw
+        // modulo a turn, and a heading one turn away is the same heading. Identical to (76)
+        // while |psi - xbar_psi| < pi, as on every flight the paper considers (Assumption 1).
+        let mut e2 = chi2 - s.xbar2;
+        e2[2] = wrap_pi(e2[2]);
         let y2 = s.xbar2 - chi2d; // (77)
         let s2 = e2 + c.k2.component_mul(&s.int2); // (78)
         let xbar2_dot = -y2 * c.inv_eps[1]; // (75)
@@ -884,6 +899,29 @@ mod tests {
             Err(StepError::NonFinite(Signal::Reference))
         );
         assert_eq!(c, before);
+    }
+
+    #[test]
+    fn yaw_a_full_turn_away_is_the_same_heading() {
+        use core::f32::consts::PI;
+        assert_eq!(wrap_pi(0.5), 0.5);
+        assert!((wrap_pi(0.5 + 2.0 * PI) - 0.5).abs() < 1e-6);
+        assert!((wrap_pi(-0.5 - 4.0 * PI) + 0.5).abs() < 1e-5);
+        assert!(wrap_pi(3.5).abs() <= PI && wrap_pi(-3.5).abs() <= PI);
+        let meas = hover_meas();
+        let mut a = ctrl_at(&meas);
+        let mut b = a.clone();
+        let r = Reference::hover([0.0, 0.0, 2.0], 0.1);
+        let mut turned = meas;
+        turned.euler[2] += 2.0 * PI;
+        let ca = a.step(&meas, &r).unwrap();
+        let cb = b.step(&turned, &r).unwrap();
+        for i in 0..4 {
+            assert!(
+                (ca.voltages[i] - cb.voltages[i]).abs() < 1e-3,
+                "{ca:?} {cb:?}"
+            );
+        }
     }
 
     #[test]

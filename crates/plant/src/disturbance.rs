@@ -49,22 +49,35 @@ impl Disturbance for NoDisturbance {
     }
 }
 
-/// The disturbances of Section VI, each with its own scale (0 = off, 1 = the paper):
+/// The disturbances of Section VI, each with its own scale (0 = off, 1 = the paper) and an
+/// optional phase (0 = the paper) added to every sinusoid's argument:
 ///
-/// - `d1 = 5 [sin(0.01 s), cos(0.02 s), sin(0.05 s) cos(0.03 s)]` with `s = chi_11 . chi_12`;
-/// - `d2 = 5 sin(chi_2) cos(chi_2)`, `d3 = 5 sin(chi_3) cos(chi_3)` (elementwise);
-/// - `d4 = 100 sin^2(chi_4) cos(chi_4)`; `d5 = 100 cos(0.01 chi_5)`.
+/// - `d1 = 5 [sin(0.01 s + f1), cos(0.02 s + f1), sin(0.05 s + f1) cos(0.03 s + f1)]` with
+///   `s = chi_11 . chi_12`;
+/// - `d2 = 5 sin(chi_2 + f2) cos(chi_2 + f2)`, `d3 = 5 sin(chi_3 + f3) cos(chi_3 + f3)`
+///   (elementwise);
+/// - `d4 = 100 sin^2(chi_4 + f4) cos(chi_4 + f4)`; `d5 = 100 cos(0.01 chi_5 + f5)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PaperDisturbances {
     /// Scales of d1..d5.
     pub scale: [f64; 5],
+    /// Phases `f1..f5`, rad.
+    pub phase: [f64; 5],
 }
 
 impl PaperDisturbances {
     /// Every disturbance at the size of Section VI.
-    pub const FULL: Self = Self { scale: [1.0; 5] };
+    pub const FULL: Self = Self::scaled([1.0; 5]);
     /// Every disturbance off.
-    pub const OFF: Self = Self { scale: [0.0; 5] };
+    pub const OFF: Self = Self::scaled([0.0; 5]);
+
+    /// The Section VI disturbances at the given scales, phases zero.
+    pub const fn scaled(scale: [f64; 5]) -> Self {
+        Self {
+            scale,
+            phase: [0.0; 5],
+        }
+    }
 }
 
 impl Default for PaperDisturbances {
@@ -76,35 +89,36 @@ impl Default for PaperDisturbances {
 impl Disturbance for PaperDisturbances {
     fn eval(&self, _t_s: f64, x: &State) -> DisturbanceValue {
         let [k1, k2, k3, k4, k5] = self.scale;
+        let [f1, f2, f3, f4, f5] = self.phase;
         let mut d = DisturbanceValue::default();
         if k1 != 0.0 {
             let s = x.position.dot(&x.velocity);
             let a = k1 * D1_AMPLITUDE;
             d.d1 = Vector3::new(
-                a * libm::sin(0.01 * s),
-                a * libm::cos(0.02 * s),
-                a * libm::sin(0.05 * s) * libm::cos(0.03 * s),
+                a * libm::sin(0.01 * s + f1),
+                a * libm::cos(0.02 * s + f1),
+                a * libm::sin(0.05 * s + f1) * libm::cos(0.03 * s + f1),
             );
         }
         // 5 sin x cos x = 2.5 sin 2x: one transcendental instead of two.
         if k2 != 0.0 {
             let a = 0.5 * k2 * D23_AMPLITUDE;
-            d.d2 = x.euler.map(|v| a * libm::sin(2.0 * v));
+            d.d2 = x.euler.map(|v| a * libm::sin(2.0 * (v + f2)));
         }
         if k3 != 0.0 {
             let a = 0.5 * k3 * D23_AMPLITUDE;
-            d.d3 = x.rates.map(|v| a * libm::sin(2.0 * v));
+            d.d3 = x.rates.map(|v| a * libm::sin(2.0 * (v + f3)));
         }
         if k4 != 0.0 {
             let a = k4 * D4_AMPLITUDE;
             d.d4 = x.prop.map(|v| {
-                let (s, c) = libm::sincos(v);
+                let (s, c) = libm::sincos(v + f4);
                 a * s * s * c
             });
         }
         if k5 != 0.0 {
             let a = k5 * D5_AMPLITUDE;
-            d.d5 = x.motor.map(|v| a * libm::cos(D5_FREQUENCY * v));
+            d.d5 = x.motor.map(|v| a * libm::cos(D5_FREQUENCY * v + f5));
         }
         d
     }

@@ -216,18 +216,28 @@ fn each_disturbance_equals_its_section_vi_formula() {
             rng.range(0.0, 2.0),
             rng.range(0.0, 2.0),
         ];
-        let d = PaperDisturbances { scale }.eval(0.0, &x);
+        // Half the draws at the paper's zero phases, half at random ones.
+        let phase: [f64; 5] = if rng.next() < 0.5 {
+            [0.0; 5]
+        } else {
+            core::array::from_fn(|_| rng.range(-3.2, 3.2))
+        };
+        let [f1, f2, f3, f4, f5] = phase;
+        let d = PaperDisturbances { scale, phase }.eval(0.0, &x);
         let s = x.position.dot(&x.velocity);
         let d1 = Vector3::new(
-            (0.01 * s).sin(),
-            (0.02 * s).cos(),
-            (0.05 * s).sin() * (0.03 * s).cos(),
+            (0.01 * s + f1).sin(),
+            (0.02 * s + f1).cos(),
+            (0.05 * s + f1).sin() * (0.03 * s + f1).cos(),
         ) * 5.0
             * scale[0];
-        let d2 = x.euler.map(|v| 5.0 * v.sin() * v.cos()) * scale[1];
-        let d3 = x.rates.map(|v| 5.0 * v.sin() * v.cos()) * scale[2];
-        let d4 = x.prop.map(|v| 100.0 * v.sin().powi(2) * v.cos()) * scale[3];
-        let d5 = x.motor.map(|v| 100.0 * (0.01 * v).cos()) * scale[4];
+        let d2 = x.euler.map(|v| 5.0 * (v + f2).sin() * (v + f2).cos()) * scale[1];
+        let d3 = x.rates.map(|v| 5.0 * (v + f3).sin() * (v + f3).cos()) * scale[2];
+        let d4 = x
+            .prop
+            .map(|v| 100.0 * (v + f4).sin().powi(2) * (v + f4).cos())
+            * scale[3];
+        let d5 = x.motor.map(|v| 100.0 * (0.01 * v + f5).cos()) * scale[4];
         // Absolute 1e-12 of amplitudes up to 200: the formulas differ only by round-off
         // (2.5 sin 2x against 5 sin x cos x).
         assert!((d.d1 - d1).amax() < 1e-12);

@@ -90,12 +90,7 @@ fn main() {
             f64::from(measure_pd(&mut pd, &rows[WARMUP..WARMUP + N]))
         }
         "plant" => {
-            let p = Plant::new(
-                spec.params,
-                PaperDisturbances {
-                    scale: spec.disturbances,
-                },
-            );
+            let p = Plant::new(spec.params, PaperDisturbances::scaled(spec.disturbances));
             measure_plant(&p, &rows[WARMUP..WARMUP + N], dt / f64::from(spec.substeps))
         }
         other => {
