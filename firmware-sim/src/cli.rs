@@ -62,8 +62,8 @@ pub struct FlightArgs {
     /// scenario's, else consistent].
     #[arg(long)]
     pub params: Option<String>,
-    /// BCTTC gains: `paper`, `baseline`, or a TOML file [default: the scenario's, else
-    /// baseline].
+    /// BCTTC gains: `paper`, `baseline`, `yaw-last`, or a TOML file [default: the scenario's,
+    /// else baseline].
     #[arg(long)]
     pub gains: Option<String>,
     /// PD gains: `flying` (flies behind the open-loop ESC) or `paper` (Section VI).

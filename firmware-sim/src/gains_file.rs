@@ -1,16 +1,29 @@
 //! Controller gains by preset name or from a TOML file.
 //!
 //! Presets: `paper` (Section VI as printed, yaw-first, no thrust reserve), `baseline` (the
-//! known working starting point: roll/pitch first, reserve 0.85). A file starts from a preset
+//! known working starting point: roll/pitch first, reserve 0.85), `yaw-last` (hand-tuned for
+//! the full-size disturbances, with a yaw that yields). A file starts from a preset
 //! (`base = "baseline"`, the default) and overrides any gain under its `Gains` field name
 //! (`p11, p12, p2, p3, p4, p5, k11, k12, k2, k4, k5, beta, gamma_l, gamma_rho, kappa_l,
 //! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =
 //! "yaw-first" | "roll-pitch-first"`, `thrust_reserve`, `extraction = "nonsingular" |
-//! "paper74"`, `max_tilt`, `speed_guard`). The result is validated by `Config::try_new`; a refused value is
+//! "paper74"`, `max_tilt`, `speed_guard`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
+//! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, from_start }` or
+//! `true`/`false`, `max_yaw_rate`,
+//! `yaw_reference_direct`, `yaw_robust`). The result is validated by `Config::try_new`; a refused value is
 //! reported with the file, line and field.
 
 use crate::fileerr::FileError;
-use bctt_core::{Config, Extraction, Gains, NominalModel, Options, PdGains, Priority};
+use bctt_core::{Config, Extraction, Gains, NominalModel, Options, PdGains, Priority, YawYield};
+
+/// The yaw-yield timing a gains file gets with `yaw_yield = true`.
+pub const DEFAULT_YAW_YIELD: YawYield = YawYield {
+    after_s: 0.5,
+    retry_s: 4.0,
+    capture_rad: 0.2,
+    lost_rad: 0.5,
+    from_start: false,
+};
 use serde::Deserialize;
 use std::path::Path;
 use toml::Spanned;
@@ -33,6 +46,7 @@ fn preset(name: &str) -> Option<(Gains, Options)> {
     match name {
         "paper" => Some((Gains::paper(), Options::paper())),
         "baseline" => Some((Gains::baseline(), Options::baseline())),
+        "yaw-last" => Some((Gains::yaw_last(), Options::yaw_last())),
         _ => None,
     }
 }
@@ -67,7 +81,7 @@ pub fn resolve(spec: &str, model: &NominalModel) -> Result<NamedGains, FileError
             line: None,
             field: Some("--gains".into()),
             message: format!(
-                "unknown gains `{spec}` (expected `paper`, `baseline` or a .toml file)"
+                "unknown gains `{spec}` (expected `paper`, `baseline`, `yaw-last` or a .toml file)"
             ),
         });
     }
@@ -93,6 +107,32 @@ struct OptionsFile {
     extraction: Option<Spanned<String>>,
     max_tilt: Option<f32>,
     speed_guard: Option<bool>,
+    yaw_from_measurement: Option<bool>,
+    anti_windup: Option<bool>,
+    /// A multiple of g, or `false`.
+    vertical_priority: Option<toml::Value>,
+    max_yaw_rate: Option<f32>,
+    yaw_reference_direct: Option<bool>,
+    yaw_robust: Option<bool>,
+    /// A table of `YawYield` fields, `true` for the defaults, or `false` to track yaw always.
+    yaw_yield: Option<YieldFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum YieldFile {
+    Off(bool),
+    On(YieldTable),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct YieldTable {
+    after_s: Option<f32>,
+    retry_s: Option<f32>,
+    capture_rad: Option<f32>,
+    lost_rad: Option<f32>,
+    from_start: Option<bool>,
 }
 
 macro_rules! gains_file {
@@ -129,7 +169,7 @@ pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Opt
                 Some(b.span().start),
                 Some("base"),
                 format!(
-                    "unknown base `{}` (expected `paper` or `baseline`)",
+                    "unknown base `{}` (expected `paper`, `baseline` or `yaw-last`)",
                     b.get_ref()
                 ),
             )
@@ -180,6 +220,54 @@ pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Opt
         }
         if let Some(g) = o.speed_guard {
             options.speed_guard = g;
+        }
+        if let Some(g) = o.yaw_from_measurement {
+            options.yaw_from_measurement = g;
+        }
+        if let Some(g) = o.anti_windup {
+            options.anti_windup = g;
+        }
+        if let Some(r) = o.max_yaw_rate {
+            options.max_yaw_rate = Some(r);
+        }
+        if let Some(d) = o.yaw_reference_direct {
+            options.yaw_reference_direct = d;
+        }
+        if let Some(d) = o.yaw_robust {
+            options.yaw_robust = d;
+        }
+        match &o.vertical_priority {
+            Some(toml::Value::Boolean(false)) => options.vertical_priority = None,
+            Some(toml::Value::Float(k)) => options.vertical_priority = Some(*k as f32),
+            Some(toml::Value::Integer(k)) => options.vertical_priority = Some(*k as f32),
+            Some(other) => {
+                let off = find_key(src, "vertical_priority");
+                return Err(FileError::at(
+                    path,
+                    src,
+                    off,
+                    Some("vertical_priority"),
+                    format!("expected a multiple of g or false, found {other}"),
+                ));
+            }
+            None => {}
+        }
+        match &o.yaw_yield {
+            Some(YieldFile::Off(false)) => options.yaw_yield = None,
+            Some(YieldFile::Off(true)) => {
+                options.yaw_yield = Some(options.yaw_yield.unwrap_or(DEFAULT_YAW_YIELD));
+            }
+            Some(YieldFile::On(t)) => {
+                let d = options.yaw_yield.unwrap_or(DEFAULT_YAW_YIELD);
+                options.yaw_yield = Some(YawYield {
+                    after_s: t.after_s.unwrap_or(d.after_s),
+                    retry_s: t.retry_s.unwrap_or(d.retry_s),
+                    capture_rad: t.capture_rad.unwrap_or(d.capture_rad),
+                    lost_rad: t.lost_rad.unwrap_or(d.lost_rad),
+                    from_start: t.from_start.unwrap_or(d.from_start),
+                });
+            }
+            None => {}
         }
     }
     // Validate with the controller's own rules, then point at the offending key.

@@ -266,14 +266,16 @@ impl<O: Observer + ?Sized> Observer for &mut O {
 
 /// The CSV log of INTERFACES.md: one row per tick. Columns after `psid` are extensions:
 /// `v1..v4` (nominal ESC input, V), `td` (desired thrust, N), `phid, thetad` (rad),
-/// `w1d..w4d` (desired propeller speeds, rad/s), `negsq` (negative rotor squares demanded).
+/// `w1d..w4d` (desired propeller speeds, rad/s), `negsq` (negative rotor squares demanded),
+/// `yawyield` (1 while yaw has yielded), `sat` (saturation flags: 1 position, 2 thrust, 4/8/16
+/// roll/pitch/yaw torque, 32 propeller, 64 voltage).
 pub struct CsvLog<W: Write> {
     out: W,
     line: String,
 }
 
 /// The CSV header.
-pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq";
+pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat";
 
 impl<W: Write> CsvLog<W> {
     /// Write the header and return the log.
@@ -324,9 +326,17 @@ impl<W: Write> Observer for CsvLog<W> {
                 for w in o.chi4d {
                     let _ = write!(l, ",{}", f64::from(w));
                 }
-                let _ = write!(l, ",{neg}");
+                let sf = &o.saturation;
+                let bits = u8::from(sf.position)
+                    | u8::from(sf.thrust) << 1
+                    | u8::from(sf.torque[0]) << 2
+                    | u8::from(sf.torque[1]) << 3
+                    | u8::from(sf.torque[2]) << 4
+                    | u8::from(sf.propeller) << 5
+                    | u8::from(sf.voltage) << 6;
+                let _ = write!(l, ",{neg},{},{bits}", u8::from(o.yaw_yielded));
             }
-            None => l.push_str(",,,,,,,,"),
+            None => l.push_str(",,,,,,,,,,"),
         }
         l.push('\n');
         self.out.write_all(l.as_bytes())

@@ -155,6 +155,19 @@ pub struct Command {
     pub chi5d: [f32; 4],
     /// Saturation flags.
     pub saturation: Saturation,
+    /// Whether yaw is tracked or has yielded ([`crate::YawYield`]).
+    pub yaw_mode: YawMode,
+}
+
+/// What the yaw channel is doing.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum YawMode {
+    /// Tracking `psi_d`.
+    #[default]
+    Tracking,
+    /// Yielded: body yaw rate held at zero, yaw left to settle where the disturbances put it.
+    Yielded,
 }
 
 /// Constants of the discrete-time laws, computed once from the configuration.
@@ -163,17 +176,6 @@ pub struct Command {
 /// `x+ = e^(-a dt) x + (1 - e^(-a dt)) u`; `decay` holds the `e^(-a dt)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Consts {
-    p11: V3,
-    p12: V3,
-    p2: V3,
-    p3: V3,
-    p4: V4,
-    p5: V4,
-    k11: V3,
-    k12: V3,
-    k2: V3,
-    k4: V4,
-    k5: V4,
     /// `1 / epsilon_i`, the filters' own derivative gains.
     inv_eps: [f32; 5],
     /// `e^(-dt / epsilon_i)`, filters (66), (75), (91), (101), (108).
@@ -231,17 +233,6 @@ impl Consts {
         let inertia = V3::from(m.inertia);
         let t_max = m.thrust_max();
         Self {
-            p11: g.p11.into(),
-            p12: g.p12.into(),
-            p2: g.p2.into(),
-            p3: g.p3.into(),
-            p4: g.p4.into(),
-            p5: g.p5.into(),
-            k11: g.k11.into(),
-            k12: g.k12.into(),
-            k2: g.k2.into(),
-            k4: g.k4.into(),
-            k5: g.k5.into(),
             inv_eps: g.filter_tc.map(|t| 1.0 / t),
             filt: g.filter_tc.map(|t| e(1.0 / t)),
             mu1: e(1.0),
@@ -307,6 +298,16 @@ struct State {
     mu5: V4,
     int5: V4,
     l5: f32,
+    // Yaw supervisor.
+    yielded: bool,
+    /// Time the yaw torque has been saturated without a break (tracking), or time yielded, s.
+    yaw_timer: f32,
+    /// Current wait before a retry, s.
+    retry_s: f32,
+    /// Time tracked since the last retry, s.
+    tracked_s: f32,
+    /// Tracking again after a yield, and not yet for long.
+    retrying: bool,
 }
 
 /// The BCTTC controller: a validated [`Config`], its precomputed constants, and its state.
@@ -403,6 +404,12 @@ impl Bctt {
             xbar3: initial.rates.into(),
             xbar4: initial.prop.into(),
             xbar5: initial.motor.into(),
+            retry_s: self.config.options().yaw_yield.map_or(0.0, |y| y.retry_s),
+            yielded: self
+                .config
+                .options()
+                .yaw_yield
+                .is_some_and(|y| y.from_start),
             ..State::default()
         };
     }
@@ -445,6 +452,17 @@ impl Bctt {
         let model = self.config.model();
         let mut n = *s;
         let mut sat_flags = Saturation::default();
+        // The gains are read from the configuration, not copied into the constants.
+        let gn = self.config.gains();
+        let (p11, p12, p2, p3) = (
+            V3::from(gn.p11),
+            V3::from(gn.p12),
+            V3::from(gn.p2),
+            V3::from(gn.p3),
+        );
+        let (p4, p5) = (V4::from(gn.p4), V4::from(gn.p5));
+        let (k11, k12, k2) = (V3::from(gn.k11), V3::from(gn.k12), V3::from(gn.k2));
+        let (k4, k5) = (V4::from(gn.k4), V4::from(gn.k5));
         let tanh_w = |v: f32| crate::sat::tanh_f32(v * c.inv_width);
 
         let chi11 = V3::from(meas.position);
@@ -457,15 +475,14 @@ impl Bctt {
         // ---- A. Position virtual controller, (58)-(70). ----
         // (63), (64), (67): errors and integral sliding surfaces.
         let e11 = chi11 - V3::from(reference.position);
-        let s11 = e11 + c.k11.component_mul(&s.int11);
+        let s11 = e11 + k11.component_mul(&s.int11);
         let e12 = chi12 - s.xbar12 - s.mu1;
         // (68): the virtual velocity.
-        let chi12d = -c.p11.component_mul(&s11) + V3::from(reference.velocity)
-            - c.k11.component_mul(&e11)
-            - e12;
+        let chi12d =
+            -p11.component_mul(&s11) + V3::from(reference.velocity) - k11.component_mul(&e11) - e12;
         // (66): the filter's own derivative, (chi_12d - xbar_12d) / epsilon_1.
         let xbar12_dot = (chi12d - s.xbar12) * c.inv_eps[0];
-        let s12 = e12 + c.k12.component_mul(&s.int12);
+        let s12 = e12 + k12.component_mul(&s.int12);
         // (5) with the errata: drag opposes motion, gravity not divided by m.
         let f1 = V3::new(
             -c.inv_m * c.drag[0] * chi12[0] * chi12[0].abs(),
@@ -474,16 +491,30 @@ impl Bctt {
         );
         let th12 = s12.map(tanh_w);
         // (69).
-        let v1d = -c.p12.component_mul(&s12) - f1 + xbar12_dot
+        let v1d = -p12.component_mul(&s12) - f1 + xbar12_dot
             - s.mu1
-            - c.k12.component_mul(&e12)
+            - k12.component_mul(&e12)
             - th12 * (s.l1 + s.rho1);
         // (51) and (58): saturated and smooth desired position control.
         let lv = c.u1_level;
         let centres = V3::new(0.0, 0.0, 0.5 * lv);
         let ranges = V3::new(lv, lv, 0.5 * lv);
-        let u1d = V3::from_fn(|i, _| sat(v1d[i], centres[i], ranges[i]));
+        let mut u1d = V3::from_fn(|i, _| sat(v1d[i], centres[i], ranges[i]));
         let g1 = V3::from_fn(|i, _| sat_a(v1d[i], centres[i], ranges[i]));
+        if let Some(k) = opt.vertical_priority {
+            // Tier 1: vertical up to k g; tier 2: horizontal; tier 3: the rest of the vertical.
+            let a_max = c.t_cap * c.inv_m;
+            let first = u1d[2].min(k * model.g).min(a_max);
+            let lat_max = libm::sqrtf((a_max * a_max - first * first).max(0.0));
+            let lat = libm::sqrtf(u1d[0] * u1d[0] + u1d[1] * u1d[1]);
+            if lat > lat_max {
+                let shrink = lat_max / lat;
+                u1d[0] *= shrink;
+                u1d[1] *= shrink;
+            }
+            let lat = lat.min(lat_max);
+            u1d[2] = u1d[2].min(libm::sqrtf((a_max * a_max - lat * lat).max(0.0)));
+        }
         sat_flags.position = u1d != v1d;
         // (70), stepped exactly: mu_1' = -mu_1 + (g_1 - v_1d).
         n.mu1 = zoh3(&s.mu1, c.mu1, &(g1 - v1d));
@@ -495,9 +526,15 @@ impl Bctt {
         n.int12 = s.int12 + e12 * dt;
 
         // ---- Thrust and attitude extraction, (73)-(74). ----
+        let yielded = s.yielded;
+        let psi_extract = if opt.yaw_from_measurement {
+            chi2[2]
+        } else {
+            reference.yaw
+        };
         let att = extract(
             &u1d,
-            reference.yaw,
+            psi_extract,
             model.m,
             c.t_cap,
             opt.extraction,
@@ -507,16 +544,35 @@ impl Bctt {
         let t_d = att.t_d;
 
         // ---- B. Euler angle virtual controller, (75)-(80). ----
-        let chi2d = V3::new(att.phi_d, att.theta_d, reference.yaw);
+        // While yaw has yielded, its desired value is wherever yaw is.
+        let psi_d = if yielded { chi2[2] } else { reference.yaw };
+        let chi2d = V3::new(att.phi_d, att.theta_d, psi_d);
         // (76), with the yaw component wrapped into [-pi, pi]: an attitude estimate reports yaw
         // modulo a turn, and a heading one turn away is the same heading. Identical to (76)
         // while |psi - xbar_psi| < pi, as on every flight the paper considers (Assumption 1).
         let mut e2 = chi2 - s.xbar2;
+        if opt.yaw_reference_direct && !yielded {
+            e2[2] = chi2[2] - reference.yaw;
+        }
         e2[2] = wrap_pi(e2[2]);
-        let y2 = s.xbar2 - chi2d; // (77)
-        let s2 = e2 + c.k2.component_mul(&s.int2); // (78)
-        let xbar2_dot = -y2 * c.inv_eps[1]; // (75)
-        let th2 = s2.map(tanh_w);
+        let mut y2 = s.xbar2 - chi2d; // (77)
+        let mut s2 = e2 + k2.component_mul(&s.int2); // (78)
+        if yielded {
+            // No yaw feed-forward, surface or robust term: yaw is not tracked.
+            e2[2] = 0.0;
+            y2[2] = 0.0;
+            s2[2] = 0.0;
+        }
+        let mut xbar2_dot = -y2 * c.inv_eps[1]; // (75)
+        if opt.yaw_reference_direct && !yielded {
+            // The yaw row tracks the reference itself: xbar_psi = psi_d, its rate psi_d'.
+            y2[2] = 0.0;
+            xbar2_dot[2] = reference.yaw_rate;
+        }
+        let mut th2 = s2.map(tanh_w);
+        if !opt.yaw_robust {
+            th2[2] = 0.0;
+        }
         let (sphi, cphi) = libm::sincosf(chi2[0]);
         let (sth, cth) = libm::sincosf(chi2[1]);
         // G_2 of (9) and its inverse (no division: the inverse of (9) is polynomial in the
@@ -545,11 +601,24 @@ impl Bctt {
             cphi * cth,
         );
         // (79).
-        let chi3d = g2_inv
-            * (xbar2_dot - c.k2.component_mul(&e2) - c.p2.component_mul(&s2) + y2 * c.beta[0]
-                - th2 * s.l2);
+        let mut euler_rate_cmd =
+            xbar2_dot - k2.component_mul(&e2) - p2.component_mul(&s2) + y2 * c.beta[0] - th2 * s.l2;
+        if let Some(r) = opt.max_yaw_rate {
+            euler_rate_cmd[2] = euler_rate_cmd[2].clamp(-r, r);
+        }
+        let mut chi3d = g2_inv * euler_rate_cmd;
+        if yielded {
+            // Body yaw rate held at zero.
+            chi3d[2] = 0.0;
+        }
         n.l2 = zoh(s.l2, c.l_decay[1], c.l_gain[1] * s2.dot(&th2)); // (80)
         n.xbar2 = zoh3(&s.xbar2, c.filt[1], &chi2d);
+        if yielded {
+            // Keep the yaw filter on the measured yaw, so tracking resumes without a jump.
+            n.xbar2[2] = chi2[2];
+        } else if opt.yaw_reference_direct {
+            n.xbar2[2] = reference.yaw;
+        }
         n.int2 = s.int2 + e2 * dt;
 
         // ---- C. Angular velocity virtual controller, (83)-(93). ----
@@ -557,7 +626,10 @@ impl Bctt {
         let y3 = s.xbar3 + s.mu3 - chi3d; // (90)
         let s3 = e3; // (88)
         let xbar3_dot = (chi3d - s.xbar3) * c.inv_eps[2]; // (91), the filter's own derivative
-        let th3 = s3.map(tanh_w);
+        let mut th3 = s3.map(tanh_w);
+        if yielded || !opt.yaw_robust {
+            th3[2] = 0.0;
+        }
         let j = &c.inertia;
         // (12).
         let f3 = V3::new(
@@ -569,7 +641,7 @@ impl Bctt {
         let v3d = (xbar3_dot
             - f3
             - g2.transpose() * s2
-            - c.p3.component_mul(&s3)
+            - p3.component_mul(&s3)
             - c.inv_inertia.component_mul(&s.mu3)
             + y3 * c.beta[1]
             - th3 * (s.l3 + s.rho3))
@@ -591,14 +663,14 @@ impl Bctt {
         let chi4d = squares.map(|q| libm::sqrtf(q.clamp(0.0, c.w_max_sq)));
         let e4 = chi4 - s.xbar4 - s.mu4; // (102)
         let y4 = s.xbar4 + s.mu4 - chi4d; // (103)
-        let s4 = e4 + c.k4.component_mul(&s.int4); // (104)
+        let s4 = e4 + k4.component_mul(&s.int4); // (104)
         let xbar4_dot = (chi4d - s.xbar4) * c.inv_eps[3]; // (101)
         let th4 = s4.map(tanh_w);
         // (15), squares as w|w| (identical for w >= 0).
         let f4 = chi4.map(|w| -(model.k * w * w.abs() + model.c * w) * c.inv_ir);
         // (105): G_4^-1 = I_r.
         let v4d =
-            (xbar4_dot - f4 - c.k4.component_mul(&e4) - c.p4.component_mul(&s4) - s.mu4 * c.inv_ir
+            (xbar4_dot - f4 - k4.component_mul(&e4) - p4.component_mul(&s4) - s.mu4 * c.inv_ir
                 + y4 * c.beta[2]
                 - th4 * (s.l4 + s.rho4))
                 * model.ir;
@@ -619,16 +691,15 @@ impl Bctt {
         let chi5d = u4d.map(|u| libm::sqrtf(u * c.eta_over_nr).min(model.we_max));
         let e5 = chi5 - s.xbar5 - s.mu5; // (109)
         let y5 = s.xbar5 + s.mu5 - chi5d; // (110)
-        let s5 = e5 + c.k5.component_mul(&s.int5); // (111)
+        let s5 = e5 + k5.component_mul(&s.int5); // (111)
         let xbar5_dot = (chi5d - s.xbar5) * c.inv_eps[4]; // (108)
         let th5 = s5.map(tanh_w);
         let f5 = chi5.map(|we| -(c.back_emf * we + c.nr * we * we.abs()) * c.inv_jeq); // (20)
                                                                                        // (112).
-        let v5 =
-            (xbar5_dot - f5 - c.k5.component_mul(&e5) - c.p5.component_mul(&s5) - s.mu5 * c.g5
-                + y5 * c.beta[3]
-                - th5 * s.l5)
-                / c.g5;
+        let v5 = (xbar5_dot - f5 - k5.component_mul(&e5) - p5.component_mul(&s5) - s.mu5 * c.g5
+            + y5 * c.beta[3]
+            - th5 * s.l5)
+            / c.g5;
         // (113): mu_5' = G_5 (u_5(v_5) - v_5 - mu_5), with u_5 the ESC model (18)-(19).
         let u5 = v5.map(|v| esc(v, model.u_dead, model.u_max));
         n.mu5 = zoh4(&s.mu5, c.mu5, &(u5 - v5));
@@ -648,6 +719,16 @@ impl Bctt {
         });
         sat_flags.voltage = voltages != v5;
 
+        if opt.anti_windup {
+            hold_windup(s, &mut n, &sat_flags);
+        }
+        if yielded {
+            // The yaw integral holds at zero while yaw is not tracked.
+            n.int2[2] = 0.0;
+        }
+        let yaw_error = wrap_pi(chi2[2] - reference.yaw);
+        let yaw_mode = self.supervise_yaw(&mut n, sat_flags.torque[2], yaw_error, dt);
+
         let cmd = Command {
             voltages: voltages.into(),
             t_d,
@@ -659,8 +740,94 @@ impl Bctt {
             u4d: u4d.into(),
             chi5d: chi5d.into(),
             saturation: sat_flags,
+            yaw_mode,
         };
         (cmd, n)
+    }
+
+    /// The yaw supervisor of [`crate::YawYield`]: yield after `after_s` of continuous yaw-torque
+    /// saturation; retry once the current wait is over and the reference is within
+    /// `capture_rad`; double the wait on a failed retry, and reset it once yaw has been tracked
+    /// for eight times the base wait. Returns the mode of the next step.
+    fn supervise_yaw(
+        &self,
+        n: &mut State,
+        yaw_saturated: bool,
+        yaw_error: f32,
+        dt: f32,
+    ) -> YawMode {
+        let Some(y) = self.config.options().yaw_yield else {
+            return YawMode::Tracking;
+        };
+        if n.yielded {
+            n.yaw_timer += dt;
+            if n.yaw_timer >= n.retry_s && yaw_error.abs() < y.capture_rad {
+                n.yielded = false;
+                n.yaw_timer = 0.0;
+                n.tracked_s = 0.0;
+                n.retrying = true;
+                // Restart the yaw integral from zero; the filter already sits at the yaw.
+                n.int2[2] = 0.0;
+            }
+        } else {
+            n.tracked_s += dt;
+            // Yaw counts as lost while its torque saturates and its error is beyond capture: a
+            // saturation that costs no heading (a full-thrust climb) is no reason to yield.
+            let losing = (yaw_saturated && yaw_error.abs() >= y.capture_rad)
+                || yaw_error.abs() >= y.lost_rad;
+            n.yaw_timer = if losing { n.yaw_timer + dt } else { 0.0 };
+            if n.retrying && n.tracked_s >= 8.0 * y.retry_s {
+                n.retrying = false;
+                n.retry_s = y.retry_s;
+            }
+            if n.yaw_timer >= y.after_s {
+                n.yielded = true;
+                n.yaw_timer = 0.0;
+                // A retry that saturates again before it has held waits twice as long.
+                if n.retrying {
+                    n.retry_s = (2.0 * n.retry_s).min(16.0 * y.retry_s);
+                }
+            }
+        }
+        if n.yielded {
+            YawMode::Yielded
+        } else {
+            YawMode::Tracking
+        }
+    }
+}
+
+/// Conditional integration: a saturated stage's integrals hold and its adaptive estimates may
+/// only decay. Position: its own levels (51) or the thrust cap; Euler angles: the torque of the
+/// same axis; body rates: any torque; propellers: their torque levels (49) or the ESC range;
+/// motors: the ESC range.
+fn hold_windup(s: &State, n: &mut State, f: &Saturation) {
+    let decay_only = |old: f32, new: &mut f32| *new = new.min(old);
+    if f.position || f.thrust {
+        n.int11 = s.int11;
+        n.int12 = s.int12;
+        decay_only(s.l1, &mut n.l1);
+        decay_only(s.rho1, &mut n.rho1);
+    }
+    let any_torque = f.torque.iter().any(|t| *t);
+    for i in 0..3 {
+        if f.torque[i] {
+            n.int2[i] = s.int2[i];
+        }
+    }
+    if any_torque {
+        decay_only(s.l2, &mut n.l2);
+        decay_only(s.l3, &mut n.l3);
+        decay_only(s.rho3, &mut n.rho3);
+    }
+    if f.propeller || f.voltage {
+        n.int4 = s.int4;
+        decay_only(s.l4, &mut n.l4);
+        decay_only(s.rho4, &mut n.rho4);
+    }
+    if f.voltage {
+        n.int5 = s.int5;
+        decay_only(s.l5, &mut n.l5);
     }
 }
 
@@ -922,6 +1089,121 @@ mod tests {
                 "{ca:?} {cb:?}"
             );
         }
+    }
+
+    fn ctrl_with(options: Options, meas: &Measurement) -> Bctt {
+        let cfg = Config::try_new(model(), Gains::baseline(), options, DT).unwrap();
+        Bctt::new(cfg, meas)
+    }
+
+    #[test]
+    fn yaw_yields_when_lost_and_holds_zero_yaw_rate() {
+        let y = crate::YawYield {
+            after_s: 0.05,
+            retry_s: 0.2,
+            capture_rad: 0.1,
+            lost_rad: 0.3,
+            from_start: false,
+        };
+        let opts = Options {
+            yaw_yield: Some(y),
+            ..Options::baseline()
+        };
+        let meas = hover_meas();
+        let mut c = ctrl_with(opts, &meas);
+        // Yaw half a radian off its reference: lost, whatever the torque does.
+        let r = Reference::hover([0.0, 0.0, 2.0], 0.5);
+        let mut modes = std::vec::Vec::new();
+        for _ in 0..60 {
+            modes.push(c.step(&meas, &r).unwrap().yaw_mode);
+        }
+        // 50 ticks of 1 ms lost, then yielded.
+        assert_eq!(modes[48], YawMode::Tracking);
+        assert_eq!(modes[55], YawMode::Yielded);
+        let cmd = c.step(&meas, &r).unwrap();
+        assert_eq!(cmd.chi3d[2], 0.0, "body yaw rate held at zero");
+        assert_eq!(cmd.chi2d[2], meas.euler[2], "desired yaw is the yaw");
+        // Retry only at a capture: the reference moves to the yaw after the wait.
+        let near = Reference::hover([0.0, 0.0, 2.0], 0.05);
+        let mut resumed = None;
+        for k in 0..400 {
+            if c.step(&meas, &near).unwrap().yaw_mode == YawMode::Tracking {
+                resumed = Some(k);
+                break;
+            }
+        }
+        let k = resumed.expect("tracking resumes at a capture");
+        assert!((140..=260).contains(&k), "resumed after {k} ticks");
+    }
+
+    #[test]
+    fn yaw_last_starts_yielded_and_a_climb_saturation_is_no_reason_to_yield() {
+        let meas = hover_meas();
+        let mut c = ctrl_with(Options::yaw_last(), &meas);
+        assert_eq!(
+            c.step(&meas, &Reference::hover([0.0, 0.0, 2.0], 0.0))
+                .unwrap()
+                .yaw_mode,
+            YawMode::Yielded
+        );
+        let y = crate::YawYield {
+            from_start: false,
+            ..Options::yaw_last().yaw_yield.unwrap()
+        };
+        let mut c = ctrl_with(
+            Options {
+                yaw_yield: Some(y),
+                ..Options::yaw_last()
+            },
+            &meas,
+        );
+        // Ten metres below the reference: thrust and torques saturate, yaw stays on target.
+        let r = Reference::hover([0.0, 0.0, 12.0], 0.0);
+        for _ in 0..2000 {
+            assert_eq!(c.step(&meas, &r).unwrap().yaw_mode, YawMode::Tracking);
+        }
+    }
+
+    #[test]
+    fn conditional_integration_holds_a_saturated_stage() {
+        let meas = hover_meas();
+        let opts = Options {
+            anti_windup: true,
+            ..Options::baseline()
+        };
+        let mut c = ctrl_with(opts, &meas);
+        let far = Reference::hover([0.0, 0.0, 1000.0], 0.0);
+        let cmd = c.step(&meas, &far).unwrap();
+        assert!(cmd.saturation.position || cmd.saturation.thrust);
+        assert_eq!(c.s.int11, V3::zeros(), "the position integral holds");
+        let mut free = ctrl_at(&meas);
+        free.step(&meas, &far).unwrap();
+        assert!(free.s.int11[2] < 0.0, "without the option it integrates");
+    }
+
+    #[test]
+    fn vertical_priority_keeps_thrust_inside_the_cap_and_leaves_room_sideways() {
+        let m = model();
+        let meas = hover_meas();
+        let opts = Options {
+            vertical_priority: Some(1.1),
+            ..Options::baseline()
+        };
+        let mut c = ctrl_with(opts, &meas);
+        // Far below and far aside: both demands saturate.
+        let r = Reference::hover([50.0, 0.0, 100.0], 0.0);
+        let cmd = c.step(&meas, &r).unwrap();
+        let cap = 0.85 * m.thrust_max();
+        assert!(cmd.t_d <= cap * (1.0 + 1e-6), "{}", cmd.t_d);
+        assert!(!cmd.saturation.thrust);
+        // The vertical tier gets 1.1 g, the rest goes sideways: a pitch toward +x.
+        let lateral = libm::sqrtf((cap / m.m).powi(2) - (1.1 * m.g).powi(2));
+        let theta = libm::atan2f(lateral, 1.1 * m.g);
+        assert!(
+            (cmd.chi2d[1] - theta).abs() < 1e-3,
+            "{} vs {theta}",
+            cmd.chi2d[1]
+        );
     }
 
     #[test]

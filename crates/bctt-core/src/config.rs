@@ -135,6 +135,59 @@ pub struct Options {
     /// but nothing in (108)-(113) enforces it: after a full-voltage climb the literal
     /// `mu_5` has wound up and the motor overshoots `w_e^m` by about 0.6 %.
     pub speed_guard: bool,
+    /// Extract the attitude (74) with the measured yaw instead of `psi_d`: when yaw lags or
+    /// yields, the thrust still points where the position loop asks.
+    pub yaw_from_measurement: bool,
+    /// Conditional integration: while a stage saturates, its integrals hold and its adaptive
+    /// estimates `L_i`, `rho_i` may only decay (the printed laws wind up: `L_4`, `rho_4` climb
+    /// past 190 and 290 with the propeller loop going bang-bang).
+    pub anti_windup: bool,
+    /// Let yaw yield when it cannot be held; `None` tracks yaw whatever it costs.
+    pub yaw_yield: Option<YawYield>,
+    /// Share the thrust cap in tiers after (51): first the vertical demand up to this multiple
+    /// of `g`, then the horizontal demand, then the rest of the vertical demand, so that
+    /// `m |u_1d|` never exceeds the cap. `None`: a saturated `T_d` scales every component alike
+    /// (the direction of `u_1d` is kept), and a large lateral demand tilts the vehicle until it
+    /// sinks, while a large climb demand leaves nothing against a lateral disturbance.
+    pub vertical_priority: Option<f32>,
+    /// Limit on the commanded yaw rate `psi'` inside (79), rad/s. When the vehicle is tilted
+    /// the inverse of (9) turns a yaw-rate command partly into a pitch or roll rate (by
+    /// `sin phi`), so a large one disturbs the axes that hold position.
+    pub max_yaw_rate: Option<f32>,
+    /// Use the reference's own yaw and yaw rate in the yaw row of (75)-(79) instead of filtering
+    /// `psi_d`: the filter exists because `phi_d` and `theta_d` come out of (74) without
+    /// derivatives, while `psi_d` is the reference itself. Filtering it costs a lag of
+    /// `epsilon_2` (0.1 rad on the paper's yaw at `epsilon_2 = 0.3`).
+    pub yaw_reference_direct: bool,
+    /// Apply the robust and adaptive terms (`L_2`, `L_3 + rho_3`) to yaw as well. The estimates
+    /// are shared by the three axes and learnt mostly on roll and pitch; yaw has a fifth of their
+    /// torque authority, and the same term asks it for more than it can give.
+    pub yaw_robust: bool,
+}
+
+/// When the yaw torque is saturated and the yaw error beyond `capture_rad` (or the error beyond
+/// `lost_rad` whatever the torque) for `after_s` seconds, the controller stops tracking yaw
+/// (no yaw feed-forward, no robust or adaptive yaw terms, body yaw rate held at zero) so that
+/// roll, pitch and position keep their authority. It takes yaw back once it has yielded for
+/// `retry_s` and the reference passes within `capture_rad` of the actual yaw, so tracking
+/// resumes without a step; each retry that saturates again doubles the wait (up to 16 times
+/// `retry_s`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct YawYield {
+    /// Continuous yaw-torque saturation (with the error beyond `capture_rad`) that triggers
+    /// yielding, s.
+    pub after_s: f32,
+    /// Time yielded before yaw tracking is tried again, s.
+    pub retry_s: f32,
+    /// Yaw error below which tracking resumes, rad.
+    pub capture_rad: f32,
+    /// Yaw error that counts as losing yaw even while its torque is not saturated (the torque
+    /// may be too slow rather than too small), rad.
+    pub lost_rad: f32,
+    /// Yaw last: start yielded, with the body yaw rate held at zero from the first step, and
+    /// take yaw only at the first capture after `retry_s`.
+    pub from_start: bool,
 }
 
 impl Options {
@@ -147,6 +200,13 @@ impl Options {
             extraction: Extraction::Nonsingular,
             max_tilt: DEFAULT_MAX_TILT,
             speed_guard: false,
+            yaw_from_measurement: false,
+            anti_windup: false,
+            yaw_yield: None,
+            vertical_priority: None,
+            max_yaw_rate: None,
+            yaw_reference_direct: false,
+            yaw_robust: true,
         }
     }
 
@@ -159,7 +219,59 @@ impl Options {
             extraction: Extraction::Nonsingular,
             max_tilt: DEFAULT_MAX_TILT,
             speed_guard: true,
+            yaw_from_measurement: false,
+            anti_windup: false,
+            yaw_yield: None,
+            vertical_priority: None,
+            max_yaw_rate: None,
+            yaw_reference_direct: false,
+            yaw_robust: true,
         }
+    }
+}
+
+impl Gains {
+    /// Hand-tuned on the consistent plant for the paper flight with every Section VI
+    /// disturbance at full size, to go with [`Options::yaw_last`]: the baseline with a faster,
+    /// integrating angle loop (`P_2 = diag(10, 10, 5)`, `K_2 = 0.5`), a gentler yaw rate loop
+    /// (`P_3 = diag(10, 10, 3)`), a slow attitude-command filter (`epsilon_2 = 0.3`: a step in
+    /// `phi_d` no longer becomes a 10 rad/s rate demand) and adaptive gains `kappa = 0.05` (the
+    /// printed ones wind up under saturation). Not the output of a design procedure.
+    pub const fn yaw_last() -> Self {
+        let mut g = Self::baseline();
+        g.p2 = [10.0, 10.0, 5.0];
+        g.k2 = [0.5; 3];
+        g.p3 = [10.0, 10.0, 3.0];
+        g.filter_tc = [0.5, 0.3, 0.01, 0.01, 0.01];
+        g.kappa_l = [0.05; 5];
+        g.kappa_rho = [0.05; 3];
+        g
+    }
+}
+
+impl Options {
+    /// Yaw last, for the full-size disturbances: roll/pitch first with `T_d <= 0.8 T_max`,
+    /// thrust shared vertical-first up to 1.1 g, attitude extracted with the measured yaw,
+    /// conditional integration, yaw tracked against the reference itself without robust terms,
+    /// and a yaw supervisor that starts yielded (body yaw rate held at zero while the initial
+    /// transient settles), takes yaw at the first capture after 20 s and yields again when yaw
+    /// is lost.
+    pub const fn yaw_last() -> Self {
+        let mut o = Self::baseline();
+        o.thrust_reserve = 0.8;
+        o.yaw_from_measurement = true;
+        o.anti_windup = true;
+        o.vertical_priority = Some(1.1);
+        o.yaw_reference_direct = true;
+        o.yaw_robust = false;
+        o.yaw_yield = Some(YawYield {
+            after_s: 0.5,
+            retry_s: 20.0,
+            capture_rad: 0.15,
+            lost_rad: 0.4,
+            from_start: true,
+        });
+        o
     }
 }
 
@@ -315,6 +427,18 @@ impl Config {
         positive("options.max_tilt", None, options.max_tilt)?;
         if options.max_tilt >= core::f32::consts::FRAC_PI_2 {
             return Err(out_of_range("options.max_tilt"));
+        }
+        if let Some(r) = options.max_yaw_rate {
+            positive("options.max_yaw_rate", None, r)?;
+        }
+        if let Some(k) = options.vertical_priority {
+            positive("options.vertical_priority", None, k)?;
+        }
+        if let Some(y) = options.yaw_yield {
+            positive("options.yaw_yield.after_s", None, y.after_s)?;
+            positive("options.yaw_yield.retry_s", None, y.retry_s)?;
+            positive("options.yaw_yield.capture_rad", None, y.capture_rad)?;
+            positive("options.yaw_yield.lost_rad", None, y.lost_rad)?;
         }
         positive("dt", None, dt_s)?;
         Ok(Self {

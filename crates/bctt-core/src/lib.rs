@@ -9,8 +9,10 @@ pub mod pd;
 pub mod reference;
 pub mod sat;
 
-pub use bctt::{Bctt, Command, Measurement, Reference, Saturation, Signal, StepError};
-pub use config::{Config, ConfigError, ConfigErrorKind, Extraction, Gains, Options, Priority};
+pub use bctt::{Bctt, Command, Measurement, Reference, Saturation, Signal, StepError, YawMode};
+pub use config::{
+    Config, ConfigError, ConfigErrorKind, Extraction, Gains, Options, Priority, YawYield,
+};
 pub use model::{Hover, NominalModel, RPM_3000};
 pub use nalgebra;
 pub use pd::{Pd, PdCommand, PdGains};

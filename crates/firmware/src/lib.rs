@@ -61,6 +61,8 @@ pub struct ControlOutput {
     pub chi4d: [f32; 4],
     /// Saturation flags (all clear for controllers without backpropagated constraints).
     pub saturation: Saturation,
+    /// Yaw has yielded (BCTTC with `YawYield` only).
+    pub yaw_yielded: bool,
 }
 
 /// A control law the loop can fly.
@@ -88,6 +90,7 @@ impl FlightController for Bctt {
             chi2d: c.chi2d,
             chi4d: c.chi4d,
             saturation: c.saturation,
+            yaw_yielded: c.yaw_mode == bctt_core::YawMode::Yielded,
         })
     }
 }
@@ -107,6 +110,7 @@ impl FlightController for Pd {
             chi2d: c.chi2d,
             chi4d: c.propeller_speeds,
             saturation: Saturation::default(),
+            yaw_yielded: false,
         })
     }
 }
