@@ -28,6 +28,18 @@ pub enum Command {
     Run(RunArgs),
     /// BCTTC and the PD baseline on the same flight: a Table II analog.
     Compare(FlightArgs),
+    /// The gains and options, and the conditions of Theorem 1 with the largest alpha.
+    Gains {
+        /// `paper`, `baseline`, `yaw-last`, or a TOML file.
+        #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
+        gains: String,
+        /// Plant parameters whose nominal model validates the gains.
+        #[arg(long, default_value = "consistent")]
+        params: String,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Monte Carlo: many randomized flights on every core; a summary table (or JSON).
     Batch(BatchArgs),
     /// The plant parameters, the limits derived from them, and a feasibility verdict (exit
@@ -388,6 +400,106 @@ fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     Ok(report::passed(&sb, &rb))
 }
 
+fn gains_report(
+    gains: &str,
+    params: &str,
+    json: bool,
+    out: &mut dyn Write,
+) -> Result<bool, CliError> {
+    let np = params_file::resolve(params).map_err(CliError::Input)?;
+    let ng = gains_file::resolve(gains, &nominal_from(&np.params)).map_err(CliError::Input)?;
+    let cert = bctt_core::theorem::certificate(&ng.gains);
+    let g = &ng.gains;
+    let o = &ng.options;
+    if json {
+        let conditions: Vec<_> = cert
+            .conditions
+            .iter()
+            .map(|c| {
+                serde_json::json!({"condition": c.text,
+                    "alpha_max": if c.alpha_max.is_finite() { serde_json::json!(c.alpha_max) } else { serde_json::Value::Null },
+                    "holds": c.alpha_max > 0.0})
+            })
+            .collect();
+        let v = serde_json::json!({
+            "gains_name": ng.name,
+            "gains": {"p11": g.p11, "p12": g.p12, "p2": g.p2, "p3": g.p3, "p4": g.p4, "p5": g.p5,
+                "k11": g.k11, "k12": g.k12, "k2": g.k2, "k4": g.k4, "k5": g.k5, "beta": g.beta,
+                "gamma_l": g.gamma_l, "gamma_rho": g.gamma_rho, "kappa_l": g.kappa_l,
+                "kappa_rho": g.kappa_rho, "tanh_width": g.tanh_width, "filter_tc": g.filter_tc},
+            "options": format!("{o:?}"),
+            "alpha": cert.alpha,
+            "certificate_holds": cert.holds(),
+            "limiting": cert.limiting().text,
+            "conditions": conditions,
+        });
+        let _ = writeln!(out, "{v}");
+    } else {
+        let _ = writeln!(out, "gains `{}`", ng.name);
+        let _ = writeln!(
+            out,
+            "  P11 {:?}  P12 {:?}  K11 {:?}  K12 {:?}  epsilon1 {}",
+            g.p11, g.p12, g.k11, g.k12, g.filter_tc[0]
+        );
+        let _ = writeln!(
+            out,
+            "  P2 {:?}  K2 {:?}  epsilon2 {}",
+            g.p2, g.k2, g.filter_tc[1]
+        );
+        let _ = writeln!(out, "  P3 {:?}  epsilon3 {}", g.p3, g.filter_tc[2]);
+        let _ = writeln!(
+            out,
+            "  P4 {:?}  K4 {:?}  epsilon4 {}",
+            g.p4, g.k4, g.filter_tc[3]
+        );
+        let _ = writeln!(
+            out,
+            "  P5 {:?}  K5 {:?}  epsilon5 {}",
+            g.p5, g.k5, g.filter_tc[4]
+        );
+        let _ = writeln!(
+            out,
+            "  beta {:?}  gamma_L {:?}  gamma_rho {:?}",
+            g.beta, g.gamma_l, g.gamma_rho
+        );
+        let _ = writeln!(
+            out,
+            "  kappa_L {:?}  kappa_rho {:?}  epsilon (tanh) {}",
+            g.kappa_l, g.kappa_rho, g.tanh_width
+        );
+        let _ = writeln!(out, "options {o:?}");
+        let _ = writeln!(
+            out,
+            "Theorem 1, the conditions below (129), each solved for alpha:"
+        );
+        for c in &cert.conditions {
+            let bound = if c.alpha_max.is_finite() {
+                format!("{:>10.4}", c.alpha_max)
+            } else {
+                "       any".into()
+            };
+            let _ = writeln!(
+                out,
+                "  {:<40} alpha <= {bound}  {}",
+                c.text,
+                if c.alpha_max > 0.0 { "ok" } else { "FAILS" }
+            );
+        }
+        if cert.holds() {
+            let _ = writeln!(
+                out,
+                "largest alpha {:.4} (limited by {})",
+                cert.alpha,
+                cert.limiting().text
+            );
+        } else {
+            let _ = writeln!(out, "no alpha > 0: the certificate fails");
+        }
+        let _ = writeln!(out, "(a certificate is necessary, not sufficient: the paper's gains hold one and are unstable at hover)");
+    }
+    Ok(cert.holds())
+}
+
 fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     if a.runs == 0 {
         return Err(flag_error("--runs", "at least one flight".into()));
@@ -415,6 +527,11 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
         Command::Run(a) => run(a, out),
         Command::Compare(a) => compare(a, out),
         Command::Batch(a) => batch(a, out),
+        Command::Gains {
+            gains,
+            params,
+            json,
+        } => gains_report(gains, params, *json, out),
         Command::Params { params, json } => match params_file::resolve(params) {
             Ok(np) => {
                 if *json {

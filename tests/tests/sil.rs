@@ -291,3 +291,72 @@ fn csv_log_writes_a_header_and_a_row_per_tick() {
         .skip(1)
         .all(|l| l.split(',').count() == CSV_HEADER.split(',').count()));
 }
+
+#[test]
+fn yaw_last_flies_every_disturbance_at_full_size() {
+    let (code, v) = json(&["run", "--gains", "yaw-last", "--json"]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["disturbances"], true);
+    for k in [
+        "voltage",
+        "motor_speed",
+        "propeller_speed",
+        "negative_square_demand",
+        "non_finite",
+    ] {
+        assert_eq!(v["violations"][k], 0, "{k}: {v}");
+    }
+    // The ceilings for the full-size flight.
+    for (axis, max) in [("x", 8.0), ("y", 40.0), ("z", 16.0)] {
+        let iae = v["iae"][axis].as_f64().unwrap();
+        assert!(iae <= max, "IAE {axis} = {iae} > {max}");
+        assert!(v["max_abs_after_20s"][axis].as_f64().unwrap() < 1.0, "{v}");
+    }
+    // Yaw let go settles where d2's yaw component is stable, +-pi/2.
+    let yaw = v["final_yaw_rad"].as_f64().unwrap();
+    assert!(
+        (yaw.abs() - core::f64::consts::FRAC_PI_2).abs() < 0.3,
+        "{yaw}"
+    );
+}
+
+#[test]
+fn gains_reports_theorem_1() {
+    let (code, v) = json(&["gains", "--gains", "paper", "--json"]);
+    assert_eq!(code, 0);
+    assert!((v["alpha"].as_f64().unwrap() - 0.5).abs() < 1e-6, "{v}");
+    assert!(v["limiting"].as_str().unwrap().starts_with("gamma12"));
+    assert_eq!(
+        v["conditions"].as_array().unwrap().len(),
+        bctt_core::theorem::CONDITIONS
+    );
+}
+
+#[test]
+fn batch_summaries_do_not_depend_on_the_thread_count() {
+    use firmware_sim::batch;
+    let spec = flight_spec(
+        &FlightArgs {
+            duration: Some(3.0),
+            dist_scale: Some("d2=0.3,d3=0.3".into()),
+            ..default_args()
+        },
+        ControllerKind::Bcttc,
+    )
+    .unwrap();
+    let summary = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let out = pool.install(|| batch::run(&spec, 12, 7, &|_| {}));
+        let mut v = batch::summary(&out, 12, 7, &[], 0.0, 1.0, 3000);
+        for k in ["wall_s", "flights_per_s", "ticks_per_s"] {
+            v.as_object_mut().unwrap().remove(k);
+        }
+        v.to_string()
+    };
+    let one = summary(1);
+    assert_eq!(one, summary(2));
+    assert!(one.contains("\"runs\":12"), "{one}");
+}

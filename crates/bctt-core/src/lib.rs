@@ -8,6 +8,7 @@ mod model;
 pub mod pd;
 pub mod reference;
 pub mod sat;
+pub mod theorem;
 
 pub use bctt::{Bctt, Command, Measurement, Reference, Saturation, Signal, StepError, YawMode};
 pub use config::{

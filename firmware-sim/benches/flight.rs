@@ -1,0 +1,40 @@
+//! Whole flights through the firmware loop and the plant, logging off: the 100 s paper flight
+//! with every disturbance at full size (yaw-last gains) and without disturbances (baseline
+//! gains), and a batch of 8 randomized flights on every core.
+#![allow(missing_docs)]
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
+use firmware_sim::{batch, sim};
+use std::hint::black_box;
+
+fn spec(gains: &str, no_dist: bool) -> sim::FlightSpec {
+    let a = FlightArgs {
+        scenario: "paper".into(),
+        gains: Some(gains.into()),
+        pd_gains: "flying".into(),
+        no_disturbances: no_dist,
+        ..FlightArgs::default()
+    };
+    flight_spec(&a, ControllerKind::Bcttc).unwrap()
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("flight_100s");
+    g.sample_size(10);
+    let full = spec("yaw-last", false);
+    g.bench_function("paper_every_disturbance_yaw_last", |b| {
+        b.iter(|| black_box(sim::fly(black_box(&full), &mut (), &mut |_, _| {}).unwrap()))
+    });
+    let calm = spec("baseline", true);
+    g.bench_function("paper_no_disturbances_baseline", |b| {
+        b.iter(|| black_box(sim::fly(black_box(&calm), &mut (), &mut |_, _| {}).unwrap()))
+    });
+    g.bench_function("batch_8_flights", |b| {
+        b.iter(|| black_box(batch::run(black_box(&full), 8, 1, &|_| {})))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
