@@ -91,7 +91,9 @@ fn reference() -> impl Strategy<Value = Reference> {
 }
 
 /// Gains anywhere in [0.01, 100] (1/s), filter constants in [1 ms, 1 s], tanh width in
-/// [0.01, 10]; both priorities, both extractions, any reserve in (0.3, 1].
+/// [0.01, 10]; both priorities, both extractions, any reserve in (0.3, 1], and every other
+/// option on or off (speed guard, measured-yaw extraction, conditional integration, direct yaw
+/// reference, yaw robust terms, vertical-first thrust, yaw-rate limit, yaw supervisor).
 fn config_strategy() -> impl Strategy<Value = Config> {
     let g = 0.01f32..100.0;
     (
@@ -119,8 +121,20 @@ fn config_strategy() -> impl Strategy<Value = Config> {
             0.01f32..1.0,
         ),
         (any::<bool>(), any::<bool>(), 0.3f32..=1.0),
+        (
+            any::<[bool; 5]>(),
+            prop::option::of(1.0f32..1.5),
+            prop::option::of(0.2f32..3.0),
+            prop::option::of((
+                0.01f32..1.0,
+                0.1f32..20.0,
+                0.05f32..0.5,
+                0.2f32..1.0,
+                any::<bool>(),
+            )),
+        ),
     )
-        .prop_map(|(a, b, o)| {
+        .prop_map(|(a, b, o, x)| {
             let mut gains = Gains::baseline();
             (gains.p11, gains.p12, gains.p2, gains.p3, gains.p4, gains.p5) = a;
             let k = b.6;
@@ -137,7 +151,24 @@ fn config_strategy() -> impl Strategy<Value = Config> {
                 gains.filter_tc,
             ) = (b.0, b.1, b.2, b.3, b.4);
             gains.tanh_width = b.5;
+            let (flags, vertical, yaw_rate, yield_) = x;
             let options = Options {
+                speed_guard: flags[0],
+                yaw_from_measurement: flags[1],
+                anti_windup: flags[2],
+                yaw_reference_direct: flags[3],
+                yaw_robust: flags[4],
+                vertical_priority: vertical,
+                max_yaw_rate: yaw_rate,
+                yaw_yield: yield_.map(|(after_s, retry_s, capture_rad, lost_rad, from_start)| {
+                    bctt_core::YawYield {
+                        after_s,
+                        retry_s,
+                        capture_rad,
+                        lost_rad,
+                        from_start,
+                    }
+                }),
                 priority: if o.0 {
                     Priority::YawFirst
                 } else {

@@ -1,0 +1,182 @@
+//! The flight loop against mock hardware: arming, volts to duty, and every failure latching a
+//! fault with zero throttle.
+
+use bctt_core::reference::Hover;
+use bctt_core::{Bctt, Config, Gains, Measurement, NominalModel, Options, Signal, StepError};
+use embedded_hal::delay::DelayNs;
+use embedded_hal::pwm::{ErrorKind, ErrorType, SetDutyCycle};
+use firmware::{volts_to_duty, BatterySensor, Fault, FlightLoop, StateSource};
+
+#[derive(Debug)]
+struct PwmError;
+impl embedded_hal::pwm::Error for PwmError {
+    fn kind(&self) -> ErrorKind {
+        ErrorKind::Other
+    }
+}
+
+/// A channel that records its duty and can be told to fail.
+struct Pwm {
+    duty: u16,
+    fail: bool,
+}
+impl ErrorType for Pwm {
+    type Error = PwmError;
+}
+impl SetDutyCycle for Pwm {
+    fn max_duty_cycle(&self) -> u16 {
+        1000
+    }
+    fn set_duty_cycle(&mut self, duty: u16) -> Result<(), PwmError> {
+        if self.fail {
+            return Err(PwmError);
+        }
+        self.duty = duty;
+        Ok(())
+    }
+}
+
+struct Sensors(Measurement);
+impl StateSource for Sensors {
+    type Error = ();
+    fn read(&mut self) -> Result<Measurement, ()> {
+        Ok(self.0)
+    }
+}
+
+struct Battery(f32);
+impl BatterySensor for Battery {
+    type Error = ();
+    fn voltage(&mut self) -> Result<f32, ()> {
+        Ok(self.0)
+    }
+}
+
+#[derive(Default)]
+struct Clock(u64);
+impl DelayNs for Clock {
+    fn delay_ns(&mut self, ns: u32) {
+        self.0 += u64::from(ns);
+    }
+}
+
+type Loop = FlightLoop<Bctt, Pwm, Sensors, Battery, Hover, 8>;
+
+fn flight_loop() -> Loop {
+    let model = NominalModel::consistent();
+    let h = model.hover();
+    let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
+    let cfg = Config::try_new(model, Gains::baseline(), Options::baseline(), 1e-3).unwrap();
+    let escs = [0, 1, 2, 3].map(|_| Pwm {
+        duty: 7,
+        fail: false,
+    });
+    FlightLoop::new(
+        Bctt::new(cfg, &meas),
+        escs,
+        Sensors(meas),
+        Battery(14.8),
+        Hover {
+            position: [0.0, 0.0, 1.0],
+            yaw: 0.0,
+        },
+        1e-3,
+    )
+}
+
+#[test]
+fn nothing_flies_before_arming_and_arming_holds_zero_throttle() {
+    let mut fl = flight_loop();
+    let rep = fl.tick();
+    assert!(rep.output.is_none());
+    assert!(
+        fl.escs().iter().all(|e| e.duty == 0),
+        "disarmed ticks command zero"
+    );
+    let mut clock = Clock::default();
+    fl.arm(&mut clock, 250).unwrap();
+    assert_eq!(
+        clock.0, 250_000_000,
+        "250 ms of zero throttle through DelayNs"
+    );
+    assert!(fl.is_armed());
+    let rep = fl.tick();
+    let out = rep.output.expect("armed ticks fly");
+    // Hover: about 8.5 V of a 14.8 V battery on a 1000-step timer.
+    for (i, e) in fl.escs().iter().enumerate() {
+        assert_eq!(e.duty, volts_to_duty(out.voltages[i], 14.8, 1000));
+        assert!(
+            (e.duty as f32 - 8.51 / 14.8 * 1000.0).abs() < 10.0,
+            "{}",
+            e.duty
+        );
+    }
+    assert_eq!(fl.telemetry().len(), 1);
+    assert_eq!(fl.telemetry().recent().unwrap().duties, rep.duties);
+}
+
+#[test]
+fn a_non_finite_sensor_latches_a_fault_and_zero_throttle() {
+    let mut fl = flight_loop();
+    fl.arm(&mut Clock::default(), 1).unwrap();
+    fl.tick();
+    fl.sensors_mut().0.rates[0] = f32::NAN;
+    let rep = fl.tick();
+    assert_eq!(
+        rep.fault,
+        Some(Fault::Controller(StepError::NonFinite(Signal::Rates)))
+    );
+    assert!(fl.escs().iter().all(|e| e.duty == 0));
+    // Latched: a good reading does not clear it.
+    fl.sensors_mut().0.rates[0] = 0.0;
+    let rep = fl.tick();
+    assert!(rep.output.is_none() && rep.fault.is_some());
+    assert!(fl.escs().iter().all(|e| e.duty == 0));
+}
+
+#[test]
+fn a_bad_battery_latches_a_fault_and_a_failing_esc_blocks_arming() {
+    for bad in [f32::NAN, 0.0, -3.0, f32::INFINITY] {
+        let mut fl = flight_loop();
+        fl.arm(&mut Clock::default(), 1).unwrap();
+        fl.battery_mut().0 = bad;
+        assert_eq!(fl.tick().fault, Some(Fault::Battery), "battery {bad}");
+    }
+    {
+        // A loop whose third channel refuses writes cannot arm.
+        let model = NominalModel::consistent();
+        let h = model.hover();
+        let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
+        let cfg = Config::try_new(model, Gains::baseline(), Options::baseline(), 1e-3).unwrap();
+        let escs = [0, 1, 2, 3].map(|i| Pwm {
+            duty: 0,
+            fail: i == 2,
+        });
+        let mut fl3: Loop = FlightLoop::new(
+            Bctt::new(cfg, &meas),
+            escs,
+            Sensors(meas),
+            Battery(14.8),
+            Hover {
+                position: [0.0, 0.0, 1.0],
+                yaw: 0.0,
+            },
+            1e-3,
+        );
+        assert_eq!(fl3.arm(&mut Clock::default(), 1), Err(Fault::Esc(2)));
+        assert!(!fl3.is_armed());
+    }
+}
+
+#[test]
+fn volts_to_duty_rounds_and_clips() {
+    assert_eq!(volts_to_duty(7.4, 14.8, 1000), 500);
+    assert_eq!(
+        volts_to_duty(20.0, 14.8, 1000),
+        1000,
+        "no more than the battery"
+    );
+    assert_eq!(volts_to_duty(-1.0, 14.8, 1000), 0);
+    assert_eq!(volts_to_duty(f32::NAN, 14.8, 1000), 0);
+    assert_eq!(volts_to_duty(14.8, 14.8, u16::MAX), u16::MAX);
+}
