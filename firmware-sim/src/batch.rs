@@ -50,8 +50,19 @@ pub const INITIAL_YAW_SPREAD_RAD: f64 = 0.3;
 /// d1, d4 and d5 drawn over a full turn (d2 and d3 keep the paper's phase, so their structure
 /// at the origin is the paper's).
 pub fn randomize(base: &FlightSpec, seed: u64, index: u64) -> FlightSpec {
+    randomize_with(base, seed, index, 0.0)
+}
+
+/// [`randomize`], plus per-flight fault seeds (the faulty motor drawn among the four) and a
+/// nominal model off by up to `mismatch` of each parameter.
+pub fn randomize_with(base: &FlightSpec, seed: u64, index: u64, mismatch: f64) -> FlightSpec {
     let mut rng = Rng::for_flight(seed, index);
     let mut s = base.clone();
+    s.faults.seed = rng.next_u64();
+    if let Some((_, factor)) = s.faults.motor {
+        s.faults.motor = Some(((rng.next_u64() % 4) as usize, factor));
+    }
+    s.nominal = crate::faults::mismatch(&base.nominal, mismatch, rng.next_u64());
     for i in 0..3 {
         s.initial.position[i] += rng.range(-INITIAL_POSITION_SPREAD_M, INITIAL_POSITION_SPREAD_M);
     }
@@ -86,11 +97,22 @@ pub fn run(
     seed: u64,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Vec<FlightOutcome> {
+    run_with(base, runs, seed, 0.0, progress)
+}
+
+/// [`run`] with a model mismatch of up to `mismatch` per parameter.
+pub fn run_with(
+    base: &FlightSpec,
+    runs: u64,
+    seed: u64,
+    mismatch: f64,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Vec<FlightOutcome> {
     let done = AtomicU64::new(0);
     (0..runs)
         .into_par_iter()
         .map(|i| {
-            let spec = randomize(base, seed, i);
+            let spec = randomize_with(base, seed, i, mismatch);
             let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
                 sim::fly(&spec, &mut (), &mut |_, _| {})
             }));
@@ -310,7 +332,7 @@ pub fn run_with_progress(
         .progress_chars("=> "),
     );
     let t0 = Instant::now();
-    let outcomes = run(base, runs, seed, &|d| bar.set_position(d));
+    let outcomes = run_with(base, runs, seed, mismatch, &|d| bar.set_position(d));
     bar.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
     let ticks_per_flight = (base.duration_s * base.rate_hz).round() as u64;

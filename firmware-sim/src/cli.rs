@@ -97,6 +97,17 @@ pub struct FlightArgs {
     /// Turn d1..d5 off.
     #[arg(long)]
     pub no_disturbances: bool,
+    /// Inject faults: a comma-separated list of motor, noise, stale, jitter, battery, gust, or
+    /// `all`.
+    #[arg(long)]
+    pub faults: Option<String>,
+    /// Let the controller's nominal model differ from the plant: mass, inertia, thrust and drag
+    /// factors and motor constants each off by up to this fraction.
+    #[arg(long, default_value_t = 0.0)]
+    pub mismatch: f64,
+    /// Seed of the faults and the mismatch draws (`run`, `compare`; `batch` seeds each flight).
+    #[arg(long = "fault-seed", default_value_t = 1)]
+    pub fault_seed: u64,
     /// Write the figures (SVG) into this directory.
     #[arg(long)]
     pub plots: Option<PathBuf>,
@@ -222,6 +233,19 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
     if let Some(s) = &a.dist_scale {
         apply_dist_scale(s, &mut sc.disturbances).map_err(CliError::Input)?;
     }
+    let fault_names = match &a.faults {
+        Some(list) => crate::faults::parse_list(list).map_err(|m| flag_error("--faults", m))?,
+        None => Vec::new(),
+    };
+    let faults = crate::faults::FaultSpec::named(&fault_names, a.fault_seed)
+        .map_err(|m| flag_error("--faults", m))?;
+    if !(a.mismatch.is_finite() && (0.0..0.9).contains(&a.mismatch)) {
+        return Err(flag_error(
+            "--mismatch",
+            format!("{} is not in [0, 0.9)", a.mismatch),
+        ));
+    }
+    let nominal = crate::faults::mismatch(&nominal, a.mismatch, a.fault_seed);
     Ok(FlightSpec {
         scenario: sc.name.clone(),
         params_name: np.name,
@@ -239,6 +263,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
             .unwrap_or_else(|| crate::scenario::default_substeps(sc.rate_hz)),
         battery_v: sc.battery_v,
         arm_ms: 100,
+        faults,
     })
 }
 
@@ -504,8 +529,24 @@ fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     if a.runs == 0 {
         return Err(flag_error("--runs", "at least one flight".into()));
     }
-    let spec = flight_spec(&a.flight, ControllerKind::Bcttc)?;
-    let v = crate::batch::run_with_progress(&spec, a.runs, a.seed, &[], 0.0);
+    // The base flight carries the faults; the mismatch is drawn per flight, not once.
+    let base = FlightArgs {
+        mismatch: 0.0,
+        ..a.flight.clone()
+    };
+    let spec = flight_spec(&base, ControllerKind::Bcttc)?;
+    if !(a.flight.mismatch.is_finite() && (0.0..0.9).contains(&a.flight.mismatch)) {
+        return Err(flag_error(
+            "--mismatch",
+            format!("{} is not in [0, 0.9)", a.flight.mismatch),
+        ));
+    }
+    let names = match &a.flight.faults {
+        Some(list) => crate::faults::parse_list(list).map_err(|m| flag_error("--faults", m))?,
+        None => Vec::new(),
+    };
+    let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+    let v = crate::batch::run_with_progress(&spec, a.runs, a.seed, &names, a.flight.mismatch);
     if a.flight.json {
         let _ = writeln!(out, "{v}");
     } else {

@@ -8,6 +8,7 @@
 pub mod atomic;
 pub mod batch;
 pub mod cli;
+pub mod faults;
 pub mod fileerr;
 pub mod gains_file;
 pub mod hal;

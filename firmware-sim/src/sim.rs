@@ -1,6 +1,7 @@
 //! The lockstep software-in-the-loop: the real firmware loop ticks every `1/rate` seconds
 //! against simulated ESCs, sensors and battery, and the plant integrates between ticks.
 
+use crate::faults::{SensorFaults, WithGusts};
 use crate::hal::{SimBattery, SimClock, SimEsc, SimSensors};
 use crate::metrics::{Axis, Metrics};
 use bctt_core::{
@@ -112,6 +113,8 @@ pub struct FlightSpec {
     pub battery_v: f64,
     /// Arming hold, ms (the plant is held on the ground meanwhile).
     pub arm_ms: u32,
+    /// Injected faults.
+    pub faults: crate::faults::FaultSpec,
 }
 
 /// The controller's belief about a parameter set, in f32. `G_5` is always taken with the
@@ -167,6 +170,14 @@ pub enum AnyController {
 }
 
 impl FlightController for AnyController {
+    #[inline]
+    fn set_supply(&mut self, volts: f32) -> Result<(), bctt_core::StepError> {
+        match self {
+            Self::Bctt(c) => c.set_supply(volts),
+            Self::Pd(c) => c.set_supply(volts),
+        }
+    }
+
     #[inline]
     fn control(
         &mut self,
@@ -396,13 +407,19 @@ pub fn fly(
     }
     let dt = 1.0 / spec.rate_hz;
     let n = (spec.duration_s * spec.rate_hz).round() as u64;
-    let plant = Plant::new(
+    let f = &spec.faults;
+    let paper = PaperDisturbances {
+        scale: spec.disturbances,
+        phase: spec.disturbance_phase,
+    };
+    let mut plant = Plant::new(
         spec.params,
-        PaperDisturbances {
-            scale: spec.disturbances,
-            phase: spec.disturbance_phase,
-        },
+        WithGusts::new(paper, f.gust, spec.duration_s, f.seed),
     );
+    if let Some((i, factor)) = f.motor {
+        plant.set_motor_factor(i, factor);
+    }
+    let mut sensors = SensorFaults::new(f.seed);
     let controller = build_controller(spec, dt as f32)?;
     let battery = SimBattery {
         volts: spec.battery_v as f32,
@@ -429,9 +446,23 @@ pub fn fly(
     let mut ticks = 0;
     for k in 0..n {
         let t = k as f64 * dt;
-        fw.sensors_mut().measurement = measure(&x);
-        let rep: TickReport = fw.tick();
-        let v: [f64; 4] = core::array::from_fn(|i| fw.escs()[i].nominal_voltage(spec.battery_v));
+        let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
+        fw.sensors_mut().measurement = sensors.apply(f, t, measure(&x));
+        fw.battery_mut().volts = supply as f32;
+        let rep = if sensors.skip(f) {
+            // A missed period: the firmware does not run, the ESCs keep their duty.
+            fw.miss();
+            TickReport {
+                t_s: t as f32,
+                reference: spec.trajectory.sample(t as f32),
+                output: None,
+                duties: core::array::from_fn(|i| fw.escs()[i].duty),
+                fault: fw.fault(),
+            }
+        } else {
+            fw.tick()
+        };
+        let v: [f64; 4] = core::array::from_fn(|i| fw.escs()[i].nominal_voltage(supply));
         let u: [f64; 4] = core::array::from_fn(|i| esc::applied_voltage(v[i], p.u5_dead, p.u5_max));
         let row = Row {
             t,
@@ -442,7 +473,8 @@ pub fn fly(
             output: rep.output,
         };
         obs.row(&row).map_err(SimError::Io)?;
-        metrics.record(&row, p, spec.battery_v, SPEED_TOLERANCE);
+        // Commands are judged against the supply the firmware measured (its f32 reading).
+        metrics.record(&row, p, f64::from(supply as f32), SPEED_TOLERANCE);
         ticks = k + 1;
         if let Some(f) = rep.fault {
             outcome = Outcome::Diverged {

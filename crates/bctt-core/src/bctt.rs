@@ -87,6 +87,8 @@ pub enum Signal {
     Motor,
     /// Any field of the [`Reference`].
     Reference,
+    /// The supply voltage given to [`Bctt::set_supply_voltage`].
+    Supply,
     /// An internal value overflowed (inputs finite but so large that the control law did not
     /// stay finite).
     Internal,
@@ -135,7 +137,8 @@ pub struct Saturation {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Command {
-    /// The four nominal armature voltages `v_5` of (112), V, inside `[0, u_5^m]`.
+    /// The four nominal armature voltages `v_5` of (112), V, inside `[0, u_5^m]` (and below the
+    /// supply given to [`Bctt::set_supply_voltage`]).
     pub voltages: [f32; 4],
     /// Desired thrust `T_d`, N.
     pub t_d: f32,
@@ -170,6 +173,57 @@ pub enum YawMode {
     Yielded,
 }
 
+/// The limits of Proposition 1 for the voltage the battery can deliver: recomputed when the
+/// measured supply changes ([`Bctt::set_supply_voltage`]), so that no level asks for more than
+/// the battery gives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Limits {
+    /// Top of the ESC input range: `min(u_5^m, supply)`, V.
+    u_top: f32,
+    /// Motor speed bound `w_e^m`: the rated speed, or the steady speed the supply reaches.
+    we_max: f32,
+    /// `4 b (w^m)^2` with `w^m` the propeller speed that motor bound holds, N.
+    t_max: f32,
+    /// `reserve * t_max`, N.
+    t_cap: f32,
+    /// Level of u_11d, u_12d and half-range of u_13d: `4 b (w^m)^2 / m` (51).
+    u1_level: f32,
+    /// `(w^m)^2`.
+    w_max_sq: f32,
+    /// `n r (w_e^m)^2 / eta` (31).
+    u4_max: f32,
+    /// Applied voltage that holds `w_e^m` against the nominal load, V.
+    v_hold_we_max: f32,
+}
+
+impl Limits {
+    /// The limits for a supply of `supply_v` volts (`None`: the rated ESC range).
+    fn new(m: &crate::NominalModel, reserve: f32, supply_v: Option<f32>) -> Self {
+        let u_top = supply_v.map_or(m.u_max, |v| v.min(m.u_max));
+        let applied = (u_top - m.u_dead).max(0.0);
+        // Steady motor speed at `applied`: C_e eta w + (R_a n r / C_m) w^2 = applied.
+        let a = m.ra * m.n * m.r / m.cm;
+        let b = m.ce * m.eta;
+        let we_ss = 2.0 * applied / (b + libm::sqrtf(b * b + 4.0 * a * applied));
+        let we_max = m.we_max.min(we_ss);
+        // Propeller speed that motor speed holds: k w^2 + c w = (n r / eta) w_e^2.
+        let load = m.n * m.r / m.eta * we_max * we_max;
+        let w_ss = 2.0 * load / (m.c + libm::sqrtf(m.c * m.c + 4.0 * m.k * load));
+        let w_max = m.w_max.min(w_ss);
+        let t_max = 4.0 * m.b * w_max * w_max;
+        Self {
+            u_top,
+            we_max,
+            t_max,
+            t_cap: reserve * t_max,
+            u1_level: t_max / m.m,
+            w_max_sq: w_max * w_max,
+            u4_max: m.n * m.r * we_max * we_max / m.eta,
+            v_hold_we_max: m.steady_voltage(we_max),
+        }
+    }
+}
+
 /// Constants of the discrete-time laws, computed once from the configuration.
 ///
 /// Every first-order law `x' = a (u - x)` is stepped with its exact zero-order-hold form
@@ -201,15 +255,10 @@ struct Consts {
     drag: V3,
     inertia: V3,
     inv_inertia: V3,
-    t_max: f32,
-    t_cap: f32,
-    /// Level of u_11d, u_12d and half-range of u_13d: `4 b (w^m)^2 / m` (51).
-    u1_level: f32,
+    /// The supply-dependent limits.
+    lim: Limits,
     b_over_k: f32,
     half_l: f32,
-    w_max_sq: f32,
-    /// `n r (w_e^m)^2 / eta` (31).
-    u4_max: f32,
     /// `eta / (n r)`, for `chi_5d` from (16).
     eta_over_nr: f32,
     inv_ir: f32,
@@ -217,8 +266,6 @@ struct Consts {
     inv_jeq: f32,
     /// `C_m C_e eta / R_a`.
     back_emf: f32,
-    /// Applied voltage that holds `w_e^m` against the nominal load, V.
-    v_hold_we_max: f32,
     /// `1 / (G_5 dt)`, V per rad/s.
     inv_g5_dt: f32,
     nr: f32,
@@ -231,7 +278,6 @@ impl Consts {
         let dt = cfg.dt();
         let e = |rate: f32| libm::expf(-rate * dt);
         let inertia = V3::from(m.inertia);
-        let t_max = m.thrust_max();
         Self {
             inv_eps: g.filter_tc.map(|t| 1.0 / t),
             filt: g.filter_tc.map(|t| e(1.0 / t)),
@@ -249,19 +295,14 @@ impl Consts {
             drag: m.drag.into(),
             inertia,
             inv_inertia: inertia.map(|j| 1.0 / j),
-            t_max,
-            t_cap: cfg.options().thrust_reserve * t_max,
-            u1_level: t_max / m.m,
+            lim: Limits::new(m, cfg.options().thrust_reserve, None),
             b_over_k: m.b / m.k,
             half_l: 0.5 * m.l,
-            w_max_sq: m.w_max * m.w_max,
-            u4_max: m.u4_max(),
             eta_over_nr: m.eta / (m.n * m.r),
             inv_ir: 1.0 / m.ir,
             g5: m.g5(),
             inv_jeq: 1.0 / m.motor_inertia(),
             back_emf: m.cm * m.ce * m.eta / m.ra,
-            v_hold_we_max: m.steady_voltage(m.we_max),
             inv_g5_dt: 1.0 / (m.g5() * dt),
             nr: m.n * m.r,
         }
@@ -419,6 +460,30 @@ impl Bctt {
         &self.config
     }
 
+    /// Follow the battery: recompute the ESC input range, the motor and propeller speed bounds
+    /// and every level of Proposition 1 built on them ((28)-(36), (49)-(51)) for a measured
+    /// supply of `volts` V, so that no command exceeds what the battery can deliver. Above
+    /// `u_5^m` the rated limits hold. A non-finite supply, or one at or below the dead zone
+    /// (the motors cannot turn), is refused and nothing changes.
+    pub fn set_supply_voltage(&mut self, volts: f32) -> Result<(), StepError> {
+        let m = self.config.model();
+        if !volts.is_finite() {
+            return Err(StepError::NonFinite(Signal::Supply));
+        }
+        if volts <= m.u_dead {
+            return Err(StepError::OutOfDomain(Signal::Supply));
+        }
+        if volts.min(m.u_max) != self.c.lim.u_top {
+            self.c.lim = Limits::new(m, self.config.options().thrust_reserve, Some(volts));
+        }
+        Ok(())
+    }
+
+    /// The top of the ESC input range the commands respect now, V.
+    pub fn voltage_limit(&self) -> f32 {
+        self.c.lim.u_top
+    }
+
     /// One control period: the five sub-controllers in cascade order, then every filter,
     /// compensator, adaptive law and integral advanced by `dt`.
     ///
@@ -496,14 +561,14 @@ impl Bctt {
             - k12.component_mul(&e12)
             - th12 * (s.l1 + s.rho1);
         // (51) and (58): saturated and smooth desired position control.
-        let lv = c.u1_level;
+        let lv = c.lim.u1_level;
         let centres = V3::new(0.0, 0.0, 0.5 * lv);
         let ranges = V3::new(lv, lv, 0.5 * lv);
         let mut u1d = V3::from_fn(|i, _| sat(v1d[i], centres[i], ranges[i]));
         let g1 = V3::from_fn(|i, _| sat_a(v1d[i], centres[i], ranges[i]));
         if let Some(k) = opt.vertical_priority {
             // Tier 1: vertical up to k g; tier 2: horizontal; tier 3: the rest of the vertical.
-            let a_max = c.t_cap * c.inv_m;
+            let a_max = c.lim.t_cap * c.inv_m;
             let first = u1d[2].min(k * model.g).min(a_max);
             let lat_max = libm::sqrtf((a_max * a_max - first * first).max(0.0));
             let lat = libm::sqrtf(u1d[0] * u1d[0] + u1d[1] * u1d[1]);
@@ -536,7 +601,7 @@ impl Bctt {
             &u1d,
             psi_extract,
             model.m,
-            c.t_cap,
+            c.lim.t_cap,
             opt.extraction,
             opt.max_tilt,
         );
@@ -647,7 +712,7 @@ impl Bctt {
             - th3 * (s.l3 + s.rho3))
             .component_mul(j);
         // (34)-(36), (50), (83).
-        let u3m = torque_levels(t_d, c.t_max, c.b_over_k, c.half_l, opt.priority, &v3d);
+        let u3m = torque_levels(t_d, c.lim.t_max, c.b_over_k, c.half_l, opt.priority, &v3d);
         let u3d = V3::from_fn(|i, _| sat(v3d[i], 0.0, u3m[i]));
         let g3 = V3::from_fn(|i, _| sat_a(v3d[i], 0.0, u3m[i]));
         sat_flags.torque = core::array::from_fn(|i| u3d[i] != v3d[i]);
@@ -660,7 +725,7 @@ impl Bctt {
 
         // ---- D. Propeller speed virtual controller, (95)-(106) with (100). ----
         let squares = rotor_squares(t_d, &u3d, model.b, model.k, model.l);
-        let chi4d = squares.map(|q| libm::sqrtf(q.clamp(0.0, c.w_max_sq)));
+        let chi4d = squares.map(|q| libm::sqrtf(q.clamp(0.0, c.lim.w_max_sq)));
         let e4 = chi4 - s.xbar4 - s.mu4; // (102)
         let y4 = s.xbar4 + s.mu4 - chi4d; // (103)
         let s4 = e4 + k4.component_mul(&s.int4); // (104)
@@ -674,7 +739,7 @@ impl Bctt {
                 + y4 * c.beta[2]
                 - th4 * (s.l4 + s.rho4))
                 * model.ir;
-        let half4 = 0.5 * c.u4_max;
+        let half4 = 0.5 * c.lim.u4_max;
         let u4d = v4d.map(|v| sat(v, half4, half4)); // (49)
         let g4 = v4d.map(|v| sat_a(v, half4, half4)); // (95)
         sat_flags.propeller = u4d != v4d;
@@ -688,7 +753,7 @@ impl Bctt {
 
         // ---- E. Servo motor actual controller, (108)-(113). ----
         // chi_5d from (16): w_ed = sqrt(eta u_4d / (n r)), in [0, w_e^m].
-        let chi5d = u4d.map(|u| libm::sqrtf(u * c.eta_over_nr).min(model.we_max));
+        let chi5d = u4d.map(|u| libm::sqrtf(u * c.eta_over_nr).min(c.lim.we_max));
         let e5 = chi5 - s.xbar5 - s.mu5; // (109)
         let y5 = s.xbar5 + s.mu5 - chi5d; // (110)
         let s5 = e5 + k5.component_mul(&s.int5); // (111)
@@ -701,7 +766,7 @@ impl Bctt {
             - th5 * s.l5)
             / c.g5;
         // (113): mu_5' = G_5 (u_5(v_5) - v_5 - mu_5), with u_5 the ESC model (18)-(19).
-        let u5 = v5.map(|v| esc(v, model.u_dead, model.u_max));
+        let u5 = v5.map(|v| esc(v, model.u_dead, c.lim.u_top));
         n.mu5 = zoh4(&s.mu5, c.mu5, &(u5 - v5));
         n.l5 = zoh(s.l5, c.l_decay[4], c.l_gain[4] * s5.dot(&th5));
         n.xbar5 = zoh4(&s.xbar5, c.filt[4], &chi5d);
@@ -712,10 +777,11 @@ impl Bctt {
             if opt.speed_guard {
                 // (28) enforced: the applied voltage that holds w_e^m, plus what closes the
                 // remaining gap in one tick, plus the dead zone the ESC will subtract.
-                let cap = model.u_dead + c.v_hold_we_max + (model.we_max - chi5[i]) * c.inv_g5_dt;
+                let cap =
+                    model.u_dead + c.lim.v_hold_we_max + (c.lim.we_max - chi5[i]) * c.inv_g5_dt;
                 v = v.min(cap);
             }
-            v.clamp(0.0, model.u_max)
+            v.clamp(0.0, c.lim.u_top)
         });
         sat_flags.voltage = voltages != v5;
 
@@ -1204,6 +1270,38 @@ mod tests {
             "{} vs {theta}",
             cmd.chi2d[1]
         );
+    }
+
+    #[test]
+    fn limits_follow_the_battery() {
+        let m = model();
+        let meas = hover_meas();
+        let mut c = ctrl_at(&meas);
+        assert_eq!(c.voltage_limit(), m.u_max);
+        c.set_supply_voltage(11.5).unwrap();
+        assert_eq!(c.voltage_limit(), 11.5);
+        // At 11.3 V applied the motor cannot reach 3000 rpm (11.77 V): every bound shrinks.
+        assert!(c.c.lim.we_max < m.we_max && c.c.lim.t_max < m.thrust_max());
+        let far = Reference::hover([0.0, 0.0, 50.0], 0.0);
+        for _ in 0..200 {
+            let cmd = c.step(&meas, &far).unwrap();
+            assert!(cmd.voltages.iter().all(|v| *v <= 11.5), "{cmd:?}");
+            assert!(cmd.t_d <= 0.85 * c.c.lim.t_max * (1.0 + 1e-6));
+            assert!(cmd.chi5d.iter().all(|w| *w <= c.c.lim.we_max));
+        }
+        // Above u_5^m the rated limits come back; nonsense is refused and changes nothing.
+        c.set_supply_voltage(16.8).unwrap();
+        assert_eq!(c.voltage_limit(), m.u_max);
+        let before = c.clone();
+        assert_eq!(
+            c.set_supply_voltage(f32::NAN),
+            Err(StepError::NonFinite(Signal::Supply))
+        );
+        assert_eq!(
+            c.set_supply_voltage(0.1),
+            Err(StepError::OutOfDomain(Signal::Supply))
+        );
+        assert_eq!(c, before);
     }
 
     #[test]

@@ -97,6 +97,8 @@ pub struct PdCommand {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Pd {
     model: NominalModel,
+    /// Top of the ESC input range now: `min(u_5^m, supply)`, V.
+    u_top: f32,
     gains: PdGains,
     max_tilt: f32,
     negative_ticks: u32,
@@ -106,10 +108,19 @@ impl Pd {
     /// A PD with the given nominal model and gains.
     pub fn new(model: NominalModel, gains: PdGains) -> Self {
         Self {
+            u_top: model.u_max,
             model,
             gains,
             max_tilt: crate::config::DEFAULT_MAX_TILT,
             negative_ticks: 0,
+        }
+    }
+
+    /// Never command more than `volts` (the measured supply); non-finite or non-positive values
+    /// are ignored.
+    pub fn set_supply_voltage(&mut self, volts: f32) {
+        if volts.is_finite() && volts > 0.0 {
+            self.u_top = volts.min(self.model.u_max);
         }
     }
 
@@ -162,7 +173,7 @@ impl Pd {
             let we = m.motor_speed_for_prop(w).min(m.we_max);
             let applied = m.steady_voltage(we);
             if applied > 0.0 {
-                (applied + m.u_dead).min(m.u_max)
+                (applied + m.u_dead).min(self.u_top)
             } else {
                 0.0
             }

@@ -73,9 +73,18 @@ pub trait FlightController {
         meas: &Measurement,
         reference: &Reference,
     ) -> Result<ControlOutput, StepError>;
+
+    /// The measured supply voltage, V, before each [`FlightController::control`]: limits that
+    /// follow the battery are recomputed from it.
+    fn set_supply(&mut self, volts: f32) -> Result<(), StepError>;
 }
 
 impl FlightController for Bctt {
+    #[inline]
+    fn set_supply(&mut self, volts: f32) -> Result<(), StepError> {
+        self.set_supply_voltage(volts)
+    }
+
     #[inline]
     fn control(
         &mut self,
@@ -96,6 +105,12 @@ impl FlightController for Bctt {
 }
 
 impl FlightController for Pd {
+    #[inline]
+    fn set_supply(&mut self, volts: f32) -> Result<(), StepError> {
+        self.set_supply_voltage(volts);
+        Ok(())
+    }
+
     #[inline]
     fn control(
         &mut self,
@@ -181,6 +196,7 @@ pub struct FlightLoop<C, E, S, B, T, const N: usize> {
     trajectory: T,
     dt_s: f32,
     ticks: u32,
+    missed: u32,
     armed: bool,
     fault: Option<Fault>,
     telemetry: HistoryBuf<Frame, N>,
@@ -211,6 +227,7 @@ where
             trajectory,
             dt_s,
             ticks: 0,
+            missed: 0,
             armed: false,
             fault: None,
             telemetry: HistoryBuf::new(),
@@ -274,6 +291,7 @@ where
         if !(vb.is_finite() && vb > 0.0) {
             return Err(Fault::Battery);
         }
+        self.controller.set_supply(vb).map_err(|_| Fault::Battery)?;
         let out = self
             .controller
             .control(&meas, reference)
@@ -293,6 +311,19 @@ where
                 .map_err(|_| Fault::Esc(i as u8))?;
         }
         Ok(())
+    }
+
+    /// Record a control period that was missed (the timer fired while the previous tick was
+    /// still running): the loop's clock, `ticks * dt`, stays on time and the ESCs keep their
+    /// last duty.
+    pub fn miss(&mut self) {
+        self.ticks = self.ticks.wrapping_add(1);
+        self.missed = self.missed.wrapping_add(1);
+    }
+
+    /// Periods missed so far.
+    pub fn missed(&self) -> u32 {
+        self.missed
     }
 
     /// The latched fault, if any.

@@ -17,6 +17,9 @@ pub struct Plant<D> {
     g5: f64,
     /// `1 / (J_r r^2 + J_m eta)` of (20), cached.
     inv_jeq: f64,
+    /// Per-motor factor on the torque constant `C_m` (1 = as the parameters say): a motor that
+    /// lost part of its magnetization has less torque per amp and less back-EMF.
+    cm_factor: [f64; 4],
 }
 
 impl<D: Disturbance> Plant<D> {
@@ -25,8 +28,17 @@ impl<D: Disturbance> Plant<D> {
         Self {
             g5: params.g5(),
             inv_jeq: 1.0 / params.motor_inertia(),
+            cm_factor: [1.0; 4],
             params,
             disturbance,
+        }
+    }
+
+    /// Scale motor `i`'s torque constant `C_m` by `factor` (0.7: a motor at 70 %); both its
+    /// input gain `G_5` and its back-EMF term of (20) scale with it.
+    pub fn set_motor_factor(&mut self, i: usize, factor: f64) {
+        if let Some(f) = self.cm_factor.get_mut(i) {
+            *f = factor;
         }
     }
 
@@ -105,8 +117,9 @@ impl<D: Disturbance> Plant<D> {
         // (17)-(20): motors.
         let motor_dot = Vector4::from_fn(|i, _| {
             let we = x.motor[i];
-            -(p.cm * p.ce * p.eta / p.ra * we + p.n * p.r * we * we.abs()) * self.inv_jeq
-                + self.g5 * u[i]
+            let kf = self.cm_factor[i];
+            -(kf * p.cm * p.ce * p.eta / p.ra * we + p.n * p.r * we * we.abs()) * self.inv_jeq
+                + kf * self.g5 * u[i]
                 + d.d5[i]
         });
 

@@ -1,0 +1,240 @@
+//! Faults the harness injects, each seeded: a weak motor, sensor noise, stale samples, skipped
+//! ticks, battery sag, wind gusts; and a nominal model that differs from the plant.
+
+use crate::batch::Rng;
+use bctt_core::{Measurement, NominalModel};
+use plant::{Disturbance, DisturbanceValue, PaperDisturbances, State};
+
+/// Every fault name `--faults` accepts, in the order of the batch summary.
+pub const ALL: [&str; 6] = ["motor", "noise", "stale", "jitter", "battery", "gust"];
+
+/// The faults of one flight.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FaultSpec {
+    /// A motor with its torque constant scaled: `(index, factor)`, e.g. `(0, 0.7)`.
+    pub motor: Option<(usize, f64)>,
+    /// White sensor noise: standard deviations of position (m), velocity (m/s), angles (rad),
+    /// body rates (rad/s), propeller and motor speeds (rad/s).
+    pub noise: Option<[f64; 6]>,
+    /// Stale samples: every `period_s` the sensors repeat one reading for `ticks` ticks.
+    pub stale: Option<(f64, u32)>,
+    /// Loop jitter: the probability that a tick is skipped (the ESCs keep the last duty).
+    pub jitter: Option<f64>,
+    /// Battery sag: the supply falls linearly from the first to the second voltage over the
+    /// flight, V.
+    pub battery: Option<(f64, f64)>,
+    /// Wind gusts: acceleration amplitude (m/s^2) and mean interval (s); each gust blows for
+    /// 1 s in a random horizontal direction.
+    pub gust: Option<(f64, f64)>,
+    /// Seed of the noise, stale, jitter and gust draws.
+    pub seed: u64,
+}
+
+impl FaultSpec {
+    /// No faults.
+    pub const NONE: Self = Self {
+        motor: None,
+        noise: None,
+        stale: None,
+        jitter: None,
+        battery: None,
+        gust: None,
+        seed: 0,
+    };
+
+    /// The named faults at their default sizes: one rotor at 70 %, noise (1 cm, 2 cm/s,
+    /// 2 mrad, 10 mrad/s, 1 rad/s), 5 stale ticks every 0.5 s, 2 % of ticks skipped, 14.8 V
+    /// falling to 11.5 V, 2 m/s^2 gusts every 10 s on average.
+    pub fn named(names: &[&str], seed: u64) -> Result<Self, String> {
+        let mut f = Self { seed, ..Self::NONE };
+        for n in names {
+            match *n {
+                "motor" => f.motor = Some((0, 0.7)),
+                "noise" => f.noise = Some([0.01, 0.02, 0.002, 0.01, 1.0, 1.0]),
+                "stale" => f.stale = Some((0.5, 5)),
+                "jitter" => f.jitter = Some(0.02),
+                "battery" => f.battery = Some((14.8, 11.5)),
+                "gust" => f.gust = Some((2.0, 10.0)),
+                other => {
+                    return Err(format!(
+                        "unknown fault `{other}` (expected one of {}, or all)",
+                        ALL.join(", ")
+                    ))
+                }
+            }
+        }
+        Ok(f)
+    }
+
+    /// The supply at time `t_s` of a flight of `duration_s`, V.
+    pub fn battery_at(&self, nominal_v: f64, t_s: f64, duration_s: f64) -> f64 {
+        match self.battery {
+            Some((from, to)) => from + (to - from) * (t_s / duration_s.max(1e-9)).clamp(0.0, 1.0),
+            None => nominal_v,
+        }
+    }
+}
+
+/// `--faults LIST`: a comma-separated list of [`ALL`]'s names, or `all`.
+pub fn parse_list(list: &str) -> Result<Vec<&'static str>, String> {
+    let mut out = Vec::new();
+    for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        if part == "all" {
+            out.extend(ALL);
+            continue;
+        }
+        match ALL.iter().find(|n| **n == part) {
+            Some(n) => out.push(*n),
+            None => {
+                return Err(format!(
+                    "unknown fault `{part}` (expected one of {}, or all)",
+                    ALL.join(", ")
+                ))
+            }
+        }
+    }
+    out.dedup();
+    Ok(out)
+}
+
+/// The sensors' view of the plant, with noise and stale samples.
+pub struct SensorFaults {
+    rng: Rng,
+    held: Option<(Measurement, u32)>,
+    next_stale_s: f64,
+}
+
+impl SensorFaults {
+    /// Draws from `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            rng: Rng::for_flight(seed, 0x5e4),
+            held: None,
+            next_stale_s: 0.0,
+        }
+    }
+
+    fn gauss(&mut self) -> f64 {
+        // Box-Muller; 1 - unit() keeps the logarithm finite.
+        let u1 = 1.0 - self.rng.unit();
+        let u2 = self.rng.unit();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * core::f64::consts::PI * u2).cos()
+    }
+
+    /// What the sensors report at `t_s` for the true measurement `m`.
+    pub fn apply(&mut self, f: &FaultSpec, t_s: f64, m: Measurement) -> Measurement {
+        if let Some((_, left)) = &mut self.held {
+            if *left > 0 {
+                *left -= 1;
+                return self.held.map(|h| h.0).unwrap_or(m);
+            }
+            self.held = None;
+        }
+        let mut out = m;
+        if let Some(s) = f.noise {
+            let add = |v: &mut [f32], sd: f64, this: &mut Self| {
+                for x in v.iter_mut() {
+                    *x += (sd * this.gauss()) as f32;
+                }
+            };
+            add(&mut out.position, s[0], self);
+            add(&mut out.velocity, s[1], self);
+            add(&mut out.euler, s[2], self);
+            add(&mut out.rates, s[3], self);
+            add(&mut out.prop, s[4], self);
+            add(&mut out.motor, s[5], self);
+        }
+        if let Some((period, ticks)) = f.stale {
+            if t_s >= self.next_stale_s {
+                self.next_stale_s = t_s + period;
+                if t_s > 0.0 {
+                    self.held = Some((out, ticks));
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether this tick is skipped (loop jitter).
+    pub fn skip(&mut self, f: &FaultSpec) -> bool {
+        f.jitter.is_some_and(|p| self.rng.unit() < p)
+    }
+}
+
+/// Maximum gusts per flight.
+const MAX_GUSTS: usize = 64;
+
+/// The Section VI disturbances plus wind gusts.
+#[derive(Clone, Copy, Debug)]
+pub struct WithGusts {
+    /// Section VI.
+    pub paper: PaperDisturbances,
+    gusts: [(f64, f64, f64); MAX_GUSTS],
+    n: usize,
+    amplitude: f64,
+}
+
+impl WithGusts {
+    /// Gusts drawn for a flight of `duration_s` (none when `gust` is `None`).
+    pub fn new(
+        paper: PaperDisturbances,
+        gust: Option<(f64, f64)>,
+        duration_s: f64,
+        seed: u64,
+    ) -> Self {
+        let mut g = Self {
+            paper,
+            gusts: [(0.0, 0.0, 0.0); MAX_GUSTS],
+            n: 0,
+            amplitude: 0.0,
+        };
+        if let Some((amp, interval)) = gust {
+            let mut rng = Rng::for_flight(seed, 0x9057);
+            g.amplitude = amp;
+            let mut t = 0.0;
+            while g.n < MAX_GUSTS {
+                t += -interval * (1.0 - rng.unit()).ln();
+                if t >= duration_s {
+                    break;
+                }
+                let dir = rng.range(-core::f64::consts::PI, core::f64::consts::PI);
+                g.gusts[g.n] = (t, dir.cos(), dir.sin());
+                g.n += 1;
+            }
+        }
+        g
+    }
+}
+
+impl Disturbance for WithGusts {
+    fn eval(&self, t_s: f64, x: &State) -> DisturbanceValue {
+        let mut d = self.paper.eval(t_s, x);
+        for (start, cx, cy) in &self.gusts[..self.n] {
+            if t_s >= *start && t_s < start + 1.0 {
+                d.d1[0] += self.amplitude * cx;
+                d.d1[1] += self.amplitude * cy;
+            }
+        }
+        d
+    }
+}
+
+/// The controller's belief when it differs from the plant: mass, inertia, thrust and drag
+/// factors and motor constants each scaled by `1 + u`, `u` uniform in `[-fraction, fraction]`.
+pub fn mismatch(nominal: &NominalModel, fraction: f64, seed: u64) -> NominalModel {
+    if fraction <= 0.0 {
+        return *nominal;
+    }
+    let mut rng = Rng::for_flight(seed, 0x3a7c);
+    let mut s = |x: f32| x * (1.0 + rng.range(-fraction, fraction)) as f32;
+    let mut m = *nominal;
+    m.m = s(m.m);
+    m.inertia = [s(m.inertia[0]), s(m.inertia[1]), s(m.inertia[2])];
+    m.b = s(m.b);
+    m.k = s(m.k);
+    m.cm = s(m.cm);
+    m.ce = s(m.ce);
+    m.ra = s(m.ra);
+    m.ir = s(m.ir);
+    m
+}
