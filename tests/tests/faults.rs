@@ -89,3 +89,54 @@ fn fault_lists_are_checked() {
     let (code, _) = json(&["run", "--mismatch", "2"]);
     assert_eq!(code, 2);
 }
+
+#[test]
+fn noise_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
+    for args in [
+        &["--faults", "noise"][..],
+        &["--faults", "gust"],
+        &["--mismatch", "0.2"],
+    ] {
+        let mut a = vec!["run", "--no-disturbances", "--json"];
+        a.extend_from_slice(args);
+        let (code, v) = json(&a);
+        assert_eq!(code, 1, "{args:?}: {v}");
+        assert_eq!(v["completed"], false);
+        assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
+    }
+}
+
+#[test]
+fn a_non_finite_sensor_value_in_flight_latches_a_fault() {
+    use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
+    use firmware_sim::sim::{self, Outcome, Row};
+    // An observer cannot corrupt the sensors; a NaN initial state reaches them on the first tick.
+    let a = FlightArgs {
+        scenario: "paper".into(),
+        pd_gains: "flying".into(),
+        duration: Some(1.0),
+        ..FlightArgs::default()
+    };
+    let mut spec = flight_spec(&a, ControllerKind::Bcttc).unwrap();
+    spec.initial.rates[1] = f64::NAN;
+    struct Count(usize);
+    impl sim::Observer for Count {
+        fn row(&mut self, r: &Row) -> std::io::Result<()> {
+            assert!(
+                r.u.iter().all(|u| *u == 0.0),
+                "zero throttle after the fault"
+            );
+            self.0 += 1;
+            Ok(())
+        }
+    }
+    let mut c = Count(0);
+    let r = sim::fly(&spec, &mut c, &mut |_, _| {}).unwrap();
+    match r.outcome {
+        Outcome::Diverged { reason, .. } => {
+            assert!(reason.contains("firmware fault latched"), "{reason}")
+        }
+        o => panic!("{o:?}"),
+    }
+    assert_eq!(c.0, 1);
+}
