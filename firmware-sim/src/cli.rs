@@ -40,6 +40,16 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The largest common scales of d2 and d3 (d1, d4, d5 full) at which the 100 s paper
+    /// flight survives and tracks.
+    Margin {
+        /// `paper`, `baseline`, `yaw-last`, or a TOML file.
+        #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
+        gains: String,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Monte Carlo: many randomized flights on every core; a summary table (or JSON).
     Batch(BatchArgs),
     /// The plant parameters, the limits derived from them, and a feasibility verdict (exit
@@ -425,6 +435,58 @@ fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     Ok(report::passed(&sb, &rb))
 }
 
+fn margin(gains: &str, json: bool, out: &mut dyn Write) -> Result<bool, CliError> {
+    let args = FlightArgs {
+        scenario: "paper".into(),
+        gains: Some(gains.into()),
+        pd_gains: "flying".into(),
+        ..FlightArgs::default()
+    };
+    let spec = flight_spec(&args, ControllerKind::Bcttc)?;
+    let v = crate::margin::report(&spec).map_err(CliError::Sim)?;
+    if json {
+        let _ = writeln!(out, "{v}");
+    } else {
+        let _ = writeln!(
+            out,
+            "margins of `{gains}` on the 100 s paper flight (d1, d4, d5 full; d2 = d3 = s):"
+        );
+        for (name, what) in [
+            (
+                "survive",
+                "completes, no violation, position error < 1 m after 20 s",
+            ),
+            (
+                "track",
+                "position error < 0.5 m and yaw error < 0.5 rad after 20 s",
+            ),
+        ] {
+            let _ = writeln!(
+                out,
+                "  {name:<8} s = {:.4}  ({what})",
+                v[name].as_f64().unwrap_or(0.0)
+            );
+            let iae = &v[format!("{name}_iae")];
+            if iae.is_object() {
+                let _ = writeln!(
+                    out,
+                    "           IAE at that s: x {:.3}, y {:.3}, z {:.3} m s, psi {:.3} rad s",
+                    iae["x"].as_f64().unwrap_or(0.0),
+                    iae["y"].as_f64().unwrap_or(0.0),
+                    iae["z"].as_f64().unwrap_or(0.0),
+                    iae["psi"].as_f64().unwrap_or(0.0)
+                );
+            }
+            let _ = writeln!(
+                out,
+                "           scales flown [s, passed]: {}",
+                v[format!("{name}_flown")]
+            );
+        }
+    }
+    Ok(true)
+}
+
 fn gains_report(
     gains: &str,
     params: &str,
@@ -568,6 +630,7 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
         Command::Run(a) => run(a, out),
         Command::Compare(a) => compare(a, out),
         Command::Batch(a) => batch(a, out),
+        Command::Margin { gains, json } => margin(gains, *json, out),
         Command::Gains {
             gains,
             params,

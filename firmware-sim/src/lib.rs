@@ -12,6 +12,7 @@ pub mod faults;
 pub mod fileerr;
 pub mod gains_file;
 pub mod hal;
+pub mod margin;
 pub mod metrics;
 pub mod params_file;
 pub mod plots;

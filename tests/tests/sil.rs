@@ -360,3 +360,14 @@ fn batch_summaries_do_not_depend_on_the_thread_count() {
     assert_eq!(one, summary(2));
     assert!(one.contains("\"runs\":12"), "{one}");
 }
+
+#[test]
+fn margin_bisects_the_disturbance_scale() {
+    let (code, v) = json(&["margin", "--gains", "yaw-last", "--json"]);
+    assert_eq!(code, 0);
+    assert_eq!(v["survive"], 1.0, "{v}");
+    assert!(v["survive_iae"]["x"].as_f64().unwrap() < 8.0);
+    // Yaw-last takes yaw only at a capture after 20 s, so it never tracks by the criterion.
+    assert_eq!(v["track"], 0.0, "{v}");
+    assert!(v["track_iae"].is_null());
+}
