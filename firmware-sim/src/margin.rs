@@ -33,22 +33,36 @@ fn fly_at(base: &FlightSpec, s: f64) -> Result<FlightResult, sim::SimError> {
     sim::fly(&spec, &mut (), &mut |_, _| {})
 }
 
-/// One margin: the largest `s` in [0, 1] passing `ok`, the result of the flight at it (none
-/// when even `s = 0` fails), and every scale flown with its verdict.
-pub fn bisect(
-    base: &FlightSpec,
-    ok: fn(&FlightResult) -> bool,
-) -> Result<(f64, Option<FlightResult>, Vec<(f64, bool)>), sim::SimError> {
+/// One margin found by [`bisect`].
+pub struct Margin {
+    /// The largest scale that passed.
+    pub scale: f64,
+    /// The flight at that scale (none when even `s = 0` fails).
+    pub flight: Option<FlightResult>,
+    /// Every scale flown, with its verdict.
+    pub flown: Vec<(f64, bool)>,
+}
+
+/// One margin: the largest `s` in [0, 1] passing `ok`.
+pub fn bisect(base: &FlightSpec, ok: fn(&FlightResult) -> bool) -> Result<Margin, sim::SimError> {
     let mut flown = Vec::new();
     let top = fly_at(base, 1.0)?;
     flown.push((1.0, ok(&top)));
     if ok(&top) {
-        return Ok((1.0, Some(top), flown));
+        return Ok(Margin {
+            scale: 1.0,
+            flight: Some(top),
+            flown,
+        });
     }
     let bottom = fly_at(base, 0.0)?;
     flown.push((0.0, ok(&bottom)));
     if !ok(&bottom) {
-        return Ok((0.0, None, flown));
+        return Ok(Margin {
+            scale: 0.0,
+            flight: None,
+            flown,
+        });
     }
     let (mut lo, mut hi, mut best) = (0.0, 1.0, bottom);
     for _ in 0..STEPS {
@@ -63,13 +77,25 @@ pub fn bisect(
             hi = mid;
         }
     }
-    Ok((lo, Some(best), flown))
+    Ok(Margin {
+        scale: lo,
+        flight: Some(best),
+        flown,
+    })
 }
 
 /// The `margin --json` object.
 pub fn report(base: &FlightSpec) -> Result<Value, sim::SimError> {
-    let (s1, r1, f1) = bisect(base, survives)?;
-    let (s2, r2, f2) = bisect(base, tracks)?;
+    let Margin {
+        scale: s1,
+        flight: r1,
+        flown: f1,
+    } = bisect(base, survives)?;
+    let Margin {
+        scale: s2,
+        flight: r2,
+        flown: f2,
+    } = bisect(base, tracks)?;
     let iae = |r: &Option<FlightResult>| {
         r.as_ref()
             .map_or(Value::Null, |r| Metrics::axes(&r.metrics.iae))
