@@ -58,6 +58,31 @@ impl fmt::Display for FileError {
 
 impl std::error::Error for FileError {}
 
+/// A `--flag` value that names neither a preset nor a `.toml` file: `expected` lists the presets.
+/// Otherwise the file's text.
+pub fn read_toml_spec(
+    flag: &str,
+    spec: &str,
+    expected: &str,
+) -> Result<(PathBuf, String), FileError> {
+    let path = Path::new(spec);
+    if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+        return Err(FileError {
+            path: "<command line>".into(),
+            line: None,
+            field: Some(flag.into()),
+            message: format!("unknown value `{spec}` (expected {expected} or a .toml file)"),
+        });
+    }
+    let src = std::fs::read_to_string(path).map_err(|e| FileError {
+        path: path.to_path_buf(),
+        line: None,
+        field: None,
+        message: format!("cannot read: {e}"),
+    })?;
+    Ok((path.to_path_buf(), src))
+}
+
 /// 1-based line number of byte `offset` in `src`.
 pub fn line_of(src: &str, offset: usize) -> usize {
     let end = offset.min(src.len());

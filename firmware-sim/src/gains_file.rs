@@ -74,24 +74,9 @@ pub fn resolve(spec: &str, model: &NominalModel) -> Result<NamedGains, FileError
             options,
         });
     }
-    let path = Path::new(spec);
-    if path.extension().and_then(|e| e.to_str()) != Some("toml") {
-        return Err(FileError {
-            path: "<command line>".into(),
-            line: None,
-            field: Some("--gains".into()),
-            message: format!(
-                "unknown gains `{spec}` (expected `paper`, `baseline`, `yaw-last` or a .toml file)"
-            ),
-        });
-    }
-    let src = std::fs::read_to_string(path).map_err(|e| FileError {
-        path: path.to_path_buf(),
-        line: None,
-        field: None,
-        message: format!("cannot read: {e}"),
-    })?;
-    let (gains, options) = parse(path, &src, model)?;
+    let (path, src) =
+        crate::fileerr::read_toml_spec("--gains", spec, "`paper`, `baseline`, `yaw-last`")?;
+    let (gains, options) = parse(&path, &src, model)?;
     Ok(NamedGains {
         name: spec.to_owned(),
         gains,

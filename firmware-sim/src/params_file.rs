@@ -30,24 +30,11 @@ pub fn resolve(spec: &str) -> Result<NamedParams, FileError> {
             params: p,
         });
     }
-    let path = Path::new(spec);
-    if path.extension().and_then(|e| e.to_str()) != Some("toml") && !path.exists() {
-        return Err(FileError {
-            path: "<command line>".into(),
-            line: None,
-            field: Some("--params".into()),
-            message: format!("`{spec}` is neither `consistent`, `paper-literal` nor a .toml file"),
-        });
-    }
-    let src = std::fs::read_to_string(path).map_err(|e| FileError {
-        path: path.to_path_buf(),
-        line: None,
-        field: None,
-        message: format!("cannot read: {e}"),
-    })?;
+    let (path, src) =
+        crate::fileerr::read_toml_spec("--params", spec, "`consistent`, `paper-literal`")?;
     Ok(NamedParams {
         name: spec.to_owned(),
-        params: parse(path, &src)?,
+        params: parse(&path, &src)?,
     })
 }
 

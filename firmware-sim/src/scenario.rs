@@ -149,24 +149,12 @@ impl Scenario {
             "hover" => return Ok(Self::hover()),
             _ => {}
         }
-        let path = Path::new(spec);
-        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
-            return Err(FileError {
-                path: "<command line>".into(),
-                line: None,
-                field: Some("--scenario".into()),
-                message: format!(
-                    "unknown scenario `{spec}` (expected `paper`, `paper-cold-start`, `hover` or a .toml file)"
-                ),
-            });
-        }
-        let src = std::fs::read_to_string(path).map_err(|e| FileError {
-            path: path.to_path_buf(),
-            line: None,
-            field: None,
-            message: format!("cannot read: {e}"),
-        })?;
-        Self::parse(path, &src)
+        let (path, src) = crate::fileerr::read_toml_spec(
+            "--scenario",
+            spec,
+            "`paper`, `paper-cold-start`, `hover`",
+        )?;
+        Self::parse(&path, &src)
     }
 
     /// Parse a scenario file's text.
