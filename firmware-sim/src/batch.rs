@@ -49,13 +49,10 @@ pub const INITIAL_YAW_SPREAD_RAD: f64 = 0.3;
 /// The randomized spec of flight `index`: initial position and yaw moved, and the phases of
 /// d1, d4 and d5 drawn over a full turn (d2 and d3 keep the paper's phase, so their structure
 /// at the origin is the paper's).
-pub fn randomize(base: &FlightSpec, seed: u64, index: u64) -> FlightSpec {
-    randomize_with(base, seed, index, 0.0)
-}
-
-/// [`randomize`], plus per-flight fault seeds (the faulty motor drawn among the four) and a
+///
+/// Each flight also gets its own fault seed (the faulty motor drawn among the four) and a
 /// nominal model off by up to `mismatch` of each parameter.
-pub fn randomize_with(base: &FlightSpec, seed: u64, index: u64, mismatch: f64) -> FlightSpec {
+pub fn randomize(base: &FlightSpec, seed: u64, index: u64, mismatch: f64) -> FlightSpec {
     let mut rng = Rng::for_flight(seed, index);
     let mut s = base.clone();
     s.faults.seed = rng.next_u64();
@@ -112,7 +109,7 @@ pub fn run_with(
     (0..runs)
         .into_par_iter()
         .map(|i| {
-            let spec = randomize_with(base, seed, i, mismatch);
+            let spec = randomize(base, seed, i, mismatch);
             let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
                 sim::fly(&spec, &mut (), &mut |_, _| {})
             }));

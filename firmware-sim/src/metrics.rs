@@ -4,19 +4,6 @@ use crate::sim::Row;
 use plant::Params;
 use serde_json::{json, Value};
 
-/// The tracked axes, in metric-array order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Axis {
-    /// x, m.
-    X = 0,
-    /// y, m.
-    Y = 1,
-    /// z, m.
-    Z = 2,
-    /// yaw, rad.
-    Psi = 3,
-}
-
 /// Axis names as in the JSON.
 pub const AXES: [&str; 4] = ["x", "y", "z", "psi"];
 

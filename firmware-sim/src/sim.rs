@@ -3,7 +3,7 @@
 
 use crate::faults::{SensorFaults, WithGusts};
 use crate::hal::{SimBattery, SimClock, SimEsc, SimSensors};
-use crate::metrics::{Axis, Metrics};
+use crate::metrics::Metrics;
 use bctt_core::{
     Bctt, Config, Gains, Measurement, NominalModel, Options, Pd, PdGains, Reference, Trajectory,
 };
@@ -543,9 +543,4 @@ impl Metrics {
             yaw,
         ]
     }
-}
-
-/// Index of an axis in the metric arrays.
-pub fn axis_index(a: Axis) -> usize {
-    a as usize
 }
