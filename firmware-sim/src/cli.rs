@@ -112,12 +112,13 @@ pub struct FlightArgs {
     #[arg(long)]
     pub faults: Option<String>,
     /// Let the controller's nominal model differ from the plant: mass, inertia, thrust and drag
-    /// factors and motor constants each off by up to this fraction.
-    #[arg(long, default_value_t = 0.0)]
-    pub mismatch: f64,
-    /// Seed of the faults and the mismatch draws (`run`, `compare`; `batch` seeds each flight).
-    #[arg(long = "fault-seed", default_value_t = 1)]
-    pub fault_seed: u64,
+    /// factors and motor constants each off by up to this fraction [default: the scenario's, 0].
+    #[arg(long)]
+    pub mismatch: Option<f64>,
+    /// Seed of the faults and the mismatch draws (`run`, `compare`; `batch` seeds each flight)
+    /// [default: the scenario's, 1].
+    #[arg(long = "fault-seed")]
+    pub fault_seed: Option<u64>,
     /// Write the figures (SVG) into this directory.
     #[arg(long)]
     pub plots: Option<PathBuf>,
@@ -245,17 +246,19 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
     }
     let fault_names = match &a.faults {
         Some(list) => crate::faults::parse_list(list).map_err(|m| flag_error("--faults", m))?,
-        None => Vec::new(),
+        None => sc.faults.clone(),
     };
-    let faults = crate::faults::FaultSpec::named(&fault_names, a.fault_seed)
+    let seed = a.fault_seed.unwrap_or(sc.fault_seed);
+    let faults = crate::faults::FaultSpec::named(&fault_names, seed)
         .map_err(|m| flag_error("--faults", m))?;
-    if !(a.mismatch.is_finite() && (0.0..0.9).contains(&a.mismatch)) {
+    let mismatch = a.mismatch.unwrap_or(sc.mismatch);
+    if !(mismatch.is_finite() && (0.0..0.9).contains(&mismatch)) {
         return Err(flag_error(
             "--mismatch",
-            format!("{} is not in [0, 0.9)", a.mismatch),
+            format!("{mismatch} is not in [0, 0.9)"),
         ));
     }
-    let nominal = crate::faults::mismatch(&nominal, a.mismatch, a.fault_seed);
+    let nominal = crate::faults::mismatch(&nominal, mismatch, seed);
     Ok(FlightSpec {
         scenario: sc.name.clone(),
         params_name: np.name,
@@ -274,6 +277,8 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         battery_v: sc.battery_v,
         arm_ms: 100,
         faults,
+        fault_names,
+        mismatch,
     })
 }
 
@@ -591,24 +596,13 @@ fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     if a.runs == 0 {
         return Err(flag_error("--runs", "at least one flight".into()));
     }
-    // The base flight carries the faults; the mismatch is drawn per flight, not once.
-    let base = FlightArgs {
-        mismatch: 0.0,
-        ..a.flight.clone()
-    };
-    let spec = flight_spec(&base, ControllerKind::Bcttc)?;
-    if !(a.flight.mismatch.is_finite() && (0.0..0.9).contains(&a.flight.mismatch)) {
-        return Err(flag_error(
-            "--mismatch",
-            format!("{} is not in [0, 0.9)", a.flight.mismatch),
-        ));
-    }
-    let names = match &a.flight.faults {
-        Some(list) => crate::faults::parse_list(list).map_err(|m| flag_error("--faults", m))?,
-        None => Vec::new(),
-    };
-    let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    let v = crate::batch::run_with_progress(&spec, a.runs, a.seed, &names, a.flight.mismatch);
+    // The base flight carries the faults; the mismatch is drawn per flight, not once, from the
+    // plant's own parameters.
+    let mut spec = flight_spec(&a.flight, ControllerKind::Bcttc)?;
+    spec.nominal = nominal_from(&spec.params);
+    let names: Vec<String> = spec.fault_names.iter().map(|s| s.to_string()).collect();
+    let mismatch = spec.mismatch;
+    let v = crate::batch::run_with_progress(&spec, a.runs, a.seed, &names, mismatch);
     if a.flight.json {
         let _ = writeln!(out, "{v}");
     } else {

@@ -51,6 +51,8 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
         "max_prop_speed": m.max_prop,
         "final_yaw_rad": r.final_state.euler[2],
         "substeps": spec.substeps,
+        "faults": spec.fault_names,
+        "mismatch": spec.mismatch,
         "wall_s": wall_s,
     })
 }

@@ -16,6 +16,10 @@
 //! rates = [0.0, 0.0, 0.0]
 //! actuators = "hover"           # "hover" or "stopped"; or give prop = [..] and motor = [..]
 //!
+//! faults = ["motor", "battery"] # injected faults (the --faults flag wins)
+//! fault_seed = 1
+//! mismatch = 0.0                # nominal model off by up to this fraction (--mismatch wins)
+//!
 //! [disturbances]                # scales, 1 = Section VI
 //! d1 = 1.0
 //! d2 = 1.0
@@ -82,6 +86,12 @@ pub struct Scenario {
     pub gains: Option<String>,
     /// Parameter set, if the scenario names one.
     pub params: Option<String>,
+    /// Injected faults, names of [`crate::faults::ALL`].
+    pub faults: Vec<&'static str>,
+    /// Seed of the fault and mismatch draws.
+    pub fault_seed: u64,
+    /// Nominal-model mismatch fraction.
+    pub mismatch: f64,
 }
 
 /// The longest RK4 substep by default, s. At 0.5 ms every tick of a disturbed flight stays
@@ -114,6 +124,9 @@ impl Scenario {
             battery_v: 14.8,
             gains: None,
             params: None,
+            faults: Vec::new(),
+            fault_seed: 1,
+            mismatch: 0.0,
         }
     }
 
@@ -243,6 +256,29 @@ impl Scenario {
             }
             s.battery_v = v;
         }
+        if let Some(list) = &f.faults {
+            let joined = list.get_ref().join(",");
+            s.faults =
+                crate::faults::parse_list(&joined).map_err(|m| err(&list.span(), "faults", m))?;
+        }
+        if let Some(seed) = &f.fault_seed {
+            let v = *seed.get_ref();
+            if v < 0 {
+                return Err(err(&seed.span(), "fault_seed", format!("{v} is negative")));
+            }
+            s.fault_seed = v as u64;
+        }
+        if let Some(m) = &f.mismatch {
+            let v = *m.get_ref();
+            if !(v.is_finite() && (0.0..0.9).contains(&v)) {
+                return Err(err(
+                    &m.span(),
+                    "mismatch",
+                    format!("{v} is not in [0, 0.9)"),
+                ));
+            }
+            s.mismatch = v;
+        }
         s.gains = f.gains.map(|g| g.into_inner());
         s.params = f.params.map(|p| p.into_inner());
         if let Some(i) = &f.initial {
@@ -363,6 +399,9 @@ struct File {
     params: Option<Spanned<String>>,
     initial: Option<InitialFile>,
     disturbances: Option<DistFile>,
+    faults: Option<Spanned<Vec<String>>>,
+    fault_seed: Option<Spanned<i64>>,
+    mismatch: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]

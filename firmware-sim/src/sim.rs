@@ -115,6 +115,10 @@ pub struct FlightSpec {
     pub arm_ms: u32,
     /// Injected faults.
     pub faults: crate::faults::FaultSpec,
+    /// Their names, as given.
+    pub fault_names: Vec<&'static str>,
+    /// The mismatch fraction `nominal` was drawn with (0: the plant's own parameters).
+    pub mismatch: f64,
 }
 
 /// The controller's belief about a parameter set, in f32. `G_5` is always taken with the

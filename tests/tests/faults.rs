@@ -140,3 +140,32 @@ fn a_non_finite_sensor_value_in_flight_latches_a_fault() {
     }
     assert_eq!(c.0, 1);
 }
+
+#[test]
+fn a_scenario_file_names_its_faults() {
+    let dir = std::env::temp_dir().join(format!("bctt-fault-scn-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("sag.toml");
+    std::fs::write(&p, "duration_s = 5.0\nfaults = [\"battery\", \"stale\"]\nfault_seed = 3\n[disturbances]\nd1 = 0.0\nd2 = 0.0\nd3 = 0.0\nd4 = 0.0\nd5 = 0.0\n").unwrap();
+    let (code, v) = json(&["run", "--scenario", p.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["faults"], serde_json::json!(["battery", "stale"]));
+    // The flag wins over the file.
+    let (_, v) = json(&[
+        "run",
+        "--scenario",
+        p.to_str().unwrap(),
+        "--faults",
+        "motor",
+        "--json",
+    ]);
+    assert_eq!(v["faults"], serde_json::json!(["motor"]));
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "duration_s = 5.0\nfaults = [\"lightning\"]\n").unwrap();
+    let err = firmware_sim::scenario::Scenario::resolve(bad.to_str().unwrap()).unwrap_err();
+    assert_eq!(
+        (err.line, err.field.as_deref()),
+        (Some(2), Some("faults")),
+        "{err}"
+    );
+}
