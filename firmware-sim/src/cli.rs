@@ -115,6 +115,9 @@ pub struct FlightArgs {
     /// factors and motor constants each off by up to this fraction [default: the scenario's, 0].
     #[arg(long)]
     pub mismatch: Option<f64>,
+    /// Low-pass the measured position and velocity in the firmware with this time constant, s.
+    #[arg(long)]
+    pub position_filter: Option<f32>,
     /// Seed of the faults and the mismatch draws (`run`, `compare`; `batch` seeds each flight)
     /// [default: the scenario's, 1].
     #[arg(long = "fault-seed")]
@@ -279,6 +282,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         faults,
         fault_names,
         mismatch,
+        position_filter_s: a.position_filter,
     })
 }
 

@@ -119,6 +119,8 @@ pub struct FlightSpec {
     pub fault_names: Vec<&'static str>,
     /// The mismatch fraction `nominal` was drawn with (0: the plant's own parameters).
     pub mismatch: f64,
+    /// Time constant of the firmware's position and velocity low-pass, s (none: raw readings).
+    pub position_filter_s: Option<f32>,
 }
 
 /// The controller's belief about a parameter set, in f32. `G_5` is always taken with the
@@ -438,6 +440,9 @@ pub fn fly(
         spec.trajectory,
         dt as f32,
     );
+    if let Some(tau) = spec.position_filter_s {
+        fw = fw.with_position_filter(tau);
+    }
     let mut clock = SimClock::default();
     fw.arm(&mut clock, spec.arm_ms)
         .map_err(|f| SimError::Spec(format!("arming failed: {f:?}")))?;

@@ -169,3 +169,18 @@ fn a_scenario_file_names_its_faults() {
         "{err}"
     );
 }
+
+#[test]
+fn a_position_low_pass_rides_out_the_sensor_noise() {
+    let (code, v) = json(&[
+        "run",
+        "--no-disturbances",
+        "--faults",
+        "noise",
+        "--position-filter",
+        "0.05",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{v}");
+    assert!(v["max_abs_after_20s"]["z"].as_f64().unwrap() < 0.2, "{v}");
+}

@@ -178,6 +178,27 @@ pub struct TickReport {
     pub fault: Option<Fault>,
 }
 
+/// One step of the position and velocity low-pass; the first reading (or one after a non-finite
+/// state) passes through unchanged.
+fn low_pass(a: f32, state: &mut [f32; 6], mut m: Measurement) -> Measurement {
+    for (i, x) in m
+        .position
+        .iter_mut()
+        .chain(m.velocity.iter_mut())
+        .enumerate()
+    {
+        let prev = state[i];
+        let y = if prev.is_finite() {
+            *x + a * (prev - *x)
+        } else {
+            *x
+        };
+        state[i] = y;
+        *x = y;
+    }
+    m
+}
+
 /// `volts / supply` as a duty cycle out of `max`, rounded to nearest, clipped to `[0, max]`.
 /// A voltage above the supply gets full duty: the ESC cannot deliver more than the battery.
 #[inline]
@@ -197,6 +218,8 @@ pub struct FlightLoop<C, E, S, B, T, const N: usize> {
     dt_s: f32,
     ticks: u32,
     missed: u32,
+    /// Low-pass on position and velocity: `e^(-dt / tau)`, and the filtered values.
+    pv_filter: Option<(f32, [f32; 6])>,
     armed: bool,
     fault: Option<Fault>,
     telemetry: HistoryBuf<Frame, N>,
@@ -228,10 +251,23 @@ where
             dt_s,
             ticks: 0,
             missed: 0,
+            pv_filter: None,
             armed: false,
             fault: None,
             telemetry: HistoryBuf::new(),
         }
+    }
+
+    /// Smooth the measured position and velocity with a first-order low-pass of time constant
+    /// `tau_s` before the controller sees them (a minimal state estimator). The command filters
+    /// of the BCTTC differentiate their inputs, so white position noise reaches the torques
+    /// amplified by `1/epsilon` per stage; a few tens of milliseconds here remove most of it at
+    /// a lag the position loop (bandwidth about 1 rad/s) does not notice. Non-positive or
+    /// non-finite values turn the filter off.
+    pub fn with_position_filter(mut self, tau_s: f32) -> Self {
+        self.pv_filter = (tau_s.is_finite() && tau_s > 0.0)
+            .then(|| (libm::expf(-self.dt_s / tau_s), [f32::NAN; 6]));
+        self
     }
 
     /// Arm: command zero throttle on every ESC and hold it for `hold_ms` milliseconds, then
@@ -286,7 +322,10 @@ where
     }
 
     fn run(&mut self, reference: &Reference) -> Result<(ControlOutput, [u16; 4], f32), Fault> {
-        let meas = self.sensors.read().map_err(|_| Fault::Sensor)?;
+        let mut meas = self.sensors.read().map_err(|_| Fault::Sensor)?;
+        if let Some((a, f)) = &mut self.pv_filter {
+            meas = low_pass(*a, f, meas);
+        }
         let vb = self.battery.voltage().map_err(|_| Fault::Battery)?;
         if !(vb.is_finite() && vb > 0.0) {
             return Err(Fault::Battery);

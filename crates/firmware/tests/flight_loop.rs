@@ -180,3 +180,23 @@ fn volts_to_duty_rounds_and_clips() {
     assert_eq!(volts_to_duty(f32::NAN, 14.8, 1000), 0);
     assert_eq!(volts_to_duty(14.8, 14.8, u16::MAX), u16::MAX);
 }
+
+#[test]
+fn the_position_filter_passes_the_first_reading_and_lags_a_step() {
+    let mut fl = flight_loop().with_position_filter(0.05);
+    fl.arm(&mut Clock::default(), 1).unwrap();
+    // The first reading passes through: nothing jumps at t = 0.
+    let first = fl.tick().output.unwrap();
+    let mut plain = flight_loop();
+    plain.arm(&mut Clock::default(), 1).unwrap();
+    assert_eq!(plain.tick().output.unwrap().voltages, first.voltages);
+    // A 1 m step in the measured z: after one 1 ms tick the filter has moved 1 - e^(-1/50).
+    fl.sensors_mut().0.position[2] += 1.0;
+    plain.sensors_mut().0.position[2] += 1.0;
+    let a = fl.tick().output.unwrap();
+    let b = plain.tick().output.unwrap();
+    assert!(
+        a.thrust > b.thrust,
+        "the filtered loop sees a smaller altitude excess"
+    );
+}
