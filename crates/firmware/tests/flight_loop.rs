@@ -63,6 +63,11 @@ impl DelayNs for Clock {
 type Loop = FlightLoop<Bctt, Pwm, Sensors, Battery, Hover, 8>;
 
 fn flight_loop() -> Loop {
+    flight_loop_failing(None)
+}
+
+/// A loop whose ESC `fail` (if any) refuses every write.
+fn flight_loop_failing(fail: Option<usize>) -> Loop {
     let model = NominalModel::consistent();
     let h = model.hover();
     let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
@@ -142,30 +147,10 @@ fn a_bad_battery_latches_a_fault_and_a_failing_esc_blocks_arming() {
         fl.battery_mut().0 = bad;
         assert_eq!(fl.tick().fault, Some(Fault::Battery), "battery {bad}");
     }
-    {
-        // A loop whose third channel refuses writes cannot arm.
-        let model = NominalModel::consistent();
-        let h = model.hover();
-        let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
-        let cfg = Config::try_new(model, Gains::baseline(), Options::baseline(), 1e-3).unwrap();
-        let escs = [0, 1, 2, 3].map(|i| Pwm {
-            duty: 0,
-            fail: i == 2,
-        });
-        let mut fl3: Loop = FlightLoop::new(
-            Bctt::new(cfg, &meas),
-            escs,
-            Sensors(meas),
-            Battery(14.8),
-            Hover {
-                position: [0.0, 0.0, 1.0],
-                yaw: 0.0,
-            },
-            1e-3,
-        );
-        assert_eq!(fl3.arm(&mut Clock::default(), 1), Err(Fault::Esc(2)));
-        assert!(!fl3.is_armed());
-    }
+    // A loop whose third channel refuses writes cannot arm.
+    let mut fl3 = flight_loop_failing(Some(2));
+    assert_eq!(fl3.arm(&mut Clock::default(), 1), Err(Fault::Esc(2)));
+    assert!(!fl3.is_armed());
 }
 
 #[test]
