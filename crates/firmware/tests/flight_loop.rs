@@ -72,9 +72,9 @@ fn flight_loop_failing(fail: Option<usize>) -> Loop {
     let h = model.hover();
     let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
     let cfg = Config::try_new(model, Gains::baseline(), Options::baseline(), 1e-3).unwrap();
-    let escs = [0, 1, 2, 3].map(|_| Pwm {
+    let escs = [0, 1, 2, 3].map(|i| Pwm {
         duty: 7,
-        fail: false,
+        fail: fail == Some(i),
     });
     FlightLoop::new(
         Bctt::new(cfg, &meas),
