@@ -213,20 +213,11 @@ impl Options {
     /// The errata's working starting point: roll/pitch first, `T_d <= 0.85 T_max`; with the
     /// speed guard.
     pub const fn baseline() -> Self {
-        Self {
-            priority: Priority::RollPitchFirst,
-            thrust_reserve: 0.85,
-            extraction: Extraction::Nonsingular,
-            max_tilt: DEFAULT_MAX_TILT,
-            speed_guard: true,
-            yaw_from_measurement: false,
-            anti_windup: false,
-            yaw_yield: None,
-            vertical_priority: None,
-            max_yaw_rate: None,
-            yaw_reference_direct: false,
-            yaw_robust: true,
-        }
+        let mut o = Self::paper();
+        o.priority = Priority::RollPitchFirst;
+        o.thrust_reserve = 0.85;
+        o.speed_guard = true;
+        o
     }
 }
 
