@@ -30,7 +30,7 @@ pub enum Command {
     Compare(FlightArgs),
     /// The gains and options, and the conditions of Theorem 1 with the largest alpha.
     Gains {
-        /// `paper`, `baseline`, `yaw-last`, or a TOML file.
+        /// `paper`, `baseline`, `yaw-last`, `tuned`, or a TOML file.
         #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
         gains: String,
         /// Plant parameters whose nominal model validates the gains.
@@ -43,7 +43,7 @@ pub enum Command {
     /// The largest common scales of d2 and d3 (d1, d4, d5 full) at which the 100 s paper
     /// flight survives and tracks.
     Margin {
-        /// `paper`, `baseline`, `yaw-last`, or a TOML file.
+        /// `paper`, `baseline`, `yaw-last`, `tuned`, or a TOML file.
         #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
         gains: String,
         /// Print one JSON object instead of the table.
@@ -84,7 +84,7 @@ pub struct FlightArgs {
     /// scenario's, else consistent].
     #[arg(long)]
     pub params: Option<String>,
-    /// BCTTC gains: `paper`, `baseline`, `yaw-last`, or a TOML file [default: the scenario's,
+    /// BCTTC gains: `paper`, `baseline`, `yaw-last`, `tuned`, or a TOML file [default: the scenario's,
     /// else baseline].
     #[arg(long)]
     pub gains: Option<String>,
@@ -528,6 +528,15 @@ fn gains_report(
             "certificate_holds": cert.holds(),
             "limiting": cert.limiting().text,
             "conditions": conditions,
+            "design": ng.design.map(|d| serde_json::json!({
+                "motor_slew_rad_s2": d.motor_slew,
+                "motor_range_rad_s": d.motor_range,
+                "roll_pitch_authority_rad_s2": d.roll_pitch_authority,
+                "yaw_authority_rad_s2": d.yaw_authority,
+                "bandwidths_1_s": {"position": d.bandwidths[0], "attitude_filter": d.bandwidths[1],
+                    "angle": d.bandwidths[2], "rate": d.bandwidths[3],
+                    "propeller": d.bandwidths[4], "motor": d.bandwidths[5]},
+            })),
         });
         let _ = writeln!(out, "{v}");
     } else {
@@ -564,6 +573,19 @@ fn gains_report(
             g.kappa_l, g.kappa_rho, g.tanh_width
         );
         let _ = writeln!(out, "options {o:?}");
+        if let Some(d) = &ng.design {
+            let b = d.bandwidths;
+            let _ = writeln!(
+                out,
+                "designed from: motor slew {:.0} rad/s^2 over {:.2} rad/s, torque authority roll/pitch {:.2} rad/s^2 (at the cap), yaw {:.2} rad/s^2 (at hover)",
+                d.motor_slew, d.motor_range, d.roll_pitch_authority, d.yaw_authority
+            );
+            let _ = writeln!(
+                out,
+                "  bandwidths 1/s: position {:.3}, attitude filter {:.3}, angle {:.3}, rate {:.3}, propeller {:.3}, motor {:.3}",
+                b[0], b[1], b[2], b[3], b[4], b[5]
+            );
+        }
         let _ = writeln!(
             out,
             "Theorem 1, the conditions below (129), each solved for alpha:"

@@ -2,19 +2,25 @@
 //!
 //! Presets: `paper` (Section VI as printed, yaw-first, no thrust reserve), `baseline` (the
 //! known working starting point: roll/pitch first, reserve 0.85), `yaw-last` (hand-tuned for
-//! the full-size disturbances, with a yaw that yields). A file starts from a preset
-//! (`base = "baseline"`, the default) and overrides any gain under its `Gains` field name
+//! the full-size disturbances, with a yaw that yields), `tuned` (designed for the parameters
+//! flown by [`bctt_core::design`] from [`DesignSpec::tuned`]). A file starts from a preset
+//! (`base = "baseline"`, the default) or from a `[design]` table (any [`DesignSpec`] field
+//! except the yaw supervisor, over the tuned spec, designed for the parameters flown), and
+//! overrides any gain under its `Gains` field name
 //! (`p11, p12, p2, p3, p4, p5, k11, k12, k2, k4, k5, beta, gamma_l, gamma_rho, kappa_l,
 //! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =
 //! "yaw-first" | "roll-pitch-first"`, `thrust_reserve`, `extraction = "nonsingular" |
 //! "paper74"`, `max_tilt`, `speed_guard`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
-//! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, from_start }` or
+//! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, with_thrust, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
 //! `yaw_reference_direct`, `yaw_robust`). The result is validated by `Config::try_new`; a refused value is
 //! reported with the file, line and field.
 
 use crate::fileerr::FileError;
-use bctt_core::{Config, Extraction, Gains, NominalModel, Options, PdGains, Priority, YawYield};
+use bctt_core::{
+    design, Config, DesignError, DesignReport, DesignSpec, Extraction, Gains, NominalModel,
+    Options, PdGains, Priority, YawYield,
+};
 
 /// The yaw-yield timing a gains file gets with `yaw_yield = true`.
 pub const DEFAULT_YAW_YIELD: YawYield = YawYield {
@@ -22,6 +28,8 @@ pub const DEFAULT_YAW_YIELD: YawYield = YawYield {
     retry_s: 4.0,
     capture_rad: 0.2,
     lost_rad: 0.5,
+    rate_lost: f32::MAX,
+    with_thrust: false,
     from_start: false,
 };
 use serde::Deserialize;
@@ -40,16 +48,28 @@ pub struct NamedGains {
     pub gains: Gains,
     /// Options.
     pub options: Options,
+    /// What the design procedure built the gains from, when they were designed.
+    pub design: Option<DesignReport>,
 }
 
-fn preset(name: &str) -> Option<(Gains, Options)> {
+/// The preset names, as a message lists them.
+const PRESETS: &str = "`paper`, `baseline`, `yaw-last`, `tuned`";
+
+/// A preset for `model`: `tuned` is designed for it by [`bctt_core::design`] with
+/// [`DesignSpec::tuned`], the others are fixed gain sets.
+fn preset(name: &str, model: &NominalModel) -> Option<Result<Preset, DesignError>> {
     match name {
-        "paper" => Some((Gains::paper(), Options::paper())),
-        "baseline" => Some((Gains::baseline(), Options::baseline())),
-        "yaw-last" => Some((Gains::yaw_last(), Options::yaw_last())),
+        "paper" => Some(Ok((Gains::paper(), Options::paper(), None))),
+        "baseline" => Some(Ok((Gains::baseline(), Options::baseline(), None))),
+        "yaw-last" => Some(Ok((Gains::yaw_last(), Options::yaw_last(), None))),
+        "tuned" => {
+            Some(design(model, &DesignSpec::tuned()).map(|d| (d.gains, d.options, Some(d.report))))
+        }
         _ => None,
     }
 }
+
+type Preset = (Gains, Options, Option<DesignReport>);
 
 /// PD gains by preset: `flying` (the default, flies behind the open-loop ESC) or `paper`.
 pub fn pd_preset(name: &str) -> Result<PdGains, FileError> {
@@ -67,20 +87,27 @@ pub fn pd_preset(name: &str) -> Result<PdGains, FileError> {
 
 /// A preset name or a TOML file; `model` is used to validate the result.
 pub fn resolve(spec: &str, model: &NominalModel) -> Result<NamedGains, FileError> {
-    if let Some((gains, options)) = preset(spec) {
+    if let Some(p) = preset(spec, model) {
+        let (gains, options, design) = p.map_err(|e| FileError {
+            path: "<command line>".into(),
+            line: None,
+            field: Some("--gains".into()),
+            message: format!("cannot design `{spec}` for these parameters: {e}"),
+        })?;
         return Ok(NamedGains {
             name: spec.to_owned(),
             gains,
             options,
+            design,
         });
     }
-    let (path, src) =
-        crate::fileerr::read_toml_spec("--gains", spec, "`paper`, `baseline`, `yaw-last`")?;
-    let (gains, options) = parse(&path, &src, model)?;
+    let (path, src) = crate::fileerr::read_toml_spec("--gains", spec, PRESETS)?;
+    let (gains, options, design) = parse_full(&path, &src, model)?;
     Ok(NamedGains {
         name: spec.to_owned(),
         gains,
         options,
+        design,
     })
 }
 
@@ -103,6 +130,53 @@ struct OptionsFile {
     yaw_yield: Option<YieldFile>,
 }
 
+/// `[design]`: [`DesignSpec`] fields over [`DesignSpec::tuned`]; the yaw supervisor is set in
+/// `[options]`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DesignFile {
+    thrust_reserve: Option<f32>,
+    vertical_priority: Option<f32>,
+    motor_headroom: Option<f32>,
+    propeller_ratio: Option<f32>,
+    rate_error: Option<[f32; 2]>,
+    angle_ratio: Option<[f32; 2]>,
+    angle_integral: Option<f32>,
+    attitude_filter_ratio: Option<f32>,
+    position_ratio: Option<f32>,
+    velocity_ratio: Option<f32>,
+    velocity_filter_ratio: Option<f32>,
+    position_integral: Option<[f32; 2]>,
+    inner_integral: Option<[f32; 2]>,
+    inner_filter_s: Option<f32>,
+}
+
+impl DesignFile {
+    fn spec(&self) -> DesignSpec {
+        let mut s = DesignSpec::tuned();
+        macro_rules! take {
+            ($($f:ident),*) => { $(if let Some(v) = self.$f { s.$f = v; })* };
+        }
+        take!(
+            thrust_reserve,
+            vertical_priority,
+            motor_headroom,
+            propeller_ratio,
+            rate_error,
+            angle_ratio,
+            angle_integral,
+            attitude_filter_ratio,
+            position_ratio,
+            velocity_ratio,
+            velocity_filter_ratio,
+            position_integral,
+            inner_integral,
+            inner_filter_s
+        );
+        s
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(untagged)]
 enum YieldFile {
@@ -117,6 +191,8 @@ struct YieldTable {
     retry_s: Option<f32>,
     capture_rad: Option<f32>,
     lost_rad: Option<f32>,
+    rate_lost: Option<f32>,
+    with_thrust: Option<bool>,
     from_start: Option<bool>,
 }
 
@@ -126,6 +202,7 @@ macro_rules! gains_file {
         #[serde(deny_unknown_fields)]
         struct File {
             base: Option<Spanned<String>>,
+            design: Option<DesignFile>,
             options: Option<OptionsFile>,
             $($field: Option<$ty>,)*
         }
@@ -145,21 +222,60 @@ gains_file! {
 
 /// Parse a gains file's text.
 pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Options), FileError> {
+    parse_full(path, src, model).map(|(g, o, _)| (g, o))
+}
+
+fn parse_full(path: &Path, src: &str, model: &NominalModel) -> Result<Preset, FileError> {
     let file: File = toml::from_str(src).map_err(|e| FileError::from_toml(path, src, &e))?;
-    let (mut gains, mut options) = match &file.base {
-        Some(b) => preset(b.get_ref()).ok_or_else(|| {
+    let designed = |spec: &DesignSpec, key: &str| {
+        design(model, spec).map_err(|e| {
             FileError::at(
+                path,
+                src,
+                find_key(src, key),
+                Some(key),
+                format!("cannot design gains for these parameters: {e}"),
+            )
+        })
+    };
+    let (mut gains, mut options, report) = match (&file.base, &file.design) {
+        (Some(b), Some(_)) if b.get_ref() != "tuned" => {
+            return Err(FileError::at(
                 path,
                 src,
                 Some(b.span().start),
                 Some("base"),
                 format!(
-                    "unknown base `{}` (expected `paper`, `baseline` or `yaw-last`)",
+                    "a [design] table designs the gains; it cannot start from `{}` (use `tuned` or leave `base` out)",
                     b.get_ref()
                 ),
-            )
-        })?,
-        None => (Gains::baseline(), Options::baseline()),
+            ));
+        }
+        (_, Some(d)) => {
+            let spec = d.spec();
+            let out = designed(&spec, "design")?;
+            (out.gains, out.options, Some(out.report))
+        }
+        (Some(b), None) => preset(b.get_ref(), model)
+            .ok_or_else(|| {
+                FileError::at(
+                    path,
+                    src,
+                    Some(b.span().start),
+                    Some("base"),
+                    format!("unknown base `{}` (expected {PRESETS})", b.get_ref()),
+                )
+            })?
+            .map_err(|e| {
+                FileError::at(
+                    path,
+                    src,
+                    Some(b.span().start),
+                    Some("base"),
+                    format!("cannot design gains for these parameters: {e}"),
+                )
+            })?,
+        (None, None) => (Gains::baseline(), Options::baseline(), None),
     };
     apply(&file, &mut gains);
     if let Some(o) = &file.options {
@@ -221,6 +337,7 @@ pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Opt
         if let Some(d) = o.yaw_robust {
             options.yaw_robust = d;
         }
+
         match &o.vertical_priority {
             Some(toml::Value::Boolean(false)) => options.vertical_priority = None,
             Some(toml::Value::Float(k)) => options.vertical_priority = Some(*k as f32),
@@ -249,6 +366,8 @@ pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Opt
                     retry_s: t.retry_s.unwrap_or(d.retry_s),
                     capture_rad: t.capture_rad.unwrap_or(d.capture_rad),
                     lost_rad: t.lost_rad.unwrap_or(d.lost_rad),
+                    rate_lost: t.rate_lost.unwrap_or(d.rate_lost),
+                    with_thrust: t.with_thrust.unwrap_or(d.with_thrust),
                     from_start: t.from_start.unwrap_or(d.from_start),
                 });
             }
@@ -261,7 +380,7 @@ pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Opt
         let offset = find_key(src, key);
         FileError::at(path, src, offset, Some(key), e.to_string())
     })?;
-    Ok((gains, options))
+    Ok((gains, options, report))
 }
 
 /// Byte offset of `key = ..` at the start of a line, if present.

@@ -166,6 +166,8 @@ fn config_strategy() -> impl Strategy<Value = Config> {
                         retry_s,
                         capture_rad,
                         lost_rad,
+                        rate_lost: 2.0,
+                        with_thrust: from_start,
                         from_start,
                     }
                 }),

@@ -349,7 +349,14 @@ struct State {
     tracked_s: f32,
     /// Tracking again after a yield, and not yet for long.
     retrying: bool,
+    /// The current yield is the thrust's (`YawYield::with_thrust`), not a lost yaw.
+    thrust_yield: bool,
 }
+
+/// `T_d` at or above this fraction of the cap counts as the thrust at its cap for the yaw
+/// supervisor: the vertical-first sharing keeps `m |u_1d|` inside the cap, so the raw demand
+/// alone does not show it.
+const THRUST_AT_CAP: f32 = 0.999;
 
 /// The BCTTC controller: a validated [`Config`], its precomputed constants, and its state.
 #[derive(Clone, Debug, PartialEq)]
@@ -672,6 +679,7 @@ impl Bctt {
             euler_rate_cmd[2] = euler_rate_cmd[2].clamp(-r, r);
         }
         let mut chi3d = g2_inv * euler_rate_cmd;
+        let yaw_rate_demand = chi3d[2];
         if yielded {
             // Body yaw rate held at zero.
             chi3d[2] = 0.0;
@@ -793,7 +801,14 @@ impl Bctt {
             n.int2[2] = 0.0;
         }
         let yaw_error = wrap_pi(chi2[2] - reference.yaw);
-        let yaw_mode = self.supervise_yaw(&mut n, sat_flags.torque[2], yaw_error, dt);
+        let yaw_mode = self.supervise_yaw(
+            &mut n,
+            sat_flags.torque[2],
+            t_d >= THRUST_AT_CAP * c.lim.t_cap,
+            yaw_error,
+            yaw_rate_demand,
+            dt,
+        );
 
         let cmd = Command {
             voltages: voltages.into(),
@@ -819,7 +834,9 @@ impl Bctt {
         &self,
         n: &mut State,
         yaw_saturated: bool,
+        thrust_saturated: bool,
         yaw_error: f32,
+        yaw_rate_demand: f32,
         dt: f32,
     ) -> YawMode {
         let Some(y) = self.config.options().yaw_yield else {
@@ -827,11 +844,17 @@ impl Bctt {
         };
         if n.yielded {
             n.yaw_timer += dt;
-            if n.yaw_timer >= n.retry_s && yaw_error.abs() < y.capture_rad {
+            let waited = if n.thrust_yield {
+                !thrust_saturated
+            } else {
+                n.yaw_timer >= n.retry_s
+            };
+            if waited && yaw_error.abs() < y.capture_rad {
                 n.yielded = false;
                 n.yaw_timer = 0.0;
                 n.tracked_s = 0.0;
-                n.retrying = true;
+                n.retrying = !n.thrust_yield;
+                n.thrust_yield = false;
                 // Restart the yaw integral from zero; the filter already sits at the yaw.
                 n.int2[2] = 0.0;
             }
@@ -842,12 +865,22 @@ impl Bctt {
             let losing = (yaw_saturated && yaw_error.abs() >= y.capture_rad)
                 || yaw_error.abs() >= y.lost_rad;
             n.yaw_timer = if losing { n.yaw_timer + dt } else { 0.0 };
+            // A demanded spin beyond `rate_lost` is lost at once.
+            if yaw_rate_demand.abs() >= y.rate_lost {
+                n.yaw_timer = y.after_s;
+            }
             if n.retrying && n.tracked_s >= 8.0 * y.retry_s {
                 n.retrying = false;
                 n.retry_s = y.retry_s;
             }
-            if n.yaw_timer >= y.after_s {
+            if y.with_thrust && thrust_saturated && n.yaw_timer < y.after_s {
+                // Yaw last: the thrust is at its cap, and yaw waits for it.
                 n.yielded = true;
+                n.thrust_yield = true;
+                n.yaw_timer = 0.0;
+            } else if n.yaw_timer >= y.after_s {
+                n.yielded = true;
+                n.thrust_yield = false;
                 n.yaw_timer = 0.0;
                 // A retry that saturates again before it has held waits twice as long.
                 if n.retrying {
@@ -1164,13 +1197,7 @@ mod tests {
 
     #[test]
     fn yaw_yields_when_lost_and_holds_zero_yaw_rate() {
-        let y = crate::YawYield {
-            after_s: 0.05,
-            retry_s: 0.2,
-            capture_rad: 0.1,
-            lost_rad: 0.3,
-            from_start: false,
-        };
+        let y = TRACKING_FROM_START;
         let opts = Options {
             yaw_yield: Some(y),
             ..Options::baseline()
@@ -1227,6 +1254,80 @@ mod tests {
         let r = Reference::hover([0.0, 0.0, 12.0], 0.0);
         for _ in 0..2000 {
             assert_eq!(c.step(&meas, &r).unwrap().yaw_mode, YawMode::Tracking);
+        }
+    }
+
+    fn with_yield(y: crate::YawYield) -> Options {
+        Options {
+            yaw_yield: Some(y),
+            ..Options::yaw_last()
+        }
+    }
+
+    const TRACKING_FROM_START: crate::YawYield = crate::YawYield {
+        after_s: 0.05,
+        retry_s: 0.2,
+        capture_rad: 0.1,
+        lost_rad: 0.3,
+        rate_lost: f32::MAX,
+        with_thrust: false,
+        from_start: false,
+    };
+
+    #[test]
+    fn yaw_waits_for_the_thrust_and_comes_back_at_once() {
+        let meas = hover_meas();
+        let y = crate::YawYield {
+            with_thrust: true,
+            retry_s: 100.0,
+            ..TRACKING_FROM_START
+        };
+        let mut c = ctrl_with(with_yield(y), &meas);
+        // Ten metres below the reference: the thrust sits at its cap and yaw waits for it.
+        let climb = Reference::hover([0.0, 0.0, 12.0], 0.0);
+        let cmd = c.step(&meas, &climb).unwrap();
+        assert!(cmd.t_d >= THRUST_AT_CAP * c.c.lim.t_cap, "{}", cmd.t_d);
+        assert_eq!(c.step(&meas, &climb).unwrap().yaw_mode, YawMode::Yielded);
+        // At the reference the thrust leaves the cap: yaw is taken back within a few ticks,
+        // without the 100 s wait of a lost yaw.
+        let hold = Reference::hover(meas.position, 0.0);
+        let back =
+            (0..50).position(|_| c.step(&meas, &hold).unwrap().yaw_mode == YawMode::Tracking);
+        assert!(back.is_some_and(|k| k < 10), "{back:?}");
+        // Without the option the climb is no reason to yield.
+        let mut c = ctrl_with(with_yield(TRACKING_FROM_START), &meas);
+        for _ in 0..200 {
+            assert_eq!(c.step(&meas, &climb).unwrap().yaw_mode, YawMode::Tracking);
+        }
+    }
+
+    #[test]
+    fn a_spin_demand_beyond_rate_lost_yields_at_once() {
+        let meas = hover_meas();
+        let y = crate::YawYield {
+            rate_lost: 1.0,
+            lost_rad: 10.0,
+            capture_rad: 10.0,
+            after_s: 1.0,
+            ..TRACKING_FROM_START
+        };
+        // A yaw reference turning at 3 rad/s asks for a body yaw rate beyond 1 rad/s.
+        let mut spin = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        spin.yaw_rate = 3.0;
+        let mut c = ctrl_with(with_yield(y), &meas);
+        let first = c.step(&meas, &spin).unwrap();
+        assert!(first.chi3d[2].abs() >= 1.0, "{first:?}");
+        assert_eq!(c.step(&meas, &spin).unwrap().yaw_mode, YawMode::Yielded);
+        // Below the limit the same reference is tracked for the whole second of `after_s`.
+        let mut c = ctrl_with(
+            with_yield(crate::YawYield {
+                rate_lost: 5.0,
+                ..y
+            }),
+            &meas,
+        );
+        for _ in 0..500 {
+            assert_eq!(c.step(&meas, &spin).unwrap().yaw_mode, YawMode::Tracking);
         }
     }
 

@@ -185,6 +185,14 @@ pub struct YawYield {
     /// Yaw error that counts as losing yaw even while its torque is not saturated (the torque
     /// may be too slow rather than too small), rad.
     pub lost_rad: f32,
+    /// Body yaw-rate demand, rad/s, beyond which yaw counts as lost: holding a heading against
+    /// a yaw-rate disturbance can call for a spin the rate loop cannot hold (with d3 of
+    /// Section VI, 2.5 sin(2 r), any `|r|` past pi is unstable whatever the torque).
+    pub rate_lost: f32,
+    /// Yield while the thrust is at its cap (a climb that takes all the margin leaves yaw no
+    /// torque), and take yaw back as soon as the thrust is below the cap and the reference
+    /// within `capture_rad`, without the `retry_s` wait.
+    pub with_thrust: bool,
     /// Yaw last: start yielded, with the body yaw rate held at zero from the first step, and
     /// take yaw only at the first capture after `retry_s`.
     pub from_start: bool,
@@ -260,6 +268,8 @@ impl Options {
             retry_s: 20.0,
             capture_rad: 0.15,
             lost_rad: 0.4,
+            rate_lost: f32::MAX,
+            with_thrust: false,
             from_start: true,
         });
         o
@@ -430,6 +440,7 @@ impl Config {
             positive("options.yaw_yield.retry_s", None, y.retry_s)?;
             positive("options.yaw_yield.capture_rad", None, y.capture_rad)?;
             positive("options.yaw_yield.lost_rad", None, y.lost_rad)?;
+            positive("options.yaw_yield.rate_lost", None, y.rate_lost)?;
         }
         positive("dt", None, dt_s)?;
         Ok(Self {

@@ -4,6 +4,7 @@
 mod bctt;
 pub mod config;
 pub mod constraints;
+pub mod design;
 mod model;
 pub mod pd;
 pub mod reference;
@@ -14,6 +15,7 @@ pub use bctt::{Bctt, Command, Measurement, Reference, Saturation, Signal, StepEr
 pub use config::{
     Config, ConfigError, ConfigErrorKind, Extraction, Gains, Options, Priority, YawYield,
 };
+pub use design::{design, Design, DesignError, DesignReport, DesignSpec};
 pub use model::{Hover, NominalModel, RPM_3000};
 pub use nalgebra;
 pub use pd::{Pd, PdCommand, PdGains};

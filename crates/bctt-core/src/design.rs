@@ -1,0 +1,336 @@
+//! Gain design by time-scale separation, from the nominal model and its limits.
+//!
+//! The five stages of Section IV are designed from the inside out. Two bandwidths are set by the
+//! physics of the vehicle, every other one by a ratio to its neighbour:
+//!
+//! 1. **Motors, (108)-(113).** The loop may ask for at most `motor_headroom` of the voltage
+//!    headroom above hover for a speed error as large as the range above hover:
+//!    `P_5 = h G_5 (u_top - u_5^0 - V_hover) / (w_e^m - w_e,hover)` (1/s), with `G_5` of (17).
+//!    A faster loop turns every full-range step into a full-voltage bang.
+//! 2. **Propellers, (101)-(106).** The propeller is driven through the motor, so its loop is
+//!    `propeller_ratio` times slower: `P_4 = P_5 / sigma_4`. Its command still reaches the
+//!    motors at the speed of the inner filters (the feed-forward `xbar_4'`); `P_4` only decides
+//!    how fast propeller errors (d4) are corrected.
+//!
+//!    Both inner loops integrate (`K_4 = c_4 P_4`, `K_5 = c_5 P_5`, `inner_integral`): their
+//!    feed-forward terms `f_4`, `f_5` carry the drag factor `k` and the back-EMF constant
+//!    `C_e`, and a model 20 % off in `C_e` leaves a feed-forward error of about 1.9 V at hover,
+//!    which proportional action alone holds as a motor-speed error of
+//!    `G_5 1.9 V / P_5`, some 66 rad/s. The printed `K_4 = K_5 = 0.01` take minutes to remove
+//!    it.
+//! 3. **Body rates, (88)-(93).** Bounded by torque authority, not by the stages below: the loop
+//!    must not ask for more angular acceleration than the torque level of Proposition 1 gives
+//!    for a rate error of `rate_error`: `P_3 = A / E_3`. Roll and pitch claim the margin first,
+//!    so their authority is taken at the thrust cap,
+//!    `A_rp = (l/2)(T_max - T_cap) / J_x` (34)-(36); yaw comes last and gets, at best, the
+//!    hover margin, `A_y = (k/b) min(T_h, T_max - T_h) / J_z`.
+//! 4. **Euler angles, (75)-(80).** `angle_ratio` slower than the rates: `P_2 = P_3 / sigma_2`,
+//!    with integral action `K_2 = angle_integral * P_2(roll)` against steady Euler-rate
+//!    disturbances (d2 at a held tilt is one).
+//! 5. **Attitude command filter, (75).** `phi_d`, `theta_d` come out of (74) without
+//!    derivatives; their filter must be slower than the angle loop that follows its derivative:
+//!    `1/epsilon_2 = P_2 / attitude_filter_ratio` (a step in `phi_d` otherwise becomes a rate
+//!    demand of `step / epsilon_2`).
+//! 6. **Position, (58)-(70).** `position_ratio` slower than the attitude command filter:
+//!    `P_11 = (1/epsilon_2) / position_ratio`, `P_12 = velocity_ratio * P_11`, the
+//!    velocity-command filter `1/epsilon_1 = velocity_filter_ratio * P_11` and the integral gains
+//!    `K_11, K_12` as fractions of `P_11`.
+//!
+//! The inner command filters (rates, propellers, motors) use `inner_filter_s`, which must span
+//! several control periods at the slowest rate flown (5 periods at 500 Hz for 10 ms). The
+//! adaptive laws learn slowly (`kappa = 0.05`: the printed 1 and 2 wind up under saturation), and
+//! the remaining gains keep their Section VI values. The options are the ones a constrained
+//! cascade needs: roll/pitch first behind the thrust reserve, thrust shared vertical-first,
+//! attitude extracted with the measured yaw, conditional integration, the motor-speed guard of
+//! (28), and yaw last ([`YawYield`]).
+//!
+//! The ratios of [`DesignSpec::tuned`] were chosen by flying the paper's scenario (see the
+//! project's errata); a vehicle with other parameters gets other gains from the same ratios.
+
+use crate::config::{Gains, Options, Priority, YawYield};
+use crate::NominalModel;
+
+/// The choices of the design procedure, each a ratio or a physical scale (units given).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct DesignSpec {
+    /// `T_d <= thrust_reserve * T_max`, in (0, 1].
+    pub thrust_reserve: f32,
+    /// Vertical-first thrust share, multiple of g ([`Options::vertical_priority`]).
+    pub vertical_priority: f32,
+    /// Fraction of the voltage headroom above hover a full-range motor-speed error may ask for.
+    pub motor_headroom: f32,
+    /// Motor bandwidth over propeller bandwidth, `P_5 / P_4`.
+    pub propeller_ratio: f32,
+    /// Body-rate error the rate loop absorbs without saturating, rad/s: roll/pitch, yaw.
+    pub rate_error: [f32; 2],
+    /// Rate bandwidth over angle bandwidth, `P_3 / P_2`: roll/pitch, yaw.
+    pub angle_ratio: [f32; 2],
+    /// `K_2 / P_2` (roll), for every axis.
+    pub angle_integral: f32,
+    /// Angle bandwidth over the attitude-command-filter bandwidth, `P_2 epsilon_2`.
+    pub attitude_filter_ratio: f32,
+    /// Attitude-command-filter bandwidth over position bandwidth, `1 / (epsilon_2 P_11)`.
+    pub position_ratio: f32,
+    /// `P_12 / P_11`.
+    pub velocity_ratio: f32,
+    /// Velocity-command-filter bandwidth over position bandwidth, `1 / (epsilon_1 P_11)`.
+    pub velocity_filter_ratio: f32,
+    /// `K_11 / P_11` and `K_12 / P_11`.
+    pub position_integral: [f32; 2],
+    /// `K_4 / P_4` and `K_5 / P_5`: the integral corners of the propeller and motor loops as
+    /// fractions of their bandwidths.
+    pub inner_integral: [f32; 2],
+    /// Time constant of the rate, propeller and motor command filters, s.
+    pub inner_filter_s: f32,
+    /// The yaw supervisor.
+    pub yaw_yield: YawYield,
+}
+
+/// The bandwidths and authorities a design was built from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct DesignReport {
+    /// Motor acceleration at full voltage from hover, `G_5 (u_top - u_5^0 - V_hover)`, rad/s^2.
+    pub motor_slew: f32,
+    /// `w_e^m - w_e,hover`, rad/s.
+    pub motor_range: f32,
+    /// Roll/pitch angular acceleration at the thrust cap, rad/s^2.
+    pub roll_pitch_authority: f32,
+    /// Yaw angular acceleration at the hover margin, rad/s^2.
+    pub yaw_authority: f32,
+    /// Stage bandwidths, 1/s: position `P_11`, attitude filter `1/epsilon_2`, angle `P_2`
+    /// (roll), rate `P_3` (roll), propeller `P_4`, motor `P_5`.
+    pub bandwidths: [f32; 6],
+}
+
+/// A design: gains, options, and what they were built from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Design {
+    /// The gains.
+    pub gains: Gains,
+    /// The options.
+    pub options: Options,
+    /// The figures behind them.
+    pub report: DesignReport,
+}
+
+/// Why a design could not be made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum DesignError {
+    /// A spec value is not finite and positive (or a reserve outside (0, 1]): its name.
+    Spec(&'static str),
+    /// The vehicle cannot hover inside the thrust reserve, or its motors cannot reach hover.
+    NoHover,
+}
+
+impl core::fmt::Display for DesignError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            DesignError::Spec(name) => write!(f, "design.{name} must be finite and positive"),
+            DesignError::NoHover => {
+                f.write_str("the vehicle cannot hover inside the thrust reserve and voltage range")
+            }
+        }
+    }
+}
+
+impl core::error::Error for DesignError {}
+
+impl DesignSpec {
+    /// The ratios the `tuned` preset is built from (chosen on the paper's scenario with every
+    /// Section VI disturbance, see the errata).
+    pub const fn tuned() -> Self {
+        Self {
+            thrust_reserve: 0.8146,
+            vertical_priority: 1.1133,
+            motor_headroom: 0.469,
+            propeller_ratio: 10.0,
+            rate_error: [1.529, 1.135],
+            angle_ratio: [1.447, 2.223],
+            angle_integral: 0.14,
+            attitude_filter_ratio: 1.912,
+            position_ratio: 3.083,
+            velocity_ratio: 0.7238,
+            velocity_filter_ratio: 1.309,
+            position_integral: [0.0198, 0.01597],
+            inner_integral: [0.3, 0.3],
+            inner_filter_s: 0.01,
+            yaw_yield: YawYield {
+                after_s: 0.2606,
+                retry_s: 1.541,
+                capture_rad: 0.148,
+                lost_rad: 0.4148,
+                rate_lost: 2.097,
+                with_thrust: true,
+                from_start: false,
+            },
+        }
+    }
+
+    fn check(&self) -> Result<(), DesignError> {
+        let named: [(&'static str, f32); 19] = [
+            ("thrust_reserve", self.thrust_reserve),
+            ("vertical_priority", self.vertical_priority),
+            ("motor_headroom", self.motor_headroom),
+            ("propeller_ratio", self.propeller_ratio),
+            ("rate_error", self.rate_error[0]),
+            ("rate_error", self.rate_error[1]),
+            ("angle_ratio", self.angle_ratio[0]),
+            ("angle_ratio", self.angle_ratio[1]),
+            ("angle_integral", self.angle_integral),
+            ("attitude_filter_ratio", self.attitude_filter_ratio),
+            ("position_ratio", self.position_ratio),
+            ("velocity_ratio", self.velocity_ratio),
+            ("velocity_filter_ratio", self.velocity_filter_ratio),
+            ("position_integral", self.position_integral[0]),
+            ("position_integral", self.position_integral[1]),
+            ("inner_integral", self.inner_integral[0]),
+            ("inner_integral", self.inner_integral[1]),
+            ("inner_filter_s", self.inner_filter_s),
+            ("yaw_yield", self.yaw_yield.after_s),
+        ];
+        for (name, v) in named {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(DesignError::Spec(name));
+            }
+        }
+        if self.thrust_reserve > 1.0 {
+            return Err(DesignError::Spec("thrust_reserve"));
+        }
+        Ok(())
+    }
+}
+
+/// Design gains and options for `model` from `spec` (see the module documentation for each
+/// rule). The result still goes through [`crate::Config::try_new`] like any other.
+pub fn design(model: &NominalModel, spec: &DesignSpec) -> Result<Design, DesignError> {
+    spec.check()?;
+    let m = model;
+    let t_max = m.thrust_max();
+    let t_cap = spec.thrust_reserve * t_max;
+    let t_hover = m.m * m.g;
+    let hover = m.hover();
+    // Motors: voltage headroom above hover over the speed range above hover.
+    let u_top = m.u_max;
+    let headroom_v = u_top - m.u_dead - hover.voltage;
+    let motor_range = m.we_max - hover.we;
+    if !(t_hover < t_cap && headroom_v > 0.0 && motor_range > 0.0) {
+        return Err(DesignError::NoHover);
+    }
+    let motor_slew = m.g5() * headroom_v;
+    let p5 = spec.motor_headroom * motor_slew / motor_range;
+    let p4 = p5 / spec.propeller_ratio;
+    // Rates: torque authority over the rate error absorbed linearly.
+    let rp_authority = 0.5 * m.l * (t_max - t_cap) / m.inertia[0].max(m.inertia[1]);
+    let yaw_authority = (m.k / m.b) * t_hover.min(t_max - t_hover) / m.inertia[2];
+    let p3_rp = rp_authority / spec.rate_error[0];
+    let p3_y = yaw_authority / spec.rate_error[1];
+    // Angles, then the attitude command filter, then position.
+    let p2_rp = p3_rp / spec.angle_ratio[0];
+    let p2_y = p3_y / spec.angle_ratio[1];
+    let k2 = spec.angle_integral * p2_rp;
+    let attitude_bw = p2_rp / spec.attitude_filter_ratio;
+    let p11 = attitude_bw / spec.position_ratio;
+    let p12 = spec.velocity_ratio * p11;
+    let velocity_filter_bw = spec.velocity_filter_ratio * p11;
+
+    let mut g = Gains::paper();
+    g.p11 = [p11; 3];
+    g.p12 = [p12; 3];
+    g.k11 = [spec.position_integral[0] * p11; 3];
+    g.k12 = [spec.position_integral[1] * p11; 3];
+    g.p2 = [p2_rp, p2_rp, p2_y];
+    g.k2 = [k2; 3];
+    g.p3 = [p3_rp, p3_rp, p3_y];
+    g.p4 = [p4; 4];
+    g.p5 = [p5; 4];
+    g.k4 = [spec.inner_integral[0] * p4; 4];
+    g.k5 = [spec.inner_integral[1] * p5; 4];
+    g.filter_tc = [
+        1.0 / velocity_filter_bw,
+        1.0 / attitude_bw,
+        spec.inner_filter_s,
+        spec.inner_filter_s,
+        spec.inner_filter_s,
+    ];
+    g.kappa_l = [0.05; 5];
+    g.kappa_rho = [0.05; 3];
+
+    let mut o = Options::paper();
+    o.priority = Priority::RollPitchFirst;
+    o.thrust_reserve = spec.thrust_reserve;
+    o.speed_guard = true;
+    o.yaw_from_measurement = true;
+    o.anti_windup = true;
+    o.vertical_priority = Some(spec.vertical_priority);
+    o.yaw_reference_direct = true;
+    o.yaw_robust = false;
+    o.yaw_yield = Some(spec.yaw_yield);
+    Ok(Design {
+        gains: g,
+        options: o,
+        report: DesignReport {
+            motor_slew,
+            motor_range,
+            roll_pitch_authority: rp_authority,
+            yaw_authority,
+            bandwidths: [p11, attitude_bw, p2_rp, p3_rp, p4, p5],
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tuned_spec_on_the_consistent_model() {
+        let d = design(&NominalModel::consistent(), &DesignSpec::tuned()).unwrap();
+        let r = d.report;
+        // G_5 (13.8 - 0.2 - 8.511 V) from hover, over 314.16 - 227.43 rad/s.
+        assert!((r.motor_slew - 349.4 * (13.8 - 8.511)).abs() < 5.0, "{r:?}");
+        assert!((r.motor_range - 86.73).abs() < 0.1, "{r:?}");
+        // Bandwidths fall from the motors outwards, the rate loop excepted: it is set by
+        // torque authority, and the propeller loop corrects errors only (its command is fed
+        // forward at 1/inner_filter_s).
+        let [p11, att, p2, p3, p4, p5] = r.bandwidths;
+        assert!(p11 < att && att < p2 && p2 < p3 && p4 < p5, "{r:?}");
+        assert!(
+            crate::Config::try_new(NominalModel::consistent(), d.gains, d.options, 1e-3).is_ok()
+        );
+    }
+
+    #[test]
+    fn a_heavier_vehicle_gets_a_slower_yaw() {
+        let mut heavy = NominalModel::consistent();
+        heavy.m *= 1.3;
+        let a = design(&NominalModel::consistent(), &DesignSpec::tuned()).unwrap();
+        let b = design(&heavy, &DesignSpec::tuned()).unwrap();
+        // Hover at 1.3 m g leaves less of T_max above hover for yaw (and the yaw angle loop
+        // follows its rate loop).
+        assert!(b.gains.p3[2] < a.gains.p3[2] && b.gains.p2[2] < a.gains.p2[2]);
+        assert!(b.report.yaw_authority < 0.75 * a.report.yaw_authority);
+        assert_eq!(
+            a.gains.p3[0], b.gains.p3[0],
+            "the cap, not the weight, bounds roll/pitch"
+        );
+    }
+
+    #[test]
+    fn refuses_bad_specs_and_vehicles_that_cannot_hover() {
+        let mut s = DesignSpec::tuned();
+        s.rate_error[1] = f32::NAN;
+        assert_eq!(
+            design(&NominalModel::consistent(), &s),
+            Err(DesignError::Spec("rate_error"))
+        );
+        let mut s = DesignSpec::tuned();
+        s.thrust_reserve = 0.4; // 0.4 T_max < m g
+        assert_eq!(
+            design(&NominalModel::consistent(), &s),
+            Err(DesignError::NoHover)
+        );
+    }
+}
