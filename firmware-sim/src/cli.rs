@@ -85,7 +85,7 @@ pub struct FlightArgs {
     #[arg(long)]
     pub params: Option<String>,
     /// BCTTC gains: `paper`, `baseline`, `yaw-last`, `tuned`, or a TOML file [default: the scenario's,
-    /// else baseline].
+    /// else tuned].
     #[arg(long)]
     pub gains: Option<String>,
     /// PD gains: `flying` (flies behind the open-loop ESC) or `paper` (Section VI).

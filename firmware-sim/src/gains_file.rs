@@ -4,7 +4,7 @@
 //! known working starting point: roll/pitch first, reserve 0.85), `yaw-last` (hand-tuned for
 //! the full-size disturbances, with a yaw that yields), `tuned` (designed for the parameters
 //! flown by [`bctt_core::design`] from [`DesignSpec::tuned`]). A file starts from a preset
-//! (`base = "baseline"`, the default) or from a `[design]` table (any [`DesignSpec`] field
+//! (`base = "tuned"`, the default) or from a `[design]` table (any [`DesignSpec`] field
 //! except the yaw supervisor, over the tuned spec, designed for the parameters flown), and
 //! overrides any gain under its `Gains` field name
 //! (`p11, p12, p2, p3, p4, p5, k11, k12, k2, k4, k5, beta, gamma_l, gamma_rho, kappa_l,
@@ -37,7 +37,7 @@ use std::path::Path;
 use toml::Spanned;
 
 /// The preset the README's commands fly when `--gains` is not given.
-pub const DEFAULT_GAINS: &str = "baseline";
+pub const DEFAULT_GAINS: &str = "tuned";
 
 /// Gains, options and the name they go by.
 #[derive(Clone, Debug, PartialEq)]
@@ -147,6 +147,7 @@ struct DesignFile {
     velocity_ratio: Option<f32>,
     velocity_filter_ratio: Option<f32>,
     position_integral: Option<[f32; 2]>,
+    position_adaptation: Option<f32>,
     inner_integral: Option<[f32; 2]>,
     inner_filter_s: Option<f32>,
 }
@@ -170,6 +171,7 @@ impl DesignFile {
             velocity_ratio,
             velocity_filter_ratio,
             position_integral,
+            position_adaptation,
             inner_integral,
             inner_filter_s
         );
@@ -275,7 +277,9 @@ fn parse_full(path: &Path, src: &str, model: &NominalModel) -> Result<Preset, Fi
                     format!("cannot design gains for these parameters: {e}"),
                 )
             })?,
-        (None, None) => (Gains::baseline(), Options::baseline(), None),
+        (None, None) => {
+            designed(&DesignSpec::tuned(), "base").map(|d| (d.gains, d.options, Some(d.report)))?
+        }
     };
     apply(&file, &mut gains);
     if let Some(o) = &file.options {

@@ -1,17 +1,24 @@
 //! Disturbance margins: the largest common scale `s` of d2 and d3 (d1, d4, d5 at full size) at
-//! which the 100 s paper flight survives, and at which it tracks, found by bisection.
+//! which the 100 s paper flight survives, and at which it tracks.
 //!
 //! `survive`: the flight completes with zero constraint violations and every position error
 //! below 1 m after 20 s. `track`: every position error below 0.5 m and the yaw error below
-//! 0.5 rad after 20 s (and it survives). Bisection assumes that a flight that passes at `s`
-//! passes below it; the scales actually flown are reported so a reader can check.
+//! 0.5 rad after 20 s (and it survives). A margin is the largest `s` such that every scale flown
+//! at or below it passes: the flight is flown on a grid of `s` in steps of 1/20 (a controller
+//! may survive at 0.25 and 0.5 and be lost in between, which a bisection over [0, 1] would not
+//! see), then bisected between the last grid point that passes and the first that fails. Every
+//! scale flown is reported with its verdict.
 
 use crate::metrics::Metrics;
 use crate::sim::{self, FlightResult, FlightSpec, Outcome};
 use serde_json::{json, Value};
 
-/// Bisection steps: the margin is known to within 2^-7 = 0.0078.
-pub const STEPS: u32 = 7;
+/// Grid intervals over [0, 1]: every 0.05.
+pub const GRID: u32 = 20;
+
+/// Bisection steps inside the failing grid interval: the margin is known to within
+/// 0.05 / 2^4 = 0.0031.
+pub const STEPS: u32 = 4;
 
 /// Survive: completed, no violation, position errors after 20 s below 1 m.
 pub fn survives(r: &FlightResult) -> bool {
@@ -33,9 +40,9 @@ fn fly_at(base: &FlightSpec, s: f64) -> Result<FlightResult, sim::SimError> {
     sim::fly(&spec, &mut (), &mut |_, _| {})
 }
 
-/// One margin found by [`bisect`].
+/// One margin.
 pub struct Margin {
-    /// The largest scale that passed.
+    /// The largest scale at and below which every flown scale passed.
     pub scale: f64,
     /// The flight at that scale (none when even `s = 0` fails).
     pub flight: Option<FlightResult>,
@@ -43,28 +50,44 @@ pub struct Margin {
     pub flown: Vec<(f64, bool)>,
 }
 
-/// One margin: the largest `s` in [0, 1] passing `ok`.
-pub fn bisect(base: &FlightSpec, ok: fn(&FlightResult) -> bool) -> Result<Margin, sim::SimError> {
-    let mut flown = Vec::new();
-    let top = fly_at(base, 1.0)?;
-    flown.push((1.0, ok(&top)));
-    if ok(&top) {
+/// The grid flights, `s = k / GRID` for `k = 0..=GRID`, flown on every core (each flight is
+/// independent, so the results do not depend on the thread count).
+pub fn grid(base: &FlightSpec) -> Result<Vec<(f64, FlightResult)>, sim::SimError> {
+    use rayon::prelude::*;
+    (0..=GRID)
+        .into_par_iter()
+        .map(|k| {
+            let s = f64::from(k) / f64::from(GRID);
+            fly_at(base, s).map(|r| (s, r))
+        })
+        .collect()
+}
+
+/// One margin from the grid flights: the first grid scale that fails `ok`, then bisection
+/// between it and the grid scale below.
+pub fn margin(
+    base: &FlightSpec,
+    grid: &[(f64, FlightResult)],
+    ok: fn(&FlightResult) -> bool,
+) -> Result<Margin, sim::SimError> {
+    let mut flown: Vec<(f64, bool)> = grid.iter().map(|(s, r)| (*s, ok(r))).collect();
+    let Some(first_fail) = flown.iter().position(|(_, pass)| !pass) else {
+        let (s, r) = grid.last().expect("the grid holds s = 1");
         return Ok(Margin {
-            scale: 1.0,
-            flight: Some(top),
+            scale: *s,
+            flight: Some(r.clone()),
             flown,
         });
-    }
-    let bottom = fly_at(base, 0.0)?;
-    flown.push((0.0, ok(&bottom)));
-    if !ok(&bottom) {
+    };
+    if first_fail == 0 {
         return Ok(Margin {
             scale: 0.0,
             flight: None,
             flown,
         });
     }
-    let (mut lo, mut hi, mut best) = (0.0, 1.0, bottom);
+    let (mut lo, mut best) = (grid[first_fail - 1].0, grid[first_fail - 1].1.clone());
+    let mut hi = grid[first_fail].0;
     for _ in 0..STEPS {
         let mid = 0.5 * (lo + hi);
         let r = fly_at(base, mid)?;
@@ -86,16 +109,17 @@ pub fn bisect(base: &FlightSpec, ok: fn(&FlightResult) -> bool) -> Result<Margin
 
 /// The `margin --json` object.
 pub fn report(base: &FlightSpec) -> Result<Value, sim::SimError> {
+    let flights = grid(base)?;
     let Margin {
         scale: s1,
         flight: r1,
         flown: f1,
-    } = bisect(base, survives)?;
+    } = margin(base, &flights, survives)?;
     let Margin {
         scale: s2,
         flight: r2,
         flown: f2,
-    } = bisect(base, tracks)?;
+    } = margin(base, &flights, tracks)?;
     let iae = |r: &Option<FlightResult>| {
         r.as_ref()
             .map_or(Value::Null, |r| Metrics::axes(&r.metrics.iae))

@@ -25,7 +25,11 @@ fn battery_sag_flight_completes_under_the_measured_supply() {
     assert_eq!(code, 0, "{v}");
     assert_eq!(v["completed"], true);
     assert_eq!(v["violations"]["voltage"], 0, "{v}");
-    assert!(v["iae"]["z"].as_f64().unwrap() < 6.9);
+    // The sag costs the flight (almost) nothing: z IAE within 1 % of the same flight on a full
+    // battery.
+    let (_, full) = json(&["run", "--no-disturbances", "--json"]);
+    let ratio = v["iae"]["z"].as_f64().unwrap() / full["iae"]["z"].as_f64().unwrap();
+    assert!((ratio - 1.0).abs() < 0.01, "{ratio}");
 }
 
 #[test]
@@ -97,12 +101,31 @@ fn noise_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
         &["--faults", "gust"],
         &["--mismatch", "0.2"],
     ] {
-        let mut a = vec!["run", "--no-disturbances", "--json"];
+        let mut a = vec!["run", "--gains", "baseline", "--no-disturbances", "--json"];
         a.extend_from_slice(args);
         let (code, v) = json(&a);
         assert_eq!(code, 1, "{args:?}: {v}");
         assert_eq!(v["completed"], false);
         assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
+    }
+}
+
+/// The default (`tuned`) gains: noise and the seed-1 mismatch lose the vehicle, with exit 1;
+/// gusts are flown through, with position errors of about half a metre.
+#[test]
+fn noise_and_mismatch_defeat_the_tuned_gains_gusts_do_not() {
+    for args in [&["--faults", "noise"][..], &["--mismatch", "0.2"]] {
+        let mut a = vec!["run", "--no-disturbances", "--json"];
+        a.extend_from_slice(args);
+        let (code, v) = json(&a);
+        assert_eq!(code, 1, "{args:?}: {v}");
+        assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
+    }
+    let (code, v) = json(&["run", "--no-disturbances", "--faults", "gust", "--json"]);
+    assert_eq!(code, 0, "{v}");
+    for axis in ["x", "y"] {
+        let e = v["max_abs_after_20s"][axis].as_f64().unwrap();
+        assert!((0.3..0.8).contains(&e), "{axis}: {e}");
     }
 }
 
@@ -174,6 +197,8 @@ fn a_scenario_file_names_its_faults() {
 fn a_position_low_pass_rides_out_the_sensor_noise() {
     let (code, v) = json(&[
         "run",
+        "--gains",
+        "baseline",
         "--no-disturbances",
         "--faults",
         "noise",

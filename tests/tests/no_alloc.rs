@@ -62,7 +62,9 @@ fn the_control_path_never_allocates() {
     let args = FlightArgs {
         scenario: "paper".into(),
         pd_gains: "flying".into(),
-        dist_scale: Some("d2=0.3,d3=0.3".into()),
+        // The designed preset, every disturbance at full size: its yaw supervisor yields and
+        // takes yaw back within these 5 s.
+        gains: Some("tuned".into()),
         duration: Some(5.0),
         ..FlightArgs::default()
     };
@@ -71,6 +73,8 @@ fn the_control_path_never_allocates() {
     sim::fly(&spec, &mut rec, &mut |_, _| {}).unwrap();
     let rows = rec.0;
     assert_eq!(rows.len(), 5000);
+    let yielded = |r: &Row| r.output.is_some_and(|o| o.yaw_yielded);
+    assert!(rows.iter().any(yielded) && !rows.iter().all(yielded));
 
     // The BCTTC and the PD, step by step over the recorded flight.
     let AnyController::Bctt(mut bctt) = sim::build_controller(&spec, 1e-3).unwrap() else {

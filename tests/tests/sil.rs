@@ -129,6 +129,8 @@ fn identical_runs_write_identical_logs() {
     for p in [&a, &b] {
         let (code, _) = run_cli(&[
             "run",
+            "--gains",
+            "baseline",
             "--duration",
             "5",
             "--dist-scale",
@@ -212,6 +214,7 @@ fn default_args() -> FlightArgs {
 fn default_substeps_converge() {
     let spec = flight_spec(
         &FlightArgs {
+            gains: Some("baseline".into()),
             dist_scale: Some("d2=0.3,d3=0.3".into()),
             duration: Some(20.0),
             ..default_args()
@@ -297,15 +300,7 @@ fn yaw_last_flies_every_disturbance_at_full_size() {
     let (code, v) = json(&["run", "--gains", "yaw-last", "--json"]);
     assert_eq!(code, 0, "{v}");
     assert_eq!(v["disturbances"], true);
-    for k in [
-        "voltage",
-        "motor_speed",
-        "propeller_speed",
-        "negative_square_demand",
-        "non_finite",
-    ] {
-        assert_eq!(v["violations"][k], 0, "{k}: {v}");
-    }
+    no_violations(&v);
     // The ceilings for the full-size flight.
     for (axis, max) in [("x", 8.0), ("y", 40.0), ("z", 16.0)] {
         let iae = v["iae"][axis].as_f64().unwrap();
@@ -318,6 +313,79 @@ fn yaw_last_flies_every_disturbance_at_full_size() {
         (yaw.abs() - core::f64::consts::FRAC_PI_2).abs() < 0.3,
         "{yaw}"
     );
+}
+
+fn iae(v: &serde_json::Value, axis: &str) -> f64 {
+    v["iae"][axis].as_f64().unwrap()
+}
+
+fn no_violations(v: &serde_json::Value) {
+    for k in [
+        "voltage",
+        "motor_speed",
+        "propeller_speed",
+        "negative_square_demand",
+        "non_finite",
+    ] {
+        assert_eq!(v["violations"][k], 0, "{k}: {v}");
+    }
+}
+
+/// The designed preset flies every disturbance at full size inside the ceilings
+/// (IAE x 8, y 40, z 16 m s), and the same flight at 500 Hz and 2 kHz gives the same IAE to
+/// within 10 % per axis.
+#[test]
+fn tuned_flies_every_disturbance_at_full_size_at_any_rate() {
+    let (code, at_1k) = json(&["run", "--gains", "tuned", "--json"]);
+    assert_eq!(code, 0, "{at_1k}");
+    assert_eq!(at_1k["disturbances"], true);
+    no_violations(&at_1k);
+    for (axis, max) in [("x", 8.0), ("y", 40.0), ("z", 16.0)] {
+        assert!(iae(&at_1k, axis) <= max, "IAE {axis}: {at_1k}");
+        assert!(
+            at_1k["max_abs_after_20s"][axis].as_f64().unwrap() < 1.0,
+            "{at_1k}"
+        );
+    }
+    for rate in ["500", "2000"] {
+        let (code, v) = json(&["run", "--gains", "tuned", "--rate", rate, "--json"]);
+        assert_eq!(code, 0, "{rate} Hz: {v}");
+        no_violations(&v);
+        for axis in ["x", "y", "z"] {
+            let ratio = iae(&v, axis) / iae(&at_1k, axis);
+            assert!(
+                (ratio - 1.0).abs() < 0.1,
+                "{rate} Hz, {axis}: ratio {ratio}"
+            );
+        }
+    }
+}
+
+/// Without disturbances the designed preset tracks yaw from the first second (its yaw IAE is
+/// below the baseline's) and completes without a violation; its position IAE is within 15 % of
+/// the baseline's (it is stiffer against d1 and d2, not faster on a clean flight).
+#[test]
+fn tuned_tracks_yaw_without_disturbances() {
+    let (code, tuned) = json(&["run", "--gains", "tuned", "--no-disturbances", "--json"]);
+    let (_, base) = json(&["run", "--gains", "baseline", "--no-disturbances", "--json"]);
+    assert_eq!(code, 0, "{tuned}");
+    no_violations(&tuned);
+    assert!(iae(&tuned, "psi") < iae(&base, "psi"), "{tuned}");
+    assert!(tuned["max_abs_after_20s"]["psi"].as_f64().unwrap() < 0.05);
+    for axis in ["x", "y", "z"] {
+        let ratio = iae(&tuned, axis) / iae(&base, axis);
+        assert!(ratio < 1.15, "{axis}: {ratio}");
+    }
+}
+
+/// `margin --gains tuned`: it survives d2 and d3 at every scale of the grid up to full size.
+#[test]
+fn tuned_survives_every_scale() {
+    let (code, v) = json(&["margin", "--gains", "tuned", "--json"]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["survive"].as_f64().unwrap(), 1.0, "{v}");
+    let flown = v["survive_flown"].as_array().unwrap();
+    assert_eq!(flown.len(), 21, "the whole grid, no bisection: {v}");
 }
 
 #[test]
@@ -361,11 +429,23 @@ fn batch_summaries_do_not_depend_on_the_thread_count() {
     assert!(one.contains("\"runs\":12"), "{one}");
 }
 
+/// The margin is the largest scale at and below which every flown scale passes: `yaw-last`
+/// survives full size and most of the grid, but is lost at 0.15 (and 0.6, 0.75, 0.85), so its
+/// survive margin lies in [0.1, 0.15), found by bisection between those two grid points.
 #[test]
-fn margin_bisects_the_disturbance_scale() {
+fn margin_flies_a_grid_and_bisects_below_the_first_failure() {
     let (code, v) = json(&["margin", "--gains", "yaw-last", "--json"]);
     assert_eq!(code, 0);
-    assert_eq!(v["survive"], 1.0, "{v}");
+    let flown = v["survive_flown"].as_array().unwrap();
+    assert_eq!(flown.len(), 21 + 4, "{v}");
+    assert_eq!(
+        flown[20],
+        serde_json::json!([1.0, true]),
+        "full size passes"
+    );
+    assert_eq!(flown[3], serde_json::json!([0.15, false]));
+    let s = v["survive"].as_f64().unwrap();
+    assert!((0.1..0.15).contains(&s), "{v}");
     assert!(v["survive_iae"]["x"].as_f64().unwrap() < 8.0);
     // Yaw-last takes yaw only at a capture after 20 s, so it never tracks by the criterion.
     assert_eq!(v["track"], 0.0, "{v}");

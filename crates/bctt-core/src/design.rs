@@ -26,7 +26,13 @@
 //!    hover margin, `A_y = (k/b) min(T_h, T_max - T_h) / J_z`.
 //! 4. **Euler angles, (75)-(80).** `angle_ratio` slower than the rates: `P_2 = P_3 / sigma_2`,
 //!    with integral action `K_2 = angle_integral * P_2(roll)` against steady Euler-rate
-//!    disturbances (d2 at a held tilt is one).
+//!    disturbances (d2 at a held tilt is one). An angle loop holds an angle only if it is
+//!    stiffer than the disturbance's anti-damping there: d2 of Section VI, `s 2.5 sin(2 psi)`
+//!    at scale `s`, has slope `5 s` 1/s at `psi = 0`, while (79) with the integral surface (78)
+//!    gives a proportional stiffness `P_2 + K_2`. Tracking yaw through zero at half size needs
+//!    a clear margin over 2.5 1/s (see the errata for the measured threshold); at full size
+//!    (slope 5) yaw cannot be held near zero with the yaw authority of this vehicle, and the
+//!    yaw supervisor lets it go.
 //! 5. **Attitude command filter, (75).** `phi_d`, `theta_d` come out of (74) without
 //!    derivatives; their filter must be slower than the angle loop that follows its derivative:
 //!    `1/epsilon_2 = P_2 / attitude_filter_ratio` (a step in `phi_d` otherwise becomes a rate
@@ -35,6 +41,14 @@
 //!    `P_11 = (1/epsilon_2) / position_ratio`, `P_12 = velocity_ratio * P_11`, the
 //!    velocity-command filter `1/epsilon_1 = velocity_filter_ratio * P_11` and the integral gains
 //!    `K_11, K_12` as fractions of `P_11`.
+//!
+//! Yaw last ([`YawYield`]): yaw yields while the thrust is at its cap (a climb at the cap
+//! leaves yaw no torque under roll/pitch-first, and d3's yaw part, `2.5 sin(2 r)`, doubles
+//! any yaw rate every 0.14 s), when its torque has saturated with the error beyond capture for
+//! `after_s`, when the error passes `lost_rad`, and at once when the body yaw-rate demand
+//! passes `rate_lost` (with d3, any `|r|` past pi is unstable whatever the torque). It comes
+//! back at a capture: at once after a thrust yield, after `retry_s` (doubled on each failed
+//! retry) otherwise.
 //!
 //! The inner command filters (rates, propellers, motors) use `inner_filter_s`, which must span
 //! several control periods at the slowest rate flown (5 periods at 500 Hz for 10 ms). The
@@ -78,6 +92,9 @@ pub struct DesignSpec {
     pub velocity_filter_ratio: f32,
     /// `K_11 / P_11` and `K_12 / P_11`.
     pub position_integral: [f32; 2],
+    /// `kappa_L1 = kappa_rho1`: the adaptation gain of the position stage's compensators (70),
+    /// which learn the unknown acceleration d1 (every other stage adapts at 0.05).
+    pub position_adaptation: f32,
     /// `K_4 / P_4` and `K_5 / P_5`: the integral corners of the propeller and motor loops as
     /// fractions of their bandwidths.
     pub inner_integral: [f32; 2],
@@ -143,26 +160,27 @@ impl DesignSpec {
     /// Section VI disturbance, see the errata).
     pub const fn tuned() -> Self {
         Self {
-            thrust_reserve: 0.8146,
-            vertical_priority: 1.1133,
-            motor_headroom: 0.469,
+            thrust_reserve: 0.7780593,
+            vertical_priority: 1.404645,
+            motor_headroom: 0.4693182,
             propeller_ratio: 10.0,
-            rate_error: [1.529, 1.135],
-            angle_ratio: [1.447, 2.223],
-            angle_integral: 0.14,
-            attitude_filter_ratio: 1.912,
-            position_ratio: 3.083,
-            velocity_ratio: 0.7238,
-            velocity_filter_ratio: 1.309,
-            position_integral: [0.0198, 0.01597],
-            inner_integral: [0.3, 0.3],
+            rate_error: [2.028449, 1.23247],
+            angle_ratio: [1.206803, 2.420965],
+            angle_integral: 0.125059,
+            attitude_filter_ratio: 1.784297,
+            position_ratio: 4.211041,
+            velocity_ratio: 0.7984144,
+            velocity_filter_ratio: 1.27252,
+            position_integral: [0.01835647, 0.01743967],
+            position_adaptation: 0.04791168,
+            inner_integral: [0.3535823, 0.3471757],
             inner_filter_s: 0.01,
             yaw_yield: YawYield {
-                after_s: 0.2606,
-                retry_s: 1.541,
-                capture_rad: 0.148,
-                lost_rad: 0.4148,
-                rate_lost: 2.097,
+                after_s: 0.2113521,
+                retry_s: 3.161271,
+                capture_rad: 0.1433324,
+                lost_rad: 0.27772,
+                rate_lost: 2.081228,
                 with_thrust: true,
                 from_start: false,
             },
@@ -170,7 +188,7 @@ impl DesignSpec {
     }
 
     fn check(&self) -> Result<(), DesignError> {
-        let named: [(&'static str, f32); 19] = [
+        let named: [(&'static str, f32); 20] = [
             ("thrust_reserve", self.thrust_reserve),
             ("vertical_priority", self.vertical_priority),
             ("motor_headroom", self.motor_headroom),
@@ -186,6 +204,7 @@ impl DesignSpec {
             ("velocity_filter_ratio", self.velocity_filter_ratio),
             ("position_integral", self.position_integral[0]),
             ("position_integral", self.position_integral[1]),
+            ("position_adaptation", self.position_adaptation),
             ("inner_integral", self.inner_integral[0]),
             ("inner_integral", self.inner_integral[1]),
             ("inner_filter_s", self.inner_filter_s),
@@ -257,6 +276,8 @@ pub fn design(model: &NominalModel, spec: &DesignSpec) -> Result<Design, DesignE
     ];
     g.kappa_l = [0.05; 5];
     g.kappa_rho = [0.05; 3];
+    g.kappa_l[0] = spec.position_adaptation;
+    g.kappa_rho[0] = spec.position_adaptation;
 
     let mut o = Options::paper();
     o.priority = Priority::RollPitchFirst;
