@@ -46,15 +46,7 @@ fn baseline_flies_the_paper_scenario_without_disturbances() {
     assert_eq!(v["completed"], true);
     assert_eq!(v["rate_hz"], 1000.0);
     assert_eq!(v["duration_s"], 100.0);
-    for k in [
-        "voltage",
-        "motor_speed",
-        "propeller_speed",
-        "negative_square_demand",
-        "non_finite",
-    ] {
-        assert_eq!(v["violations"][k], 0, "{k}: {v}");
-    }
+    no_violations(&v);
     // The ceilings: the errata's figures (2.43, 4.13, 6.82, 0.36) with a few per cent
     // for a different discretisation.
     for (axis, max) in [("x", 2.5), ("y", 4.2), ("z", 6.9), ("psi", 0.37)] {
