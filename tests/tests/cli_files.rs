@@ -247,3 +247,20 @@ fn bad_flags_exit_2() {
         assert_eq!(code, 2, "{args:?}");
     }
 }
+
+/// The gains files the errata cite as evidence stay valid.
+#[test]
+fn the_errata_evidence_files_resolve() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/evidence");
+    let model = bctt_core::NominalModel::consistent();
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            firmware_sim::gains_file::resolve(path.to_str().unwrap(), &model)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            n += 1;
+        }
+    }
+    assert_eq!(n, 6);
+}
