@@ -52,14 +52,20 @@
 //!
 //! The inner command filters (rates, propellers, motors) use `inner_filter_s`, which must span
 //! several control periods at the slowest rate flown (5 periods at 500 Hz for 10 ms). The
-//! adaptive laws learn slowly (`kappa = 0.05`: the printed 1 and 2 wind up under saturation), and
-//! the remaining gains keep their Section VI values. The options are the ones a constrained
+//! printed adaptation gains 1 and 2 wind up under saturation, and the remaining gains keep
+//! their Section VI values. The options are the ones a constrained
 //! cascade needs: roll/pitch first behind the thrust reserve, thrust shared vertical-first,
 //! attitude extracted with the measured yaw, conditional integration, the motor-speed guard of
 //! (28), and yaw last ([`YawYield`]).
 //!
+//! The adaptive laws learn slowly (`kappa = 0.05`; the position stage's own rate is
+//! `position_adaptation`).
+//!
 //! The ratios of [`DesignSpec::tuned`] were chosen by flying the paper's scenario (see the
 //! project's errata); a vehicle with other parameters gets other gains from the same ratios.
+//! They are no guarantee: with every Section VI disturbance at full size the outcome of the
+//! paper flight is chaotic in them (the thrust reserve 1e-4 higher loses it), so fly
+//! `firmware-sim margin` on any design before trusting it.
 
 use crate::config::{Gains, Options, Priority, YawYield};
 use crate::NominalModel;
