@@ -3,7 +3,7 @@
 //! Presets: `paper` (Section VI as printed, yaw-first, no thrust reserve), `baseline` (the
 //! known working starting point: roll/pitch first, reserve 0.85), `yaw-last` (hand-tuned for
 //! the full-size disturbances, with a yaw that yields), `tuned` (designed for the parameters
-//! flown by [`bctt_core::design`] from [`DesignSpec::tuned`]). A file starts from a preset
+//! flown by [`bctt_core::design()`] from [`DesignSpec::tuned`]). A file starts from a preset
 //! (`base = "tuned"`, the default) or from a `[design]` table (any [`DesignSpec`] field
 //! except the yaw supervisor, over the tuned spec, designed for the parameters flown), and
 //! overrides any gain under its `Gains` field name
@@ -55,7 +55,7 @@ pub struct NamedGains {
 /// The preset names, as a message lists them.
 const PRESETS: &str = "`paper`, `baseline`, `yaw-last`, `tuned`";
 
-/// A preset for `model`: `tuned` is designed for it by [`bctt_core::design`] with
+/// A preset for `model`: `tuned` is designed for it by [`bctt_core::design()`] with
 /// [`DesignSpec::tuned`], the others are fixed gain sets.
 fn preset(name: &str, model: &NominalModel) -> Option<Result<Preset, DesignError>> {
     match name {
