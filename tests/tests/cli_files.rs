@@ -262,5 +262,5 @@ fn the_errata_evidence_files_resolve() {
             n += 1;
         }
     }
-    assert_eq!(n, 7);
+    assert_eq!(n, 8);
 }
