@@ -229,57 +229,30 @@ pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Opt
 
 fn parse_full(path: &Path, src: &str, model: &NominalModel) -> Result<Preset, FileError> {
     let file: File = toml::from_str(src).map_err(|e| FileError::from_toml(path, src, &e))?;
-    let designed = |spec: &DesignSpec, key: &str| {
-        design(model, spec).map_err(|e| {
-            FileError::at(
-                path,
-                src,
-                find_key(src, key),
-                Some(key),
-                format!("cannot design gains for these parameters: {e}"),
-            )
-        })
+    // A file without `base` starts from the default preset, like the command line.
+    let base = file
+        .base
+        .as_ref()
+        .map_or(DEFAULT_GAINS, |b| b.get_ref().as_str());
+    let base_error = |message: String| {
+        let at = file.base.as_ref().map(|b| b.span().start);
+        FileError::at(path, src, at, Some("base"), message)
     };
-    let (mut gains, mut options, report) = match (&file.base, &file.design) {
-        (Some(b), Some(_)) if b.get_ref() != "tuned" => {
-            return Err(FileError::at(
-                path,
-                src,
-                Some(b.span().start),
-                Some("base"),
-                format!(
-                    "a [design] table designs the gains; it cannot start from `{}` (use `tuned` or leave `base` out)",
-                    b.get_ref()
-                ),
-            ));
+    let cannot = |e: DesignError| format!("cannot design gains for these parameters: {e}");
+    let (mut gains, mut options, report) = if let Some(d) = &file.design {
+        if base != "tuned" {
+            return Err(base_error(format!(
+                "a [design] table designs the gains; it cannot start from `{base}` (use `tuned` or leave `base` out)"
+            )));
         }
-        (_, Some(d)) => {
-            let spec = d.spec();
-            let out = designed(&spec, "design")?;
-            (out.gains, out.options, Some(out.report))
-        }
-        (Some(b), None) => preset(b.get_ref(), model)
-            .ok_or_else(|| {
-                FileError::at(
-                    path,
-                    src,
-                    Some(b.span().start),
-                    Some("base"),
-                    format!("unknown base `{}` (expected {PRESETS})", b.get_ref()),
-                )
-            })?
-            .map_err(|e| {
-                FileError::at(
-                    path,
-                    src,
-                    Some(b.span().start),
-                    Some("base"),
-                    format!("cannot design gains for these parameters: {e}"),
-                )
-            })?,
-        (None, None) => {
-            designed(&DesignSpec::tuned(), "base").map(|d| (d.gains, d.options, Some(d.report)))?
-        }
+        let out = design(model, &d.spec()).map_err(|e| {
+            FileError::at(path, src, src.find("[design]"), Some("design"), cannot(e))
+        })?;
+        (out.gains, out.options, Some(out.report))
+    } else {
+        preset(base, model)
+            .ok_or_else(|| base_error(format!("unknown base `{base}` (expected {PRESETS})")))?
+            .map_err(|e| base_error(cannot(e)))?
     };
     apply(&file, &mut gains);
     if let Some(o) = &file.options {

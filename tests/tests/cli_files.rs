@@ -264,3 +264,25 @@ fn the_errata_evidence_files_resolve() {
     }
     assert_eq!(n, 8);
 }
+
+/// A `[design]` table is checked like any other field: it designs from `tuned` only, and a
+/// spec the vehicle cannot hover with is refused with exit 2, naming the table.
+#[test]
+fn design_tables_are_refused_with_the_field_named() {
+    let model = bctt_core::NominalModel::consistent();
+    let dir = std::env::temp_dir().join(format!("bctt-design-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (name, text, field) in [
+        ("d1.toml", "base = \"baseline\"\n[design]\nvelocity_ratio = 1.0\n", "base"),
+        ("d2.toml", "[design]\nthrust_reserve = 0.4\n", "design"),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        let err = firmware_sim::gains_file::resolve(path.to_str().unwrap(), &model).unwrap_err();
+        assert_eq!(err.field.as_deref(), Some(field), "{err:?}");
+    }
+    let ok = dir.join("d3.toml");
+    std::fs::write(&ok, "[design]\nvelocity_ratio = 1.3\n").unwrap();
+    let g = firmware_sim::gains_file::resolve(ok.to_str().unwrap(), &model).unwrap();
+    assert!(g.design.is_some());
+}
