@@ -273,7 +273,11 @@ fn design_tables_are_refused_with_the_field_named() {
     let dir = std::env::temp_dir().join(format!("bctt-design-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     for (name, text, field) in [
-        ("d1.toml", "base = \"baseline\"\n[design]\nvelocity_ratio = 1.0\n", "base"),
+        (
+            "d1.toml",
+            "base = \"baseline\"\n[design]\nvelocity_ratio = 1.0\n",
+            "base",
+        ),
         ("d2.toml", "[design]\nthrust_reserve = 0.4\n", "design"),
     ] {
         let path = dir.join(name);
