@@ -1,6 +1,6 @@
 //! Configuration apart from state: gains, options, the nominal model, validated once.
 
-use crate::NominalModel;
+use crate::model::NominalModel;
 use core::fmt;
 
 /// The user-defined parameters of Section IV, one per symbol of the paper.
@@ -346,6 +346,94 @@ fn out_of_range(field: &'static str) -> ConfigError {
     }
 }
 
+/// Every model value finite and positive; the dead zone in `[0, u_max)`.
+fn check_model(m: &NominalModel) -> Result<(), ConfigError> {
+    for (name, v) in [
+        ("model.g", m.g),
+        ("model.m", m.m),
+        ("model.b", m.b),
+        ("model.k", m.k),
+        ("model.l", m.l),
+        ("model.c", m.c),
+        ("model.n", m.n),
+        ("model.r", m.r),
+        ("model.eta", m.eta),
+        ("model.cm", m.cm),
+        ("model.ce", m.ce),
+        ("model.jm", m.jm),
+        ("model.jr", m.jr),
+        ("model.ra", m.ra),
+        ("model.ir", m.ir),
+        ("model.w_max", m.w_max),
+        ("model.we_max", m.we_max),
+        ("model.u_max", m.u_max),
+    ] {
+        positive(name, None, v)?;
+    }
+    all_positive("model.drag", &m.drag)?;
+    all_positive("model.inertia", &m.inertia)?;
+    if !m.u_dead.is_finite() {
+        return Err(ConfigError {
+            field: "model.u_dead",
+            index: None,
+            kind: ConfigErrorKind::NonFinite,
+        });
+    }
+    if m.u_dead < 0.0 || m.u_dead >= m.u_max {
+        return Err(out_of_range("model.u_dead"));
+    }
+    Ok(())
+}
+
+/// Every gain and time constant finite and positive.
+fn check_gains(g: &Gains) -> Result<(), ConfigError> {
+    all_positive("gains.p11", &g.p11)?;
+    all_positive("gains.p12", &g.p12)?;
+    all_positive("gains.p2", &g.p2)?;
+    all_positive("gains.p3", &g.p3)?;
+    all_positive("gains.p4", &g.p4)?;
+    all_positive("gains.p5", &g.p5)?;
+    all_positive("gains.k11", &g.k11)?;
+    all_positive("gains.k12", &g.k12)?;
+    all_positive("gains.k2", &g.k2)?;
+    all_positive("gains.k4", &g.k4)?;
+    all_positive("gains.k5", &g.k5)?;
+    all_positive("gains.beta", &g.beta)?;
+    all_positive("gains.gamma_l", &g.gamma_l)?;
+    all_positive("gains.gamma_rho", &g.gamma_rho)?;
+    all_positive("gains.kappa_l", &g.kappa_l)?;
+    all_positive("gains.kappa_rho", &g.kappa_rho)?;
+    positive("gains.tanh_width", None, g.tanh_width)?;
+    all_positive("gains.filter_tc", &g.filter_tc)?;
+    Ok(())
+}
+
+/// `thrust_reserve` in (0, 1], `max_tilt` in (0, pi/2), every optional limit positive.
+fn check_options(options: &Options) -> Result<(), ConfigError> {
+    positive("options.thrust_reserve", None, options.thrust_reserve)?;
+    if options.thrust_reserve > 1.0 {
+        return Err(out_of_range("options.thrust_reserve"));
+    }
+    positive("options.max_tilt", None, options.max_tilt)?;
+    if options.max_tilt >= core::f32::consts::FRAC_PI_2 {
+        return Err(out_of_range("options.max_tilt"));
+    }
+    if let Some(r) = options.max_yaw_rate {
+        positive("options.max_yaw_rate", None, r)?;
+    }
+    if let Some(k) = options.vertical_priority {
+        positive("options.vertical_priority", None, k)?;
+    }
+    if let Some(y) = options.yaw_yield {
+        positive("options.yaw_yield.after_s", None, y.after_s)?;
+        positive("options.yaw_yield.retry_s", None, y.retry_s)?;
+        positive("options.yaw_yield.capture_rad", None, y.capture_rad)?;
+        positive("options.yaw_yield.lost_rad", None, y.lost_rad)?;
+        positive("options.yaw_yield.rate_lost", None, y.rate_lost)?;
+    }
+    Ok(())
+}
+
 /// A validated, immutable controller configuration. Built once; [`crate::Bctt::step`] never
 /// validates it again.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -367,81 +455,9 @@ impl Config {
         options: Options,
         dt_s: f32,
     ) -> Result<Self, ConfigError> {
-        let m = &model;
-        for (name, v) in [
-            ("model.g", m.g),
-            ("model.m", m.m),
-            ("model.b", m.b),
-            ("model.k", m.k),
-            ("model.l", m.l),
-            ("model.c", m.c),
-            ("model.n", m.n),
-            ("model.r", m.r),
-            ("model.eta", m.eta),
-            ("model.cm", m.cm),
-            ("model.ce", m.ce),
-            ("model.jm", m.jm),
-            ("model.jr", m.jr),
-            ("model.ra", m.ra),
-            ("model.ir", m.ir),
-            ("model.w_max", m.w_max),
-            ("model.we_max", m.we_max),
-            ("model.u_max", m.u_max),
-        ] {
-            positive(name, None, v)?;
-        }
-        all_positive("model.drag", &m.drag)?;
-        all_positive("model.inertia", &m.inertia)?;
-        if !m.u_dead.is_finite() {
-            return Err(ConfigError {
-                field: "model.u_dead",
-                index: None,
-                kind: ConfigErrorKind::NonFinite,
-            });
-        }
-        if m.u_dead < 0.0 || m.u_dead >= m.u_max {
-            return Err(out_of_range("model.u_dead"));
-        }
-        let g = &gains;
-        all_positive("gains.p11", &g.p11)?;
-        all_positive("gains.p12", &g.p12)?;
-        all_positive("gains.p2", &g.p2)?;
-        all_positive("gains.p3", &g.p3)?;
-        all_positive("gains.p4", &g.p4)?;
-        all_positive("gains.p5", &g.p5)?;
-        all_positive("gains.k11", &g.k11)?;
-        all_positive("gains.k12", &g.k12)?;
-        all_positive("gains.k2", &g.k2)?;
-        all_positive("gains.k4", &g.k4)?;
-        all_positive("gains.k5", &g.k5)?;
-        all_positive("gains.beta", &g.beta)?;
-        all_positive("gains.gamma_l", &g.gamma_l)?;
-        all_positive("gains.gamma_rho", &g.gamma_rho)?;
-        all_positive("gains.kappa_l", &g.kappa_l)?;
-        all_positive("gains.kappa_rho", &g.kappa_rho)?;
-        positive("gains.tanh_width", None, g.tanh_width)?;
-        all_positive("gains.filter_tc", &g.filter_tc)?;
-        positive("options.thrust_reserve", None, options.thrust_reserve)?;
-        if options.thrust_reserve > 1.0 {
-            return Err(out_of_range("options.thrust_reserve"));
-        }
-        positive("options.max_tilt", None, options.max_tilt)?;
-        if options.max_tilt >= core::f32::consts::FRAC_PI_2 {
-            return Err(out_of_range("options.max_tilt"));
-        }
-        if let Some(r) = options.max_yaw_rate {
-            positive("options.max_yaw_rate", None, r)?;
-        }
-        if let Some(k) = options.vertical_priority {
-            positive("options.vertical_priority", None, k)?;
-        }
-        if let Some(y) = options.yaw_yield {
-            positive("options.yaw_yield.after_s", None, y.after_s)?;
-            positive("options.yaw_yield.retry_s", None, y.retry_s)?;
-            positive("options.yaw_yield.capture_rad", None, y.capture_rad)?;
-            positive("options.yaw_yield.lost_rad", None, y.lost_rad)?;
-            positive("options.yaw_yield.rate_lost", None, y.rate_lost)?;
-        }
+        check_model(&model)?;
+        check_gains(&gains)?;
+        check_options(&options)?;
         positive("dt", None, dt_s)?;
         Ok(Self {
             model,

@@ -154,3 +154,27 @@ pub fn extract(
         saturated: t_raw > t_cap,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::NominalModel;
+
+    fn close(a: f32, b: f32, rel: f32) -> bool {
+        (a - b).abs() <= rel * b.abs().max(1e-6)
+    }
+
+    #[test]
+    fn yaw_first_levels_follow_34_36() {
+        let m = NominalModel::consistent();
+        let t_max = m.thrust_max();
+        let t_d = 0.5 * t_max;
+        let bk = m.b / m.k;
+        let v3d = Vector3::new(0.0, 0.0, 1.0);
+        let u = torque_levels(t_d, t_max, bk, 0.5 * m.l, Priority::YawFirst, &v3d);
+        // (34): u33m = (k/b) min(T, Tmax - T) = (k/b) T_max / 2.
+        assert!(close(u[2], t_max / (2.0 * bk), 1e-6));
+        // (35)-(36) with the yaw demand saturated at u33m: one of the pair loses everything.
+        assert!(u[0].abs() < 1e-6 && u[1].abs() < 1e-6, "{u:?}");
+    }
+}

@@ -68,7 +68,7 @@
 //! `firmware-sim margin` on any design before trusting it.
 
 use crate::config::{Gains, Options, Priority, YawYield};
-use crate::NominalModel;
+use crate::model::NominalModel;
 
 /// The choices of the design procedure, each a ratio or a physical scale (units given).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -324,9 +324,13 @@ mod tests {
         // forward at 1/inner_filter_s).
         let [p11, att, p2, p3, p4, p5] = r.bandwidths;
         assert!(p11 < att && att < p2 && p2 < p3 && p4 < p5, "{r:?}");
-        assert!(
-            crate::Config::try_new(NominalModel::consistent(), d.gains, d.options, 1e-3).is_ok()
-        );
+        assert!(crate::config::Config::try_new(
+            NominalModel::consistent(),
+            d.gains,
+            d.options,
+            1e-3
+        )
+        .is_ok());
     }
 
     #[test]

@@ -1,22 +1,39 @@
 #![doc = include_str!("../README.md")]
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
-mod bctt;
+// Shared by every controller: inputs, errors, saturation helpers, configuration.
 pub mod config;
 pub mod constraints;
-pub mod design;
+mod io;
+mod law;
+mod limits;
 mod model;
+pub mod sat;
+
+// The BCTTC: one module per sub-controller, in cascade order, then the yaw supervisor and the
+// cascade that calls them.
+mod bctt;
+mod euler;
+mod motor;
+mod position;
+mod propeller;
+mod rates;
+mod yaw;
+
+// Around the controller: the gain design, the Theorem 1 certificate, the PD baseline, references.
+pub mod design;
 pub mod pd;
 pub mod reference;
-pub mod sat;
 pub mod theorem;
 
-pub use bctt::{Bctt, Command, Measurement, Reference, Saturation, Signal, StepError, YawMode};
+pub use bctt::{Bctt, Command, Saturation};
 pub use config::{
     Config, ConfigError, ConfigErrorKind, Extraction, Gains, Options, Priority, YawYield,
 };
 pub use design::{design, Design, DesignError, DesignReport, DesignSpec};
+pub use io::{Measurement, Reference, Signal, StepError};
 pub use model::{Hover, NominalModel, RPM_3000};
 pub use nalgebra;
 pub use pd::{Pd, PdCommand, PdGains};
 pub use reference::{PaperTrajectory, Trajectory};
+pub use yaw::YawMode;

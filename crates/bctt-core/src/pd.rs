@@ -13,10 +13,10 @@
 //! open-loop ESC mapping, the steady-state inverse of the motor and propeller chain, turns the
 //! desired propeller speeds into voltages.
 
-use crate::bctt::{Measurement, Reference, StepError};
 use crate::config::Extraction;
 use crate::constraints::{extract, rotor_squares};
-use crate::NominalModel;
+use crate::io::{Measurement, Reference, StepError};
+use crate::model::NominalModel;
 use nalgebra::{Vector3, Vector4};
 
 /// PD gains of Section VI. Units: `kp1` 1/s^2, `kd1` 1/s (accelerations per metre and per m/s);
@@ -135,7 +135,7 @@ impl Pd {
         meas: &Measurement,
         reference: &Reference,
     ) -> Result<PdCommand, StepError> {
-        crate::bctt::check(meas, reference)?;
+        crate::io::check(meas, reference)?;
         let m = &self.model;
         let g = &self.gains;
         let e11 = Vector3::from(meas.position) - Vector3::from(reference.position);
@@ -187,7 +187,7 @@ impl Pd {
             chi2d: [att.phi_d, att.theta_d, reference.yaw],
         };
         if !(cmd.voltages.iter().all(|v| v.is_finite()) && thrust.is_finite()) {
-            return Err(StepError::NonFinite(crate::bctt::Signal::Internal));
+            return Err(StepError::NonFinite(crate::io::Signal::Internal));
         }
         if negative > 0 {
             self.negative_ticks = self.negative_ticks.saturating_add(1);

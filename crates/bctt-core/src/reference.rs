@@ -1,6 +1,6 @@
 //! Reference trajectories (Assumption 2: bounded, with bounded derivatives).
 
-use crate::bctt::Reference;
+use crate::io::Reference;
 
 /// A source of reference samples.
 pub trait Trajectory {

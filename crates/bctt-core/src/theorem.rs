@@ -14,7 +14,7 @@
 //! propeller and motor loops that drive it). Use the certificate to reject gains, never to
 //! accept them.
 
-use crate::Gains;
+use crate::config::Gains;
 
 /// Number of conditions checked.
 pub const CONDITIONS: usize = 23;

@@ -1,0 +1,300 @@
+//! Stage B, the Euler-angle virtual controller (75)-(80).
+//!
+//! Subsystem (8)-(10): `chi_2 = [phi, theta, psi]` driven by the body rates through `G_2` of
+//! (9). The desired attitude `chi_2d = [phi_d, theta_d, psi_d]` from the extraction (74) is
+//! filtered by (75); the surface (78) gives the desired body rates `chi_3d = u_2d` of (79),
+//! through the inverse of `G_2`, which is polynomial in the sines and cosines (no division).
+//!
+//! Yaw may be let go by the supervisor ([`crate::yaw`]): while it has yielded, the desired yaw
+//! is wherever yaw is, the yaw row carries no feed-forward, surface or robust term, and the
+//! body yaw rate is held at zero.
+
+use crate::config::{Gains, Options};
+use crate::io::{finite, Reference};
+use crate::law::{decay_only, smooth_sign, wrap_pi, zoh3, Adaptive, CommandFilter, V3};
+use nalgebra::Matrix3;
+
+/// The stage's constants, computed once from the configuration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Consts {
+    /// Filter (75), time constant `epsilon_2`.
+    filter: CommandFilter,
+    /// `L_2` of (80).
+    l: Adaptive,
+    /// `1 / epsilon` of `tanh(s / epsilon)`.
+    inv_width: f32,
+    /// `beta_2` of (79), 1/s.
+    beta: f32,
+    /// Control period, s.
+    dt: f32,
+    /// [`Options::yaw_reference_direct`].
+    yaw_reference_direct: bool,
+    /// [`Options::yaw_robust`].
+    yaw_robust: bool,
+    /// [`Options::max_yaw_rate`], rad/s.
+    max_yaw_rate: Option<f32>,
+}
+
+impl Consts {
+    /// The constants of `g` and `o` for a period of `dt` s.
+    pub fn new(g: &Gains, o: &Options, dt: f32) -> Self {
+        Self {
+            filter: CommandFilter::new(g.filter_tc[1], dt),
+            l: Adaptive::new(g.gamma_l[1], g.kappa_l[1], dt),
+            inv_width: 1.0 / g.tanh_width,
+            beta: g.beta[0],
+            dt,
+            yaw_reference_direct: o.yaw_reference_direct,
+            yaw_robust: o.yaw_robust,
+            max_yaw_rate: o.max_yaw_rate,
+        }
+    }
+}
+
+/// The stage's state.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct State {
+    /// `xbar_2d`, the filtered desired attitude of (75), rad.
+    pub xbar2: V3,
+    /// `int e_2 dt` of (78), rad s.
+    pub int2: V3,
+    /// `L_2` of (80).
+    pub l2: f32,
+}
+
+impl State {
+    /// At the measured attitude `euler` (rad): `e_2` starts at zero.
+    pub fn at(euler: V3) -> Self {
+        Self {
+            xbar2: euler,
+            ..Self::default()
+        }
+    }
+
+    /// Anti-windup: an axis whose torque saturates holds its integral; `L_2` may only decay
+    /// while any torque saturates.
+    pub fn hold(&mut self, prev: &Self, torque: &[bool; 3]) {
+        for (i, saturated) in torque.iter().enumerate() {
+            if *saturated {
+                self.int2[i] = prev.int2[i];
+            }
+        }
+        if torque.iter().any(|t| *t) {
+            self.l2 = decay_only(self.l2, prev.l2);
+        }
+    }
+
+    /// The yaw integral at zero: held there while yaw is not tracked, restarted there when
+    /// tracking resumes.
+    pub fn clear_yaw_integral(&mut self) {
+        self.int2[2] = 0.0;
+    }
+
+    /// Every value finite.
+    pub fn is_finite(&self) -> bool {
+        finite(self.xbar2.as_slice()) && finite(self.int2.as_slice()) && self.l2.is_finite()
+    }
+}
+
+/// What the stage hands the body-rate stage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Output {
+    /// `chi_2d = [phi_d, theta_d, psi_d]`, rad.
+    pub chi2d: V3,
+    /// `chi_3d = u_2d` of (79), rad/s (yaw at zero while yielded).
+    pub chi3d: V3,
+    /// The body yaw rate (79) asked for before a yield zeroed it, rad/s.
+    pub yaw_rate_demand: f32,
+    /// `G_2^T s_2`, the cross term the body-rate law (92) cancels, rad/s.
+    pub coupling: V3,
+}
+
+/// The stage's input.
+pub(crate) struct Input<'a> {
+    /// `chi_2`, the measured attitude, rad.
+    pub euler: V3,
+    /// `phi_d`, `theta_d` from (74), rad.
+    pub tilt: [f32; 2],
+    /// `psi_d` and its derivative.
+    pub reference: &'a Reference,
+    /// Yaw has yielded.
+    pub yielded: bool,
+}
+
+/// One period of (75)-(80): the output and the next state.
+pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, State) {
+    let (p2, k2) = (V3::from(g.p2), V3::from(g.k2));
+    let (chi2, r, yielded) = (&x.euler, x.reference, x.yielded);
+    let direct = k.yaw_reference_direct && !yielded;
+    // While yaw has yielded, its desired value is wherever yaw is.
+    let psi_d = if yielded { chi2[2] } else { r.yaw };
+    let chi2d = V3::new(x.tilt[0], x.tilt[1], psi_d);
+    // (76), with the yaw component wrapped into [-pi, pi]: an attitude estimate reports yaw
+    // modulo a turn, and a heading one turn away is the same heading. Identical to (76)
+    // while |psi - xbar_psi| < pi, as on every flight the paper considers (Assumption 1).
+    let mut e2 = chi2 - s.xbar2;
+    if direct {
+        e2[2] = chi2[2] - r.yaw;
+    }
+    e2[2] = wrap_pi(e2[2]);
+    let mut y2 = s.xbar2 - chi2d; // (77)
+    let mut s2 = e2 + k2.component_mul(&s.int2); // (78)
+    if yielded {
+        // No yaw feed-forward, surface or robust term: yaw is not tracked.
+        e2[2] = 0.0;
+        y2[2] = 0.0;
+        s2[2] = 0.0;
+    }
+    let mut xbar2_dot = -y2 * k.filter.inv_eps; // (75)
+    if direct {
+        // The yaw row tracks the reference itself: xbar_psi = psi_d, its rate psi_d'.
+        y2[2] = 0.0;
+        xbar2_dot[2] = r.yaw_rate;
+    }
+    let mut th2 = s2.map(|v| smooth_sign(v, k.inv_width));
+    if !k.yaw_robust {
+        th2[2] = 0.0;
+    }
+    let (g2, g2_inv) = g2_and_inverse(chi2);
+    // (79).
+    let mut euler_rate_cmd =
+        xbar2_dot - k2.component_mul(&e2) - p2.component_mul(&s2) + y2 * k.beta - th2 * s.l2;
+    if let Some(limit) = k.max_yaw_rate {
+        euler_rate_cmd[2] = euler_rate_cmd[2].clamp(-limit, limit);
+    }
+    let mut chi3d = g2_inv * euler_rate_cmd;
+    let yaw_rate_demand = chi3d[2];
+    if yielded {
+        // Body yaw rate held at zero.
+        chi3d[2] = 0.0;
+    }
+    let mut next = State {
+        l2: k.l.next(s.l2, s2.dot(&th2)), // (80)
+        xbar2: zoh3(&s.xbar2, k.filter.decay, &chi2d),
+        int2: s.int2 + e2 * k.dt,
+    };
+    if yielded {
+        // Keep the yaw filter on the measured yaw, so tracking resumes without a jump.
+        next.xbar2[2] = chi2[2];
+    } else if k.yaw_reference_direct {
+        next.xbar2[2] = r.yaw;
+    }
+    let out = Output {
+        chi2d,
+        chi3d,
+        yaw_rate_demand,
+        coupling: g2.transpose() * s2,
+    };
+    (out, next)
+}
+
+/// `G_2` of (9) at the attitude `chi2` and its inverse (no division: the inverse of (9) is
+/// polynomial in the sines and cosines).
+fn g2_and_inverse(chi2: &V3) -> (Matrix3<f32>, Matrix3<f32>) {
+    let (sphi, cphi) = libm::sincosf(chi2[0]);
+    let (sth, cth) = libm::sincosf(chi2[1]);
+    let tth = sth / cth;
+    #[rustfmt::skip]
+    let g2 = Matrix3::new(
+        1.0, sphi * tth, cphi * tth,
+        0.0, cphi, -sphi,
+        0.0, sphi / cth, cphi / cth,
+    );
+    #[rustfmt::skip]
+    let g2_inv = Matrix3::new(
+        1.0, 0.0, -sth,
+        0.0, cphi, sphi * cth,
+        0.0, -sphi, cphi * cth,
+    );
+    (g2, g2_inv)
+}
+
+#[cfg(test)]
+mod tests {
+    //! The stage alone, against values worked by hand from (75)-(80), with the baseline gains:
+    //! P2 = diag(5, 5, 2), K2 = 0.01, epsilon_2 = 0.01, beta = 1.
+    use super::*;
+
+    const DT: f32 = 1e-3;
+
+    fn stage(o: Options) -> (Consts, Gains) {
+        let g = Gains::baseline();
+        (Consts::new(&g, &o, DT), g)
+    }
+
+    fn close(a: f32, b: f32, rel: f32) -> bool {
+        (a - b).abs() <= rel * b.abs().max(1e-6)
+    }
+
+    fn input(euler: [f32; 3], r: &Reference, yielded: bool) -> Input<'_> {
+        Input {
+            euler: euler.into(),
+            tilt: [0.0, 0.0],
+            reference: r,
+            yielded,
+        }
+    }
+
+    #[test]
+    fn a_roll_error_by_hand() {
+        let (k, g) = stage(Options::baseline());
+        let r = Reference::hover([0.0; 3], 0.0);
+        let (out, next) = step(
+            &k,
+            &g,
+            &State::default(),
+            &input([0.05, 0.0, 0.0], &r, false),
+        );
+        // (76) e2 = [0.05, 0, 0], (77) y2 = 0, (78) s2 = e2; (79):
+        // u_2d = G_2^-1 [-(K2 + P2) e2] and the first column of G_2^-1 is [1, 0, 0].
+        assert!(close(out.chi3d[0], -(0.01 + 5.0) * 0.05, 1e-5), "{out:?}");
+        assert!(out.chi3d[1].abs() < 1e-6 && out.chi3d[2].abs() < 1e-6);
+        // (80): L_2 = (1 - e^(-dt)) (kappa/gamma) s2^T tanh(s2).
+        let sigma = 0.05 * libm::tanhf(0.05);
+        assert!(close(next.l2, (1.0 - libm::expf(-DT)) * sigma, 1e-4));
+        // G_2 is the identity's first row at phi = 0.05, theta = 0: G_2^T s_2 = s_2 there.
+        assert!(close(out.coupling[0], 0.05, 1e-6), "{out:?}");
+    }
+
+    #[test]
+    fn g2_inverse_is_the_inverse() {
+        let (g2, inv) = g2_and_inverse(&V3::new(0.4, -0.7, 2.0));
+        let id = g2 * inv;
+        for i in 0..3 {
+            for j in 0..3 {
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((id[(i, j)] - want).abs() < 1e-5, "{id}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_yielded_yaw_is_held_where_it_is() {
+        let (k, g) = stage(Options::baseline());
+        let r = Reference::hover([0.0; 3], 0.5);
+        let (out, next) = step(&k, &g, &State::default(), &input([0.0, 0.0, 1.0], &r, true));
+        assert_eq!(out.chi2d[2], 1.0, "desired yaw is the yaw");
+        assert_eq!(out.chi3d[2], 0.0, "body yaw rate held at zero");
+        assert_eq!(next.xbar2[2], 1.0, "the filter stays on the yaw");
+        assert_eq!(next.int2[2], 0.0);
+    }
+
+    #[test]
+    fn hold_keeps_only_the_saturated_axis() {
+        let prev = State {
+            int2: V3::new(1.0, 2.0, 3.0),
+            l2: 0.5,
+            ..State::default()
+        };
+        let mut next = State {
+            int2: V3::new(7.0, 8.0, 9.0),
+            l2: 0.6,
+            ..State::default()
+        };
+        next.hold(&prev, &[false, true, false]);
+        assert_eq!(next.int2, V3::new(7.0, 2.0, 9.0));
+        assert_eq!(next.l2, 0.5);
+        next.clear_yaw_integral();
+        assert_eq!(next.int2[2], 0.0);
+    }
+}

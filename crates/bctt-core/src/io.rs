@@ -1,0 +1,151 @@
+//! The inputs and errors every controller of this crate shares: the full-state
+//! [`Measurement`], the [`Reference`] sample, and why a step was refused. No controller owns
+//! them; the BCTTC and the PD baseline both import them from here.
+
+use core::fmt;
+
+/// A full-state measurement (the paper's controller is full-state feedback).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Measurement {
+    /// `chi_11`: position, earth frame, z up, m.
+    pub position: [f32; 3],
+    /// `chi_12`: velocity, earth frame, m/s.
+    pub velocity: [f32; 3],
+    /// `chi_2`: roll, pitch, yaw, rad. Roll and pitch must lie strictly inside (-pi/2, pi/2)
+    /// (Assumption 1); yaw may be any finite angle.
+    pub euler: [f32; 3],
+    /// `chi_3`: body rates p, q, r, rad/s.
+    pub rates: [f32; 3],
+    /// `chi_4`: propeller speeds, rad/s.
+    pub prop: [f32; 4],
+    /// `chi_5`: motor speeds, rad/s.
+    pub motor: [f32; 4],
+}
+
+impl Measurement {
+    /// At rest at `position`, level, propellers at `w` and motors at `we`.
+    pub fn at_rest(position: [f32; 3], w: f32, we: f32) -> Self {
+        Self {
+            position,
+            prop: [w; 4],
+            motor: [we; 4],
+            ..Self::default()
+        }
+    }
+}
+
+/// One sample of the reference trajectory (Assumption 2: bounded with bounded derivatives).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Reference {
+    /// `chi_11d`: desired position, m.
+    pub position: [f32; 3],
+    /// `chi_11d'`: its derivative, m/s (the feed-forward of (68)).
+    pub velocity: [f32; 3],
+    /// `chi_11d''`: its second derivative, m/s^2 (used by no stage of the BCTTC, which filters
+    /// instead; offered to other controllers).
+    pub acceleration: [f32; 3],
+    /// `psi_d`: desired yaw, rad.
+    pub yaw: f32,
+    /// `psi_d'`: its derivative, rad/s.
+    pub yaw_rate: f32,
+}
+
+impl Reference {
+    /// Hold `position` at yaw `yaw` (rad).
+    pub fn hover(position: [f32; 3], yaw: f32) -> Self {
+        Self {
+            position,
+            yaw,
+            ..Self::default()
+        }
+    }
+}
+
+/// Which input was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum Signal {
+    /// `Measurement::position`.
+    Position,
+    /// `Measurement::velocity`.
+    Velocity,
+    /// `Measurement::euler`.
+    Euler,
+    /// `Measurement::rates`.
+    Rates,
+    /// `Measurement::prop`.
+    Prop,
+    /// `Measurement::motor`.
+    Motor,
+    /// Any field of the [`Reference`].
+    Reference,
+    /// The supply voltage given to [`crate::Bctt::set_supply_voltage`].
+    Supply,
+    /// An internal value overflowed (inputs finite but so large that the control law did not
+    /// stay finite).
+    Internal,
+}
+
+/// Why a step was refused. The controller's state is left exactly as it was.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum StepError {
+    /// A NaN or infinite input, or an overflow inside the step.
+    NonFinite(Signal),
+    /// Finite but outside the model's domain: |roll| or |pitch| >= pi/2, where `G_2` of (9) is
+    /// singular (Assumption 1).
+    OutOfDomain(Signal),
+}
+
+impl fmt::Display for StepError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NonFinite(s) => write!(f, "non-finite {s:?}"),
+            Self::OutOfDomain(s) => write!(f, "{s:?} outside the model's domain"),
+        }
+    }
+}
+
+impl core::error::Error for StepError {}
+
+/// True when every value is finite: `x * 0` is 0 for finite `x` and NaN otherwise, and the sum
+/// of zeros cannot overflow.
+#[inline]
+pub(crate) fn finite(v: &[f32]) -> bool {
+    v.iter().fold(0.0f32, |a, x| a + x * 0.0) == 0.0
+}
+
+/// Refuse a non-finite measurement or reference, or roll or pitch at or beyond pi/2
+/// (Assumption 1).
+pub(crate) fn check(m: &Measurement, r: &Reference) -> Result<(), StepError> {
+    use Signal::*;
+    for (sig, v) in [
+        (Position, &m.position[..]),
+        (Velocity, &m.velocity[..]),
+        (Euler, &m.euler[..]),
+        (Rates, &m.rates[..]),
+        (Prop, &m.prop[..]),
+        (Motor, &m.motor[..]),
+    ] {
+        if !finite(v) {
+            return Err(StepError::NonFinite(sig));
+        }
+    }
+    if !(finite(&r.position)
+        && finite(&r.velocity)
+        && finite(&r.acceleration)
+        && r.yaw.is_finite()
+        && r.yaw_rate.is_finite())
+    {
+        return Err(StepError::NonFinite(Reference));
+    }
+    let half_pi = core::f32::consts::FRAC_PI_2;
+    if m.euler[0].abs() >= half_pi || m.euler[1].abs() >= half_pi {
+        return Err(StepError::OutOfDomain(Euler));
+    }
+    Ok(())
+}

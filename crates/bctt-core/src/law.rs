@@ -1,0 +1,111 @@
+//! The discrete-time pieces every stage is built from.
+//!
+//! Every continuous first-order law `x' = a (u - x)` of the controller (the command filters
+//! (66), (75), (91), (101), (108), the compensators `mu_1 .. mu_5`, the adaptive laws of `L_i`
+//! and `rho_i`) is stepped with its exact zero-order-hold form
+//! `x+ = e^(-a dt) x + (1 - e^(-a dt)) u`, with `e^(-a dt)` computed once from the
+//! configuration. Forward Euler would sit on the edge of stability for `mu_4`, whose rate
+//! `1 / I_r` is 16 667 1/s on the consistent plant.
+
+use nalgebra::{Vector3, Vector4};
+
+/// Three-axis vectors of the position, Euler-angle and body-rate stages.
+pub(crate) type V3 = Vector3<f32>;
+/// Per-rotor vectors of the propeller and motor stages.
+pub(crate) type V4 = Vector4<f32>;
+
+/// `x+ = a x + (1 - a) u`: the exact zero-order-hold step of `x' = rate (u - x)` with
+/// `a = e^(-rate dt)`.
+#[inline(always)]
+pub(crate) fn zoh(x: f32, a: f32, target: f32) -> f32 {
+    target + a * (x - target)
+}
+
+/// [`zoh`] for each axis.
+#[inline(always)]
+pub(crate) fn zoh3(x: &V3, a: f32, target: &V3) -> V3 {
+    target + (x - target) * a
+}
+
+/// [`zoh`] for each rotor.
+#[inline(always)]
+pub(crate) fn zoh4(x: &V4, a: f32, target: &V4) -> V4 {
+    target + (x - target) * a
+}
+
+/// `e^(-rate dt)`, the decay of a first-order law of `rate` (1/s) over one period `dt` (s).
+#[inline]
+pub(crate) fn decay(rate: f32, dt: f32) -> f32 {
+    libm::expf(-rate * dt)
+}
+
+/// `a` wrapped into [-pi, pi], rad.
+#[inline]
+pub(crate) fn wrap_pi(a: f32) -> f32 {
+    use core::f32::consts::PI;
+    if (-PI..=PI).contains(&a) {
+        a
+    } else {
+        a - 2.0 * PI * libm::floorf((a + PI) / (2.0 * PI))
+    }
+}
+
+/// A first-order command filter `epsilon_i xbar' = chi_id - xbar`, (66), (75), (91), (101),
+/// (108). Its own derivative `(chi_id - xbar) / epsilon_i` is the feed-forward of the stage:
+/// nothing is differentiated numerically.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct CommandFilter {
+    /// `1 / epsilon_i`, 1/s.
+    pub inv_eps: f32,
+    /// `e^(-dt / epsilon_i)`.
+    pub decay: f32,
+}
+
+impl CommandFilter {
+    /// The filter of time constant `tc_s` (s) stepped every `dt` (s).
+    pub fn new(tc_s: f32, dt: f32) -> Self {
+        Self {
+            inv_eps: 1.0 / tc_s,
+            decay: decay(1.0 / tc_s, dt),
+        }
+    }
+}
+
+/// An adaptive estimate with leakage, `x' = -gamma x + kappa s^T tanh(s / epsilon)`, as the
+/// laws of `L_i` and `rho_i` in (70), (80), (93), (106), (113); stepped exactly toward
+/// `(kappa / gamma) sigma`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Adaptive {
+    /// `e^(-gamma dt)`.
+    decay: f32,
+    /// `kappa / gamma`.
+    gain: f32,
+}
+
+impl Adaptive {
+    /// The law of leakage `gamma` (1/s) and adaptation gain `kappa`, stepped every `dt` (s).
+    pub fn new(gamma: f32, kappa: f32, dt: f32) -> Self {
+        Self {
+            decay: decay(gamma, dt),
+            gain: kappa / gamma,
+        }
+    }
+
+    /// The estimate one period after `x`, for `sigma = s^T tanh(s / epsilon)`.
+    #[inline(always)]
+    pub fn next(&self, x: f32, sigma: f32) -> f32 {
+        zoh(x, self.decay, self.gain * sigma)
+    }
+}
+
+/// Conditional integration of a saturated stage: an adaptive estimate may decay, never grow.
+#[inline(always)]
+pub(crate) fn decay_only(new: f32, old: f32) -> f32 {
+    new.min(old)
+}
+
+/// `tanh(x / epsilon)` of (69), (79), (92), (105), (112), with `inv_width = 1 / epsilon`.
+#[inline(always)]
+pub(crate) fn smooth_sign(x: f32, inv_width: f32) -> f32 {
+    crate::sat::tanh_f32(x * inv_width)
+}

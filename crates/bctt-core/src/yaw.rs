@@ -1,0 +1,296 @@
+//! The yaw supervisor of [`YawYield`]: when yaw cannot be held, let it go (the body yaw rate is
+//! held at zero and yaw settles where the disturbances put it) and take it back at a capture.
+//!
+//! Yaw yields after `after_s` of being lost (its torque saturated with the error beyond
+//! `capture_rad`, or the error beyond `lost_rad`), at once on a body yaw-rate demand beyond
+//! `rate_lost`, and, with `with_thrust`, while the thrust sits at its cap. A lost yaw is
+//! retried once the current wait is over and the reference is within `capture_rad`; a retry
+//! that is lost again before it has held for eight base waits doubles the wait (up to 16 base
+//! waits). A thrust yield is taken back as soon as the thrust leaves its cap at a capture.
+//!
+//! The state is a [`Phase`]: tracking, or yielded for one [`Cause`]. A mix such as "yielded
+//! for the thrust while tracking" cannot be represented.
+
+use crate::config::YawYield;
+
+/// `T_d` at or above this fraction of the cap counts as the thrust at its cap for the yaw
+/// supervisor: the vertical-first sharing keeps `m |u_1d|` inside the cap, so the raw demand
+/// alone does not show it.
+pub(crate) const THRUST_AT_CAP: f32 = 0.999;
+
+/// What the yaw channel is doing.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum YawMode {
+    /// Tracking `psi_d`.
+    #[default]
+    Tracking,
+    /// Yielded: body yaw rate held at zero, yaw left to settle where the disturbances put it.
+    Yielded,
+}
+
+/// Why yaw has yielded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Cause {
+    /// The thrust is at its cap and yaw waits for it.
+    Thrust,
+    /// Yaw was lost: retried after the current wait.
+    Lost,
+}
+
+/// The supervisor's phase.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Phase {
+    /// Tracking yaw.
+    Tracking {
+        /// Time yaw has been losing without a break, s.
+        losing_s: f32,
+        /// After a retry of a lost yaw: the time tracked since, s.
+        retry: Option<f32>,
+    },
+    /// Yielded.
+    Yielded {
+        /// Time yielded, s.
+        for_s: f32,
+        /// Why.
+        cause: Cause,
+    },
+}
+
+/// The supervisor: its phase and the current wait before a retry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Supervisor {
+    /// Tracking or yielded.
+    pub phase: Phase,
+    /// The current wait before a lost yaw is retried, s.
+    retry_s: f32,
+}
+
+/// What the supervisor watches each step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Signals {
+    /// The yaw torque saturated.
+    pub yaw_saturated: bool,
+    /// The thrust is at its cap ([`THRUST_AT_CAP`]).
+    pub thrust_at_cap: bool,
+    /// Yaw minus its reference, wrapped into [-pi, pi], rad.
+    pub yaw_error: f32,
+    /// The body yaw rate the Euler-angle stage asked for, rad/s.
+    pub yaw_rate_demand: f32,
+}
+
+const TRACKING: Phase = Phase::Tracking {
+    losing_s: 0.0,
+    retry: None,
+};
+
+impl Supervisor {
+    /// At the start of a flight: yielded when `y` says yaw comes last, tracking otherwise.
+    pub fn new(y: Option<&YawYield>) -> Self {
+        let phase = match y {
+            Some(y) if y.from_start => Phase::Yielded {
+                for_s: 0.0,
+                cause: Cause::Lost,
+            },
+            _ => TRACKING,
+        };
+        Self {
+            phase,
+            retry_s: y.map_or(0.0, |y| y.retry_s),
+        }
+    }
+
+    /// Whether yaw has yielded.
+    pub fn yielded(&self) -> bool {
+        matches!(self.phase, Phase::Yielded { .. })
+    }
+
+    /// The mode of the current phase.
+    pub fn mode(&self) -> YawMode {
+        if self.yielded() {
+            YawMode::Yielded
+        } else {
+            YawMode::Tracking
+        }
+    }
+
+    /// One step of `dt` s. Returns true when tracking resumes this step (the caller restarts
+    /// the yaw integral).
+    pub fn update(&mut self, y: &YawYield, x: &Signals, dt: f32) -> bool {
+        match self.phase {
+            Phase::Yielded { for_s, cause } => {
+                let for_s = for_s + dt;
+                let waited = match cause {
+                    Cause::Thrust => !x.thrust_at_cap,
+                    Cause::Lost => for_s >= self.retry_s,
+                };
+                let resume = waited && x.yaw_error.abs() < y.capture_rad;
+                self.phase = if resume {
+                    Phase::Tracking {
+                        losing_s: 0.0,
+                        retry: (cause == Cause::Lost).then_some(0.0),
+                    }
+                } else {
+                    Phase::Yielded { for_s, cause }
+                };
+                resume
+            }
+            Phase::Tracking { losing_s, retry } => {
+                self.track(y, x, losing_s, retry, dt);
+                false
+            }
+        }
+    }
+
+    fn track(&mut self, y: &YawYield, x: &Signals, losing_s: f32, retry: Option<f32>, dt: f32) {
+        let mut retry = retry.map(|t| t + dt);
+        // Yaw counts as lost while its torque saturates and its error is beyond capture: a
+        // saturation that costs no heading (a full-thrust climb) is no reason to yield.
+        let losing = (x.yaw_saturated && x.yaw_error.abs() >= y.capture_rad)
+            || x.yaw_error.abs() >= y.lost_rad;
+        let mut losing_s = if losing { losing_s + dt } else { 0.0 };
+        // A demanded spin beyond `rate_lost` is lost at once.
+        if x.yaw_rate_demand.abs() >= y.rate_lost {
+            losing_s = y.after_s;
+        }
+        if retry.is_some_and(|t| t >= 8.0 * y.retry_s) {
+            // The retry has held: the wait is back to its base.
+            retry = None;
+            self.retry_s = y.retry_s;
+        }
+        self.phase = if y.with_thrust && x.thrust_at_cap && losing_s < y.after_s {
+            // Yaw last: the thrust is at its cap, and yaw waits for it.
+            Phase::Yielded {
+                for_s: 0.0,
+                cause: Cause::Thrust,
+            }
+        } else if losing_s >= y.after_s {
+            // A retry that is lost again before it has held waits twice as long.
+            if retry.is_some() {
+                self.retry_s = (2.0 * self.retry_s).min(16.0 * y.retry_s);
+            }
+            Phase::Yielded {
+                for_s: 0.0,
+                cause: Cause::Lost,
+            }
+        } else {
+            Phase::Tracking { losing_s, retry }
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f32 = 1e-3;
+
+    const Y: YawYield = YawYield {
+        after_s: 0.05,
+        retry_s: 0.2,
+        capture_rad: 0.1,
+        lost_rad: 0.3,
+        rate_lost: 2.0,
+        with_thrust: true,
+        from_start: false,
+    };
+
+    fn signals(yaw_error: f32) -> Signals {
+        Signals {
+            yaw_saturated: false,
+            thrust_at_cap: false,
+            yaw_error,
+            yaw_rate_demand: 0.0,
+        }
+    }
+
+    /// Steps until the mode changes (at most `n`); the number of steps taken.
+    fn until_change(s: &mut Supervisor, x: &Signals, n: usize) -> Option<usize> {
+        let start = s.mode();
+        (1..=n).find(|_| {
+            s.update(&Y, x, DT);
+            s.mode() != start
+        })
+    }
+
+    #[test]
+    fn starts_as_configured() {
+        assert_eq!(Supervisor::new(None).mode(), YawMode::Tracking);
+        assert_eq!(Supervisor::new(Some(&Y)).mode(), YawMode::Tracking);
+        let last = YawYield {
+            from_start: true,
+            ..Y
+        };
+        assert_eq!(Supervisor::new(Some(&last)).mode(), YawMode::Yielded);
+    }
+
+    #[test]
+    fn lost_yaw_yields_after_after_s_and_retries_at_a_capture() {
+        let mut s = Supervisor::new(Some(&Y));
+        // 50 ms beyond lost_rad, then yielded (float sums of 1 ms land on 50 or 51).
+        let k = until_change(&mut s, &signals(0.5), 100).unwrap();
+        assert!((50..=51).contains(&k), "{k}");
+        assert_eq!(
+            s.phase,
+            Phase::Yielded {
+                for_s: 0.0,
+                cause: Cause::Lost
+            }
+        );
+        // No retry before the 0.2 s wait, even at a capture; then at once.
+        let k = until_change(&mut s, &signals(0.05), 1000).unwrap();
+        assert!((199..=201).contains(&k), "{k}");
+        assert!(matches!(s.phase, Phase::Tracking { retry: Some(_), .. }));
+    }
+
+    #[test]
+    fn a_failed_retry_doubles_the_wait_and_a_held_one_resets_it() {
+        let mut s = Supervisor::new(Some(&Y));
+        until_change(&mut s, &signals(0.5), 100).unwrap();
+        until_change(&mut s, &signals(0.0), 1000).unwrap();
+        // Lost again at once: the wait doubles to 0.4 s.
+        until_change(&mut s, &signals(0.5), 100).unwrap();
+        assert!((s.retry_s - 0.4).abs() < 1e-6, "{}", s.retry_s);
+        let k = until_change(&mut s, &signals(0.0), 1000).unwrap();
+        assert!((399..=401).contains(&k), "{k}");
+        // Held for eight base waits (1.6 s): back to 0.2 s.
+        assert_eq!(until_change(&mut s, &signals(0.0), 1700), None);
+        assert_eq!(s.retry_s, Y.retry_s);
+        assert!(matches!(s.phase, Phase::Tracking { retry: None, .. }));
+    }
+
+    #[test]
+    fn the_thrust_cap_yields_and_its_release_takes_yaw_back_at_once() {
+        let mut s = Supervisor::new(Some(&Y));
+        let mut x = signals(0.0);
+        x.thrust_at_cap = true;
+        assert!(!s.update(&Y, &x, DT));
+        assert_eq!(
+            s.phase,
+            Phase::Yielded {
+                for_s: 0.0,
+                cause: Cause::Thrust
+            }
+        );
+        x.thrust_at_cap = false;
+        assert!(s.update(&Y, &x, DT), "resumes without the retry wait");
+        assert!(matches!(s.phase, Phase::Tracking { retry: None, .. }));
+    }
+
+    #[test]
+    fn a_spin_demand_beyond_rate_lost_yields_at_once() {
+        let mut s = Supervisor::new(Some(&Y));
+        let mut x = signals(0.0);
+        x.yaw_rate_demand = 2.5;
+        s.update(&Y, &x, DT);
+        assert_eq!(s.mode(), YawMode::Yielded);
+    }
+
+    #[test]
+    fn a_saturated_torque_on_target_is_no_reason_to_yield() {
+        let mut s = Supervisor::new(Some(&Y));
+        let mut x = signals(0.05);
+        x.yaw_saturated = true;
+        assert_eq!(until_change(&mut s, &x, 2000), None);
+    }
+}
