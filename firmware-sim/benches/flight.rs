@@ -8,7 +8,7 @@ use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
 use firmware_sim::{batch, sim};
 use std::hint::black_box;
 
-fn spec(gains: &str, no_dist: bool) -> sim::FlightSpec {
+fn spec(gains: &str, no_dist: bool) -> firmware_sim::spec::FlightSpec {
     let a = FlightArgs {
         scenario: "paper".into(),
         gains: Some(gains.into()),

@@ -2,44 +2,15 @@
 //! summary is the same whatever the number of threads.
 
 use crate::metrics::AXES;
-use crate::sim::{self, FlightResult, FlightSpec, Outcome};
+use crate::rng::Rng;
+use crate::sim::{self, FlightResult, Outcome};
+use crate::spec::FlightSpec;
 use rayon::prelude::*;
-use serde_json::{json, Value};
+use serde::Serialize;
+use serde_json::Value;
 use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
-
-/// SplitMix64: small, fast, and good enough to draw test conditions.
-#[derive(Clone, Copy, Debug)]
-pub struct Rng(u64);
-
-impl Rng {
-    /// The generator of flight `index` of a batch seeded with `seed`.
-    pub fn for_flight(seed: u64, index: u64) -> Self {
-        let mut r = Rng(seed ^ 0x9e37_79b9_7f4a_7c15);
-        let mix = r.next_u64() ^ index.wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        Rng(mix)
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in [lo, hi).
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-}
 
 /// How far the initial position of a batch flight is moved from the scenario's, per axis, m.
 pub const INITIAL_POSITION_SPREAD_M: f64 = 0.5;
@@ -150,8 +121,181 @@ pub fn tracked(r: &FlightResult, limit_m: f64) -> bool {
 /// Position error after 20 s below which a batch flight counts as tracking, m.
 pub const TRACK_LIMIT_M: f64 = 0.5;
 
-/// The batch summary of INTERFACES.md (everything but the timing figures depends only on the
-/// flights, never on the thread count).
+/// One failed flight of a batch (the first 20 are kept).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Failure {
+    /// Its index in the batch.
+    pub run: u64,
+    /// When it was lost, s (none for a flight that completed but did not track, or never ran).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t_s: Option<f64>,
+    /// What happened.
+    pub reason: String,
+}
+
+/// The flight with the most ticks of one violated constraint.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct WorstViolation {
+    /// Its index in the batch.
+    pub run: u64,
+    /// Which constraint: `voltage`, `motor_speed`, `propeller_speed`, `negative_square_demand`
+    /// or `non_finite`.
+    pub kind: &'static str,
+    /// Ticks in which it was broken.
+    pub ticks: u64,
+}
+
+/// Nearest-rank percentiles of one axis' IAE over the completed flights (m s; psi rad s).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 95th percentile.
+    pub p95: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+/// The IAE percentiles of each axis.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct IaePercentiles {
+    /// x, m s.
+    pub x: Percentiles,
+    /// y, m s.
+    pub y: Percentiles,
+    /// z, m s.
+    pub z: Percentiles,
+    /// psi, rad s.
+    pub psi: Percentiles,
+}
+
+/// How long the batch took: the only figures that depend on the machine and the thread count.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Timing {
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Flights per wall second.
+    pub flights_per_s: f64,
+    /// Control ticks per wall second.
+    pub ticks_per_s: f64,
+}
+
+/// The batch summary of INTERFACES.md. Everything but [`Timing`] depends only on the flights,
+/// never on the thread count.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// Flights.
+    pub runs: u64,
+    /// The batch seed.
+    pub seed: u64,
+    /// The faults every flight carries.
+    pub faults: Vec<String>,
+    /// The mismatch fraction each flight's nominal model is drawn with.
+    pub mismatch: f64,
+    /// Flights that flew the whole duration.
+    pub completed_fraction: f64,
+    /// Flights that completed with every position error below [`TRACK_LIMIT_M`] after 20 s.
+    pub tracked_fraction: f64,
+    /// Flights whose simulation panicked (a bug).
+    pub panics: u64,
+    /// Flights whose spec was refused.
+    pub refused: u64,
+    /// Ticks with a non-finite command or state, over every flight.
+    pub non_finite_commands: u64,
+    /// Ticks with a command outside the ESC range, over every flight.
+    pub commands_out_of_range: u64,
+    /// Flights that ended with a latched firmware fault.
+    pub faults_latched: u64,
+    /// IAE percentiles over the completed flights.
+    pub iae_percentiles: IaePercentiles,
+    /// The worst constraint violation, if any.
+    pub worst_violation: Option<WorstViolation>,
+    /// The first 20 failures.
+    pub failures: Vec<Failure>,
+    /// Ticks flown, over every flight.
+    pub ticks: u64,
+    /// Ticks of a flight that completes.
+    pub ticks_per_flight: u64,
+    /// How long it took.
+    #[serde(flatten)]
+    pub timing: Timing,
+}
+
+/// Failures kept in a summary.
+const FAILURES_KEPT: usize = 20;
+
+impl Summary {
+    /// The `batch --json` object (keys sorted, as every JSON object of the CLI).
+    pub fn to_json(&self) -> Value {
+        serde_json::to_value(self).unwrap_or(Value::Null)
+    }
+
+    /// No panic, no refused flight, no non-finite or out-of-range command, every flight
+    /// completed.
+    pub fn clean(&self) -> bool {
+        self.panics == 0
+            && self.refused == 0
+            && self.non_finite_commands == 0
+            && self.commands_out_of_range == 0
+            && self.completed_fraction == 1.0
+    }
+
+    fn fail(&mut self, run: usize, t_s: Option<f64>, reason: String) {
+        if self.failures.len() < FAILURES_KEPT {
+            self.failures.push(Failure {
+                run: run as u64,
+                t_s,
+                reason,
+            });
+        }
+    }
+
+    /// Count one flown flight; its completed IAE go to `iae`.
+    fn flown(&mut self, i: usize, r: &FlightResult, iae: &mut [Vec<f64>; 4]) {
+        self.ticks += r.ticks;
+        let v = &r.metrics.violations;
+        self.non_finite_commands += v.non_finite;
+        self.commands_out_of_range += v.voltage;
+        if let Outcome::Diverged { reason, t_s } = &r.outcome {
+            if reason.starts_with("firmware fault") {
+                self.faults_latched += 1;
+            }
+            self.fail(i, Some(*t_s), reason.clone());
+        } else {
+            for (a, list) in iae.iter_mut().enumerate() {
+                list.push(r.metrics.iae[a]);
+            }
+        }
+        if tracked(r, TRACK_LIMIT_M) {
+            self.tracked_fraction += 1.0;
+        } else if r.outcome == Outcome::Completed {
+            let m = &r.metrics.max_abs_after_20s;
+            let why = format!(
+                "completed, but position error after 20 s up to [{:.3}, {:.3}, {:.3}] m",
+                m[0], m[1], m[2]
+            );
+            self.fail(i, None, why);
+        }
+        for (kind, n) in [
+            ("voltage", v.voltage),
+            ("motor_speed", v.motor_speed),
+            ("propeller_speed", v.propeller_speed),
+            ("negative_square_demand", v.negative_square_demand),
+            ("non_finite", v.non_finite),
+        ] {
+            if n > 0 && self.worst_violation.as_ref().is_none_or(|w| n > w.ticks) {
+                let run = i as u64;
+                self.worst_violation = Some(WorstViolation {
+                    run,
+                    kind,
+                    ticks: n,
+                });
+            }
+        }
+    }
+}
+
+/// The summary of a batch's outcomes.
 pub fn summary(
     outcomes: &[FlightOutcome],
     runs: u64,
@@ -160,123 +304,88 @@ pub fn summary(
     mismatch: f64,
     wall_s: f64,
     ticks_per_flight: u64,
-) -> Value {
-    let mut completed = 0u64;
-    let mut tracked_n = 0u64;
-    let mut panics = 0u64;
-    let mut refused = 0u64;
-    let mut non_finite = 0u64;
-    let mut out_of_range = 0u64;
-    let mut faults_latched = 0u64;
-    let mut ticks = 0u64;
+) -> Summary {
+    let mut s = Summary {
+        runs,
+        seed,
+        faults: faults.to_vec(),
+        mismatch,
+        completed_fraction: 0.0,
+        tracked_fraction: 0.0,
+        panics: 0,
+        refused: 0,
+        non_finite_commands: 0,
+        commands_out_of_range: 0,
+        faults_latched: 0,
+        iae_percentiles: IaePercentiles::default(),
+        worst_violation: None,
+        failures: Vec::new(),
+        ticks: 0,
+        ticks_per_flight,
+        timing: Timing::default(),
+    };
     let mut iae: [Vec<f64>; 4] = Default::default();
-    let mut worst: Option<(u64, u64, &'static str)> = None;
-    let mut failures: Vec<Value> = Vec::new();
     for (i, o) in outcomes.iter().enumerate() {
         match o {
-            FlightOutcome::Flown(r) => {
-                ticks += r.ticks;
-                let v = &r.metrics.violations;
-                non_finite += v.non_finite;
-                out_of_range += v.voltage;
-                if let Outcome::Diverged { reason, t_s } = &r.outcome {
-                    if reason.starts_with("firmware fault") {
-                        faults_latched += 1;
-                    }
-                    if failures.len() < 20 {
-                        failures.push(json!({"run": i, "t_s": t_s, "reason": reason}));
-                    }
-                } else {
-                    completed += 1;
-                    for (a, list) in iae.iter_mut().enumerate() {
-                        list.push(r.metrics.iae[a]);
-                    }
-                }
-                if tracked(r, TRACK_LIMIT_M) {
-                    tracked_n += 1;
-                } else if r.outcome == Outcome::Completed && failures.len() < 20 {
-                    let m = &r.metrics.max_abs_after_20s;
-                    failures.push(json!({"run": i, "reason": format!(
-                        "completed, but position error after 20 s up to [{:.3}, {:.3}, {:.3}] m", m[0], m[1], m[2])}));
-                }
-                for (kind, n) in [
-                    ("voltage", v.voltage),
-                    ("motor_speed", v.motor_speed),
-                    ("propeller_speed", v.propeller_speed),
-                    ("negative_square_demand", v.negative_square_demand),
-                    ("non_finite", v.non_finite),
-                ] {
-                    if n > 0 && worst.is_none_or(|(_, w, _)| n > w) {
-                        worst = Some((i as u64, n, kind));
-                    }
-                }
-            }
+            FlightOutcome::Flown(r) => s.flown(i, r, &mut iae),
             FlightOutcome::Panicked(msg) => {
-                panics += 1;
-                if failures.len() < 20 {
-                    failures.push(json!({"run": i, "reason": format!("panic: {msg}")}));
-                }
+                s.panics += 1;
+                s.fail(i, None, format!("panic: {msg}"));
             }
             FlightOutcome::Refused(msg) => {
-                refused += 1;
-                if failures.len() < 20 {
-                    failures.push(json!({"run": i, "reason": format!("refused: {msg}")}));
-                }
+                s.refused += 1;
+                s.fail(i, None, format!("refused: {msg}"));
             }
         }
     }
-    let mut pct = serde_json::Map::new();
-    for (a, list) in iae.iter_mut().enumerate() {
+    let completed = iae[0].len();
+    let pct = |list: &mut Vec<f64>| {
         list.sort_by(f64::total_cmp);
-        pct.insert(
-            AXES[a].into(),
-            json!({"p50": percentile(list, 0.5), "p95": percentile(list, 0.95), "max": list.last().copied().unwrap_or(0.0)}),
-        );
-    }
+        Percentiles {
+            p50: percentile(list, 0.5),
+            p95: percentile(list, 0.95),
+            max: list.last().copied().unwrap_or(0.0),
+        }
+    };
+    let [x, y, z, psi] = &mut iae;
+    s.iae_percentiles = IaePercentiles {
+        x: pct(x),
+        y: pct(y),
+        z: pct(z),
+        psi: pct(psi),
+    };
     let n = runs.max(1) as f64;
-    json!({
-        "runs": runs,
-        "seed": seed,
-        "faults": faults,
-        "mismatch": mismatch,
-        "completed_fraction": completed as f64 / n,
-        "tracked_fraction": tracked_n as f64 / n,
-        "panics": panics,
-        "refused": refused,
-        "non_finite_commands": non_finite,
-        "commands_out_of_range": out_of_range,
-        "faults_latched": faults_latched,
-        "iae_percentiles": Value::Object(pct),
-        "worst_violation": worst.map(|(run, ticks, kind)| json!({"run": run, "kind": kind, "ticks": ticks})),
-        "failures": failures,
-        "ticks": ticks,
-        "ticks_per_flight": ticks_per_flight,
-        "wall_s": wall_s,
-        "flights_per_s": runs as f64 / wall_s.max(1e-9),
-        "ticks_per_s": ticks as f64 / wall_s.max(1e-9),
-    })
+    s.completed_fraction = completed as f64 / n;
+    s.tracked_fraction /= n;
+    s.timing = Timing {
+        wall_s,
+        flights_per_s: runs as f64 / wall_s.max(1e-9),
+        ticks_per_s: s.ticks as f64 / wall_s.max(1e-9),
+    };
+    s
 }
 
 /// The summary as a table.
-pub fn table(v: &Value) -> String {
+pub fn table(v: &Summary) -> String {
     use std::fmt::Write;
     let mut s = String::new();
+    let faults = serde_json::to_string(&v.faults).unwrap_or_default();
     let _ = writeln!(
         s,
-        "batch: {} flights, seed {}, faults {}, mismatch {}",
-        v["runs"], v["seed"], v["faults"], v["mismatch"]
+        "batch: {} flights, seed {}, faults {faults}, mismatch {}",
+        v.runs, v.seed, v.mismatch
     );
     let _ = writeln!(
         s,
         "completed {:.1} %, tracking (position error < {} m after 20 s) {:.1} %",
-        100.0 * v["completed_fraction"].as_f64().unwrap_or(0.0),
+        100.0 * v.completed_fraction,
         TRACK_LIMIT_M,
-        100.0 * v["tracked_fraction"].as_f64().unwrap_or(0.0)
+        100.0 * v.tracked_fraction
     );
     let _ = writeln!(
         s,
         "panics {}, refused {}, non-finite commands {}, commands out of range {}, faults latched {}",
-        v["panics"], v["refused"], v["non_finite_commands"], v["commands_out_of_range"], v["faults_latched"]
+        v.panics, v.refused, v.non_finite_commands, v.commands_out_of_range, v.faults_latched
     );
     let _ = writeln!(s, "IAE over completed flights (m s; psi rad s):");
     let _ = writeln!(
@@ -284,30 +393,27 @@ pub fn table(v: &Value) -> String {
         "  {:<4} {:>10} {:>10} {:>10}",
         "axis", "p50", "p95", "max"
     );
-    for a in AXES {
-        let p = &v["iae_percentiles"][a];
+    let p = &v.iae_percentiles;
+    for (a, p) in AXES.iter().zip([p.x, p.y, p.z, p.psi]) {
         let _ = writeln!(
             s,
             "  {:<4} {:>10.4} {:>10.4} {:>10.4}",
-            a,
-            p["p50"].as_f64().unwrap_or(0.0),
-            p["p95"].as_f64().unwrap_or(0.0),
-            p["max"].as_f64().unwrap_or(0.0)
+            a, p.p50, p.p95, p.max
         );
     }
-    let _ = writeln!(s, "worst violation: {}", v["worst_violation"]);
-    if let Some(f) = v["failures"].as_array().filter(|f| !f.is_empty()) {
+    let worst = serde_json::to_value(&v.worst_violation).unwrap_or(Value::Null);
+    let _ = writeln!(s, "worst violation: {worst}");
+    if !v.failures.is_empty() {
         let _ = writeln!(s, "first failures:");
-        for x in f.iter().take(10) {
-            let _ = writeln!(s, "  {x}");
+        for x in v.failures.iter().take(10) {
+            let _ = writeln!(s, "  {}", serde_json::to_value(x).unwrap_or(Value::Null));
         }
     }
+    let t = &v.timing;
     let _ = writeln!(
         s,
         "wall {:.2} s: {:.1} flights/s, {:.3e} ticks/s",
-        v["wall_s"].as_f64().unwrap_or(0.0),
-        v["flights_per_s"].as_f64().unwrap_or(0.0),
-        v["ticks_per_s"].as_f64().unwrap_or(0.0)
+        t.wall_s, t.flights_per_s, t.ticks_per_s
     );
     s
 }
@@ -319,7 +425,7 @@ pub fn run_with_progress(
     seed: u64,
     faults: &[String],
     mismatch: f64,
-) -> Value {
+) -> Summary {
     let bar = indicatif::ProgressBar::new(runs);
     bar.set_style(
         indicatif::ProgressStyle::with_template(

@@ -2,11 +2,15 @@
 
 use crate::fileerr::FileError;
 use crate::gains_file::{self, DEFAULT_GAINS};
+use crate::observe::{CsvLog, Observer};
+use crate::params_file;
 use crate::plots::{self, Trace};
 use crate::report;
 use crate::scenario::{apply_dist_scale, Scenario};
-use crate::sim::{self, nominal_from, ControllerSpec, CsvLog, FlightResult, FlightSpec, Observer};
-use crate::{params_file, SimError};
+use crate::sim::{self, FlightResult};
+use crate::spec::{
+    check_duration, check_rate, check_substeps, nominal_from, ControllerSpec, FlightSpec, SimError,
+};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -218,27 +222,13 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         }
     };
     if let Some(r) = a.rate {
-        if !(r.is_finite() && (10.0..=1e6).contains(&r)) {
-            return Err(flag_error("--rate", format!("{r} is not in [10, 1e6] Hz")));
-        }
-        sc.rate_hz = r;
+        sc.rate_hz = check_rate(r).map_err(|m| flag_error("--rate", m))?;
     }
     if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0 && d <= 1e6) {
-            return Err(flag_error(
-                "--duration",
-                format!("{d} is not in (0, 1e6] s"),
-            ));
-        }
-        sc.duration_s = d;
+        sc.duration_s = check_duration(d).map_err(|m| flag_error("--duration", m))?;
     }
     if let Some(n) = a.substeps {
-        if !(1..=10_000).contains(&n) {
-            return Err(flag_error(
-                "--substeps",
-                format!("{n} is not in [1, 10000]"),
-            ));
-        }
+        let n = check_substeps(i64::from(n)).map_err(|m| flag_error("--substeps", m))?;
         sc.substeps = Some(n);
     }
     if a.no_disturbances {
@@ -630,16 +620,11 @@ fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let mismatch = spec.mismatch;
     let v = crate::batch::run_with_progress(&spec, a.runs, a.seed, &names, mismatch);
     if a.flight.json {
-        let _ = writeln!(out, "{v}");
+        let _ = writeln!(out, "{}", v.to_json());
     } else {
         let _ = write!(out, "{}", crate::batch::table(&v));
     }
-    let clean = v["panics"] == 0
-        && v["refused"] == 0
-        && v["non_finite_commands"] == 0
-        && v["commands_out_of_range"] == 0
-        && v["completed_fraction"] == 1.0;
-    Ok(clean)
+    Ok(v.clean())
 }
 
 /// Run a parsed command line, printing to `out`; returns the exit status: 0 on a completed

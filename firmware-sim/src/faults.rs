@@ -1,7 +1,7 @@
 //! Faults the harness injects, each seeded: a weak motor, sensor noise, stale samples, skipped
 //! ticks, battery sag, wind gusts; and a nominal model that differs from the plant.
 
-use crate::batch::Rng;
+use crate::rng::Rng;
 use bctt_core::{Measurement, NominalModel};
 use plant::{Disturbance, DisturbanceValue, PaperDisturbances, State};
 

@@ -14,11 +14,14 @@ pub mod gains_file;
 pub mod hal;
 pub mod margin;
 pub mod metrics;
+pub mod observe;
 pub mod params_file;
 pub mod plots;
 pub mod report;
+pub mod rng;
 pub mod scenario;
 pub mod sim;
+pub mod spec;
 
 pub use fileerr::FileError;
-pub use sim::SimError;
+pub use spec::SimError;

@@ -10,7 +10,8 @@
 //! scale flown is reported with its verdict.
 
 use crate::metrics::Metrics;
-use crate::sim::{self, FlightResult, FlightSpec, Outcome};
+use crate::sim::{self, FlightResult, Outcome};
+use crate::spec::{FlightSpec, SimError};
 use serde_json::{json, Value};
 
 /// Grid intervals over [0, 1]: every 0.05.
@@ -34,7 +35,7 @@ pub fn tracks(r: &FlightResult) -> bool {
         && r.metrics.max_abs_after_20s[3] < 0.5
 }
 
-fn fly_at(base: &FlightSpec, s: f64) -> Result<FlightResult, sim::SimError> {
+fn fly_at(base: &FlightSpec, s: f64) -> Result<FlightResult, SimError> {
     let mut spec = base.clone();
     spec.disturbances = [1.0, s, s, 1.0, 1.0];
     sim::fly(&spec, &mut (), &mut |_, _| {})
@@ -52,7 +53,7 @@ pub struct Margin {
 
 /// The grid flights, `s = k / GRID` for `k = 0..=GRID`, flown on every core (each flight is
 /// independent, so the results do not depend on the thread count).
-pub fn grid(base: &FlightSpec) -> Result<Vec<(f64, FlightResult)>, sim::SimError> {
+pub fn grid(base: &FlightSpec) -> Result<Vec<(f64, FlightResult)>, SimError> {
     use rayon::prelude::*;
     (0..=GRID)
         .into_par_iter()
@@ -69,7 +70,7 @@ pub fn margin(
     base: &FlightSpec,
     grid: &[(f64, FlightResult)],
     ok: fn(&FlightResult) -> bool,
-) -> Result<Margin, sim::SimError> {
+) -> Result<Margin, SimError> {
     let mut flown: Vec<(f64, bool)> = grid.iter().map(|(s, r)| (*s, ok(r))).collect();
     let Some(first_fail) = flown.iter().position(|(_, pass)| !pass) else {
         let (s, r) = grid.last().expect("the grid holds s = 1");
@@ -108,7 +109,7 @@ pub fn margin(
 }
 
 /// The `margin --json` object.
-pub fn report(base: &FlightSpec) -> Result<Value, sim::SimError> {
+pub fn report(base: &FlightSpec) -> Result<Value, SimError> {
     let flights = grid(base)?;
     let Margin {
         scale: s1,

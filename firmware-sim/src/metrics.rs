@@ -1,6 +1,6 @@
 //! Tracking metrics (IAE, ITAE, RMS, worst error after 20 s) and constraint counters.
 
-use crate::sim::Row;
+use crate::observe::Row;
 use plant::Params;
 use serde_json::{json, Value};
 
@@ -83,6 +83,22 @@ impl Metrics {
             max_motor: 0.0,
             max_prop: 0.0,
         }
+    }
+
+    /// Axis errors of a row: actual minus reference for x, y, z, psi; the yaw error wrapped
+    /// into [-pi, pi] (a heading a full turn away is the same heading).
+    pub fn errors(row: &Row) -> [f64; 4] {
+        let r = &row.reference;
+        let e = |a: f64, b: f32| a - f64::from(b);
+        let pi = core::f64::consts::PI;
+        let yaw = e(row.x.euler[2], r.yaw);
+        let yaw = yaw - 2.0 * pi * ((yaw + pi) / (2.0 * pi)).floor();
+        [
+            e(row.x.position[0], r.position[0]),
+            e(row.x.position[1], r.position[1]),
+            e(row.x.position[2], r.position[2]),
+            yaw,
+        ]
     }
 
     /// Record one tick (rectangle rule: the state at the start of the tick holds over it).

@@ -1,7 +1,7 @@
 //! The figures a reader of the paper expects, as SVG (plotters).
 
 use crate::metrics::Metrics;
-use crate::sim::{Observer, Row};
+use crate::observe::{Observer, Row};
 use plant::Params;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

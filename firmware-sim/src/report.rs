@@ -1,7 +1,8 @@
 //! The metrics JSON of INTERFACES.md and the tables people read.
 
 use crate::metrics::{Metrics, AXES};
-use crate::sim::{FlightResult, FlightSpec, Outcome};
+use crate::sim::{FlightResult, Outcome};
+use crate::spec::FlightSpec;
 use serde_json::{json, Value};
 use std::fmt::Write;
 

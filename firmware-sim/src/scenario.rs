@@ -32,7 +32,7 @@
 //! and out-of-range values are refused with the file, line and field.
 
 use crate::fileerr::FileError;
-use crate::sim::Traj;
+use crate::spec::{check_duration, check_rate, check_substeps, Traj};
 use nalgebra::{Vector3, Vector4};
 use plant::{Params, State};
 use serde::Deserialize;
@@ -213,37 +213,15 @@ impl Scenario {
             };
         }
         if let Some(d) = &f.duration_s {
-            let v = *d.get_ref();
-            if !(v.is_finite() && v > 0.0 && v <= 1e6) {
-                return Err(err(
-                    &d.span(),
-                    "duration_s",
-                    format!("{v} is not in (0, 1e6] s"),
-                ));
-            }
-            s.duration_s = v;
+            s.duration_s =
+                check_duration(*d.get_ref()).map_err(|m| err(&d.span(), "duration_s", m))?;
         }
         if let Some(r) = &f.rate_hz {
-            let v = *r.get_ref();
-            if !(v.is_finite() && (10.0..=1e6).contains(&v)) {
-                return Err(err(
-                    &r.span(),
-                    "rate_hz",
-                    format!("{v} is not in [10, 1e6] Hz"),
-                ));
-            }
-            s.rate_hz = v;
+            s.rate_hz = check_rate(*r.get_ref()).map_err(|m| err(&r.span(), "rate_hz", m))?;
         }
         if let Some(n) = &f.substeps {
-            let v = *n.get_ref();
-            if !(1..=10_000).contains(&v) {
-                return Err(err(
-                    &n.span(),
-                    "substeps",
-                    format!("{v} is not in [1, 10000]"),
-                ));
-            }
-            s.substeps = Some(v as u32);
+            s.substeps =
+                Some(check_substeps(*n.get_ref()).map_err(|m| err(&n.span(), "substeps", m))?);
         }
         if let Some(b) = &f.battery_v {
             let v = *b.get_ref();

@@ -4,7 +4,7 @@
 use bctt_core::{Bctt, Config, Gains, Measurement, NominalModel, Options};
 use firmware_sim::atomic::AtomicFile;
 use firmware_sim::hal::{SimBattery, SimEsc, SimSensors};
-use firmware_sim::sim::Traj;
+use firmware_sim::spec::Traj;
 use proptest::prelude::*;
 use std::io::Write;
 use std::path::Path;

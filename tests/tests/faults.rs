@@ -132,7 +132,8 @@ fn noise_and_mismatch_defeat_the_tuned_gains_gusts_do_not() {
 #[test]
 fn a_non_finite_sensor_value_in_flight_latches_a_fault() {
     use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
-    use firmware_sim::sim::{self, Outcome, Row};
+    use firmware_sim::observe::{Observer, Row};
+    use firmware_sim::sim::{self, Outcome};
     // An observer cannot corrupt the sensors; a NaN initial state reaches them on the first tick.
     let a = FlightArgs {
         scenario: "paper".into(),
@@ -143,7 +144,7 @@ fn a_non_finite_sensor_value_in_flight_latches_a_fault() {
     let mut spec = flight_spec(&a, ControllerKind::Bcttc).unwrap();
     spec.initial.rates[1] = f64::NAN;
     struct Count(usize);
-    impl sim::Observer for Count {
+    impl Observer for Count {
         fn row(&mut self, r: &Row) -> std::io::Result<()> {
             assert!(
                 r.u.iter().all(|u| *u == 0.0),

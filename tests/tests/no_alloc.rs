@@ -6,7 +6,9 @@
 
 use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
 use firmware_sim::hal::{SimBattery, SimEsc, SimSensors};
-use firmware_sim::sim::{self, measure, AnyController, Row, Traj};
+use firmware_sim::observe::{Observer, Row};
+use firmware_sim::sim::{self, measure, AnyController};
+use firmware_sim::spec::Traj;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -43,7 +45,7 @@ fn watched<T>(f: impl FnOnce() -> T) -> (T, usize) {
 }
 
 struct Record(Vec<Row>);
-impl sim::Observer for Record {
+impl Observer for Record {
     fn row(&mut self, r: &Row) -> std::io::Result<()> {
         self.0.push(*r);
         Ok(())

@@ -2,7 +2,8 @@
 
 use clap::Parser;
 use firmware_sim::cli::{execute, flight_spec, Cli, ControllerKind, FlightArgs};
-use firmware_sim::sim::{self, CsvLog, Outcome, CSV_HEADER};
+use firmware_sim::observe::{CsvLog, Observer, CSV_HEADER};
+use firmware_sim::sim::{self, Outcome};
 use nalgebra::Vector4;
 use plant::{PaperDisturbances, Plant, State};
 use std::path::{Path, PathBuf};
@@ -216,8 +217,8 @@ fn default_substeps_converge() {
     .unwrap();
     let mut rows = Vec::new();
     struct Keep<'a>(&'a mut Vec<(f64, State, [f64; 4])>);
-    impl sim::Observer for Keep<'_> {
-        fn row(&mut self, r: &sim::Row) -> std::io::Result<()> {
+    impl Observer for Keep<'_> {
+        fn row(&mut self, r: &firmware_sim::observe::Row) -> std::io::Result<()> {
             self.0.push((r.t, r.x, r.u));
             Ok(())
         }
@@ -411,10 +412,8 @@ fn batch_summaries_do_not_depend_on_the_thread_count() {
             .unwrap();
         let out = pool.install(|| batch::run(&spec, 12, 7, &|_| {}));
         let mut v = batch::summary(&out, 12, 7, &[], 0.0, 1.0, 3000);
-        for k in ["wall_s", "flights_per_s", "ticks_per_s"] {
-            v.as_object_mut().unwrap().remove(k);
-        }
-        v.to_string()
+        v.timing = batch::Timing::default();
+        v.to_json().to_string()
     };
     let one = summary(1);
     assert_eq!(one, summary(2));

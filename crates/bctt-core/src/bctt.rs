@@ -122,6 +122,7 @@ impl State {
 
     /// One step of the yaw supervisor; a resumed yaw restarts its integral from zero (the
     /// filter already sits at the yaw).
+    #[inline(always)]
     fn supervise_yaw(&mut self, y: &YawYield, signals: &yaw::Signals, dt: f32) {
         if self.yaw.update(y, signals, dt) {
             self.euler.clear_yaw_integral();
@@ -321,6 +322,7 @@ struct Outputs {
 }
 
 impl Outputs {
+    #[inline(always)]
     fn command(&self, saturation: Saturation, yaw_mode: YawMode) -> Command {
         Command {
             voltages: self.motor.voltages.into(),

@@ -122,6 +122,7 @@ pub(crate) struct Input<'a> {
 }
 
 /// One period of (75)-(80): the output and the next state.
+#[inline(always)]
 pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, State) {
     let (p2, k2) = (V3::from(g.p2), V3::from(g.k2));
     let (chi2, r, yielded) = (&x.euler, x.reference, x.yielded);

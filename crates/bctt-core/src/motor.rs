@@ -119,6 +119,7 @@ pub(crate) struct Output {
 
 /// One period of (108)-(113) for the measured motor speeds `chi5` (rad/s) and the shaft
 /// torques `u4d` (N m): the output and the next state.
+#[inline(always)]
 pub(crate) fn step(
     k: &Consts,
     g: &Gains,

@@ -134,6 +134,7 @@ pub(crate) struct Input<'a> {
 }
 
 /// One period of (63)-(70) and (73)-(74): the output and the next state.
+#[inline(always)]
 pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) -> (Output, State) {
     let (p11, p12) = (V3::from(g.p11), V3::from(g.p12));
     let (k11, k12) = (V3::from(g.k11), V3::from(g.k12));

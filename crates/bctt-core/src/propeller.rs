@@ -123,6 +123,7 @@ pub(crate) struct Output {
 
 /// One period of (100)-(106) for the measured propeller speeds `chi4` (rad/s), the thrust
 /// `t_d` (N) and the torques `u3d` (N m): the output and the next state.
+#[inline(always)]
 pub(crate) fn step(
     k: &Consts,
     g: &Gains,

@@ -125,6 +125,7 @@ pub(crate) struct Input {
 }
 
 /// One period of (88)-(93) and (34)-(36): the output and the next state.
+#[inline(always)]
 pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) -> (Output, State) {
     let p3 = V3::from(g.p3);
     let (chi3, chi3d) = (&x.rates, &x.chi3d);

@@ -4,7 +4,8 @@
 //! One [`FlightLoop::tick`], called every `dt` by a timer interrupt (or by the simulator):
 //!
 //! 1. read the full state from a [`StateSource`] and the supply voltage from a
-//!    [`BatterySensor`], and sample the [`Trajectory`] at `t = ticks * dt`;
+//!    [`BatterySensor`] (their errors are bounded kinds, [`sensor::ErrorKind`], kept in the
+//!    latched fault), and sample the [`Trajectory`] at `t = ticks * dt`;
 //! 2. step the controller ([`FlightController`]), which returns four armature voltages already
 //!    inside the ESC input range;
 //! 3. convert volts to duty cycles with the measured supply voltage and write them through
@@ -19,6 +20,7 @@
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
 mod fmt;
+pub mod sensor;
 
 use bctt_core::{Bctt, Measurement, Pd, Reference, Saturation, StepError, Trajectory};
 use embedded_hal::delay::DelayNs;
@@ -28,22 +30,7 @@ use heapless::HistoryBuf;
 pub use bctt_core;
 pub use embedded_hal;
 pub use heapless;
-
-/// A source of full-state measurements (the BCTTC is full-state feedback).
-pub trait StateSource {
-    /// Why a reading failed.
-    type Error;
-    /// The latest state estimate.
-    fn read(&mut self) -> Result<Measurement, Self::Error>;
-}
-
-/// The supply voltage the ESCs chop.
-pub trait BatterySensor {
-    /// Why a reading failed.
-    type Error;
-    /// Battery voltage, V.
-    fn voltage(&mut self) -> Result<f32, Self::Error>;
-}
+pub use sensor::{BatterySensor, StateSource};
 
 /// What a controller hands the loop each tick.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -136,12 +123,25 @@ impl FlightController for Pd {
 pub enum Fault {
     /// The controller refused its input (non-finite or out-of-domain measurement or reference).
     Controller(StepError),
-    /// The state source failed.
-    Sensor,
-    /// The battery reading failed, was not finite, or was not positive.
-    Battery,
+    /// The state source failed, with the kind of failure its driver reported.
+    Sensor(sensor::ErrorKind),
+    /// The battery reading failed, was not a usable voltage, or was refused by the controller.
+    Battery(BatteryFault),
     /// Writing a duty cycle failed; the index of the ESC.
     Esc(u8),
+}
+
+/// Why the battery reading latched [`Fault::Battery`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum BatteryFault {
+    /// The sensor failed, with the kind of failure its driver reported.
+    Read(sensor::ErrorKind),
+    /// The reading was NaN, infinite, zero or negative.
+    Invalid,
+    /// The controller refused the supply (at or below the ESC dead zone, where no motor
+    /// turns).
+    Refused(StepError),
 }
 
 /// One telemetry frame, kept in the ring buffer.
@@ -322,15 +322,23 @@ where
     }
 
     fn run(&mut self, reference: &Reference) -> Result<(ControlOutput, [u16; 4], f32), Fault> {
-        let mut meas = self.sensors.read().map_err(|_| Fault::Sensor)?;
+        let mut meas = self
+            .sensors
+            .read()
+            .map_err(|e| Fault::Sensor(sensor::Error::kind(&e)))?;
         if let Some((a, f)) = &mut self.pv_filter {
             meas = low_pass(*a, f, meas);
         }
-        let vb = self.battery.voltage().map_err(|_| Fault::Battery)?;
+        let vb = self
+            .battery
+            .voltage()
+            .map_err(|e| Fault::Battery(BatteryFault::Read(sensor::Error::kind(&e))))?;
         if !(vb.is_finite() && vb > 0.0) {
-            return Err(Fault::Battery);
+            return Err(Fault::Battery(BatteryFault::Invalid));
         }
-        self.controller.set_supply(vb).map_err(|_| Fault::Battery)?;
+        self.controller
+            .set_supply(vb)
+            .map_err(|e| Fault::Battery(BatteryFault::Refused(e)))?;
         let out = self
             .controller
             .control(&meas, reference)

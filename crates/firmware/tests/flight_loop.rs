@@ -5,7 +5,8 @@ use bctt_core::reference::Hover;
 use bctt_core::{Bctt, Config, Gains, Measurement, NominalModel, Options, Signal, StepError};
 use embedded_hal::delay::DelayNs;
 use embedded_hal::pwm::{ErrorKind, ErrorType, SetDutyCycle};
-use firmware::{volts_to_duty, BatterySensor, Fault, FlightLoop, StateSource};
+use firmware::sensor::ErrorKind as SensorErrorKind;
+use firmware::{volts_to_duty, BatteryFault, BatterySensor, Fault, FlightLoop, StateSource};
 
 #[derive(Debug)]
 struct PwmError;
@@ -36,19 +37,33 @@ impl SetDutyCycle for Pwm {
     }
 }
 
-struct Sensors(Measurement);
+/// A driver error of its own type, as a real driver has.
+#[derive(Debug)]
+struct BusError;
+impl firmware::sensor::Error for BusError {
+    fn kind(&self) -> SensorErrorKind {
+        SensorErrorKind::Bus
+    }
+}
+
+/// The state, or a bus error when `fail` is set.
+struct Sensors(Measurement, bool);
 impl StateSource for Sensors {
-    type Error = ();
-    fn read(&mut self) -> Result<Measurement, ()> {
+    type Error = BusError;
+    fn read(&mut self) -> Result<Measurement, BusError> {
+        if self.1 {
+            return Err(BusError);
+        }
         Ok(self.0)
     }
 }
 
-struct Battery(f32);
+/// A voltage, or a timeout when it is `None`.
+struct Battery(Option<f32>);
 impl BatterySensor for Battery {
-    type Error = ();
-    fn voltage(&mut self) -> Result<f32, ()> {
-        Ok(self.0)
+    type Error = SensorErrorKind;
+    fn voltage(&mut self) -> Result<f32, SensorErrorKind> {
+        self.0.ok_or(SensorErrorKind::Timeout)
     }
 }
 
@@ -79,8 +94,8 @@ fn flight_loop_failing(fail: Option<usize>) -> Loop {
     FlightLoop::new(
         Bctt::new(cfg, &meas),
         escs,
-        Sensors(meas),
-        Battery(14.8),
+        Sensors(meas, false),
+        Battery(Some(14.8)),
         Hover {
             position: [0.0, 0.0, 1.0],
             yaw: 0.0,
@@ -144,13 +159,40 @@ fn a_bad_battery_latches_a_fault_and_a_failing_esc_blocks_arming() {
     for bad in [f32::NAN, 0.0, -3.0, f32::INFINITY] {
         let mut fl = flight_loop();
         fl.arm(&mut Clock::default(), 1).unwrap();
-        fl.battery_mut().0 = bad;
-        assert_eq!(fl.tick().fault, Some(Fault::Battery), "battery {bad}");
+        fl.battery_mut().0 = Some(bad);
+        let fault = Some(Fault::Battery(BatteryFault::Invalid));
+        assert_eq!(fl.tick().fault, fault, "battery {bad}");
     }
+    // Above zero but at the dead zone: the controller refuses it, and the fault says so.
+    let mut fl = flight_loop();
+    fl.arm(&mut Clock::default(), 1).unwrap();
+    fl.battery_mut().0 = Some(0.1);
+    let refused = Fault::Battery(BatteryFault::Refused(StepError::OutOfDomain(
+        Signal::Supply,
+    )));
+    assert_eq!(fl.tick().fault, Some(refused));
     // A loop whose third channel refuses writes cannot arm.
     let mut fl3 = flight_loop_failing(Some(2));
     assert_eq!(fl3.arm(&mut Clock::default(), 1), Err(Fault::Esc(2)));
     assert!(!fl3.is_armed());
+}
+
+#[test]
+fn a_failing_driver_latches_its_error_kind_and_zero_throttle() {
+    let mut fl = flight_loop();
+    fl.arm(&mut Clock::default(), 1).unwrap();
+    assert!(fl.tick().fault.is_none());
+    fl.sensors_mut().1 = true;
+    let rep = fl.tick();
+    assert_eq!(rep.fault, Some(Fault::Sensor(SensorErrorKind::Bus)));
+    assert!(rep.output.is_none() && fl.escs().iter().all(|e| e.duty == 0));
+    // The battery's own error kind is kept the same way.
+    let mut fl = flight_loop();
+    fl.arm(&mut Clock::default(), 1).unwrap();
+    fl.battery_mut().0 = None;
+    let timeout = Fault::Battery(BatteryFault::Read(SensorErrorKind::Timeout));
+    assert_eq!(fl.tick().fault, Some(timeout));
+    assert!(fl.escs().iter().all(|e| e.duty == 0));
 }
 
 #[test]

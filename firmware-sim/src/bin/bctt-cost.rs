@@ -6,7 +6,9 @@
 
 use bctt_core::{Bctt, Measurement, Pd, PdGains, Reference};
 use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
-use firmware_sim::sim::{self, measure, Row};
+use firmware_sim::observe::{Observer, Row};
+use firmware_sim::sim::{self, measure};
+use firmware_sim::spec::FlightSpec;
 use nalgebra::Vector4;
 use plant::{PaperDisturbances, Plant, State};
 use std::hint::black_box;
@@ -18,7 +20,7 @@ const WARMUP: usize = 5_000;
 
 struct Record(Vec<(Measurement, Reference, State, [f64; 4], f64)>);
 
-impl sim::Observer for Record {
+impl Observer for Record {
     fn row(&mut self, r: &Row) -> std::io::Result<()> {
         self.0.push((measure(&r.x), r.reference, r.x, r.u, r.t));
         Ok(())
@@ -102,7 +104,7 @@ fn main() {
 }
 
 /// A BCTTC at the flight's start, as the harness builds it.
-fn build(spec: &sim::FlightSpec, dt: f64) -> Box<Bctt> {
+fn build(spec: &FlightSpec, dt: f64) -> Box<Bctt> {
     match sim::build_controller(spec, dt as f32).expect("controller") {
         sim::AnyController::Bctt(c) => c,
         sim::AnyController::Pd(_) => unreachable!("the spec is a BCTTC flight"),

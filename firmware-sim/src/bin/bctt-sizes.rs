@@ -2,7 +2,8 @@
 //! loop's (with the BCTTC inline, four ESC channels and the telemetry ring buffer), in bytes.
 
 use firmware_sim::hal::{SimBattery, SimEsc, SimSensors};
-use firmware_sim::sim::{Traj, TELEMETRY_FRAMES};
+use firmware_sim::sim::TELEMETRY_FRAMES;
+use firmware_sim::spec::Traj;
 
 /// The loop as a flight controller would hold it: no box, everything inline.
 type Loop =

@@ -1,0 +1,129 @@
+//! What a flight hands out each tick: the [`Row`], the [`Observer`] trait that receives it,
+//! and the CSV log of INTERFACES.md.
+
+use bctt_core::Reference;
+use firmware::ControlOutput;
+use plant::State;
+use std::io::Write;
+
+/// One logged tick: the plant state at `t`, the applied voltages over `[t, t + dt)`, the
+/// reference and what the firmware commanded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Row {
+    /// Tick start, s.
+    pub t: f64,
+    /// Plant state at `t`.
+    pub x: State,
+    /// Applied armature voltages, V.
+    pub u: [f64; 4],
+    /// Nominal ESC inputs (duty x supply), V.
+    pub v: [f64; 4],
+    /// The reference.
+    pub reference: Reference,
+    /// The controller output, when it ran.
+    pub output: Option<ControlOutput>,
+}
+
+/// What receives each row (the CSV log, the plot traces).
+pub trait Observer {
+    /// Called once per tick.
+    fn row(&mut self, row: &Row) -> std::io::Result<()>;
+}
+
+impl Observer for () {
+    fn row(&mut self, _row: &Row) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl<A: Observer, B: Observer> Observer for (A, B) {
+    fn row(&mut self, row: &Row) -> std::io::Result<()> {
+        self.0.row(row)?;
+        self.1.row(row)
+    }
+}
+
+impl<O: Observer + ?Sized> Observer for &mut O {
+    fn row(&mut self, row: &Row) -> std::io::Result<()> {
+        (**self).row(row)
+    }
+}
+
+/// The CSV log of INTERFACES.md: one row per tick. Columns after `psid` are extensions:
+/// `v1..v4` (nominal ESC input, V), `td` (desired thrust, N), `phid, thetad` (rad),
+/// `w1d..w4d` (desired propeller speeds, rad/s), `negsq` (negative rotor squares demanded),
+/// `yawyield` (1 while yaw has yielded), `sat` (saturation flags: 1 position, 2 thrust, 4/8/16
+/// roll/pitch/yaw torque, 32 propeller, 64 voltage).
+pub struct CsvLog<W: Write> {
+    out: W,
+    line: String,
+}
+
+/// The CSV header.
+pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat";
+
+impl<W: Write> CsvLog<W> {
+    /// Write the header and return the log.
+    pub fn new(mut out: W) -> std::io::Result<Self> {
+        writeln!(out, "{CSV_HEADER}")?;
+        Ok(Self {
+            out,
+            line: String::with_capacity(512),
+        })
+    }
+
+    /// Flush and return the writer.
+    pub fn finish(mut self) -> std::io::Result<W> {
+        self.out.flush()?;
+        Ok(self.out)
+    }
+}
+
+impl<W: Write> Observer for CsvLog<W> {
+    fn row(&mut self, r: &Row) -> std::io::Result<()> {
+        use std::fmt::Write as _;
+        let l = &mut self.line;
+        l.clear();
+        let _ = write!(l, "{}", r.t);
+        for v in r.x.to_array() {
+            let _ = write!(l, ",{v}");
+        }
+        for v in r.u {
+            let _ = write!(l, ",{v}");
+        }
+        let rf = &r.reference;
+        for v in [rf.position[0], rf.position[1], rf.position[2], rf.yaw] {
+            let _ = write!(l, ",{}", f64::from(v));
+        }
+        for v in r.v {
+            let _ = write!(l, ",{v}");
+        }
+        match &r.output {
+            Some(o) => {
+                let neg = o.rotor_squares.iter().filter(|q| **q < 0.0).count();
+                let _ = write!(
+                    l,
+                    ",{},{},{}",
+                    f64::from(o.thrust),
+                    f64::from(o.chi2d[0]),
+                    f64::from(o.chi2d[1])
+                );
+                for w in o.chi4d {
+                    let _ = write!(l, ",{}", f64::from(w));
+                }
+                let sf = &o.saturation;
+                let bits = u8::from(sf.position)
+                    | u8::from(sf.thrust) << 1
+                    | u8::from(sf.torque[0]) << 2
+                    | u8::from(sf.torque[1]) << 3
+                    | u8::from(sf.torque[2]) << 4
+                    | u8::from(sf.propeller) << 5
+                    | u8::from(sf.voltage) << 6;
+                let _ = write!(l, ",{neg},{},{bits}", u8::from(o.yaw_yielded));
+            }
+            None => l.push_str(",,,,,,,,,,"),
+        }
+        l.push('\n');
+        self.out.write_all(l.as_bytes())
+    }
+}
