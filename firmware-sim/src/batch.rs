@@ -28,7 +28,7 @@ pub fn randomize(base: &FlightSpec, seed: u64, index: u64, mismatch: f64) -> Fli
     let mut s = base.clone();
     s.faults.seed = rng.next_u64();
     if let Some((_, factor)) = s.faults.motor {
-        s.faults.motor = Some(((rng.next_u64() % 4) as usize, factor));
+        s.faults.motor = Some((rng.index(4), factor));
     }
     s.nominal = crate::faults::mismatch(&base.nominal, mismatch, rng.next_u64());
     for i in 0..3 {
@@ -112,10 +112,7 @@ pub fn percentile(sorted: &[f64], q: f64) -> f64 {
 /// The flight's errors after 20 s are all below `limit_m` (position) — the batch's tracking
 /// criterion.
 pub fn tracked(r: &FlightResult, limit_m: f64) -> bool {
-    r.outcome == Outcome::Completed
-        && r.metrics.max_abs_after_20s[..3]
-            .iter()
-            .all(|e| *e < limit_m)
+    r.outcome == Outcome::Completed && r.metrics.position_within_after_20s(limit_m)
 }
 
 /// Position error after 20 s below which a batch flight counts as tracking, m.
@@ -156,17 +153,17 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-/// The IAE percentiles of each axis.
+/// The IAE percentiles of each axis; `None` (JSON `null`) when no flight completed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct IaePercentiles {
     /// x, m s.
-    pub x: Percentiles,
+    pub x: Option<Percentiles>,
     /// y, m s.
-    pub y: Percentiles,
+    pub y: Option<Percentiles>,
     /// z, m s.
-    pub z: Percentiles,
+    pub z: Option<Percentiles>,
     /// psi, rad s.
-    pub psi: Percentiles,
+    pub psi: Option<Percentiles>,
 }
 
 /// How long the batch took: the only figures that depend on the machine and the thread count.
@@ -269,11 +266,13 @@ impl Summary {
         if tracked(r, TRACK_LIMIT_M) {
             self.tracked_fraction += 1.0;
         } else if r.outcome == Outcome::Completed {
-            let m = &r.metrics.max_abs_after_20s;
-            let why = format!(
-                "completed, but position error after 20 s up to [{:.3}, {:.3}, {:.3}] m",
-                m[0], m[1], m[2]
-            );
+            let why = match r.metrics.after_20s() {
+                Some(m) => format!(
+                    "completed, but position error after 20 s up to [{:.3}, {:.3}, {:.3}] m",
+                    m[0], m[1], m[2]
+                ),
+                None => "completed, but shorter than 20 s: no tracking figure".to_owned(),
+            };
             self.fail(i, None, why);
         }
         for (kind, n) in [
@@ -341,11 +340,11 @@ pub fn summary(
     let completed = iae[0].len();
     let pct = |list: &mut Vec<f64>| {
         list.sort_by(f64::total_cmp);
-        Percentiles {
+        list.last().map(|max| Percentiles {
             p50: percentile(list, 0.5),
             p95: percentile(list, 0.95),
-            max: list.last().copied().unwrap_or(0.0),
-        }
+            max: *max,
+        })
     };
     let [x, y, z, psi] = &mut iae;
     s.iae_percentiles = IaePercentiles {
@@ -387,7 +386,10 @@ pub fn table(v: &Summary) -> String {
         "panics {}, refused {}, non-finite commands {}, commands out of range {}, faults latched {}",
         v.panics, v.refused, v.non_finite_commands, v.commands_out_of_range, v.faults_latched
     );
-    let _ = writeln!(s, "IAE over completed flights (m s; psi rad s):");
+    let _ = writeln!(
+        s,
+        "IAE over completed flights (m s; psi rad s; — where none completed):"
+    );
     let _ = writeln!(
         s,
         "  {:<4} {:>10} {:>10} {:>10}",
@@ -395,11 +397,14 @@ pub fn table(v: &Summary) -> String {
     );
     let p = &v.iae_percentiles;
     for (a, p) in AXES.iter().zip([p.x, p.y, p.z, p.psi]) {
-        let _ = writeln!(
-            s,
-            "  {:<4} {:>10.4} {:>10.4} {:>10.4}",
-            a, p.p50, p.p95, p.max
-        );
+        let _ = match p {
+            Some(p) => writeln!(
+                s,
+                "  {:<4} {:>10.4} {:>10.4} {:>10.4}",
+                a, p.p50, p.p95, p.max
+            ),
+            None => writeln!(s, "  {a:<4} {:>10} {:>10} {:>10}", "—", "—", "—"),
+        };
     }
     let worst = serde_json::to_value(&v.worst_violation).unwrap_or(Value::Null);
     let _ = writeln!(s, "worst violation: {worst}");

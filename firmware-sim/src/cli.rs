@@ -2,15 +2,16 @@
 
 use crate::fileerr::FileError;
 use crate::gains_file::{self, DEFAULT_GAINS};
+use crate::metrics::IaeHistory;
 use crate::observe::{CsvLog, Observer};
 use crate::params_file;
 use crate::plots::{self, Trace};
-use crate::report;
 use crate::scenario::{apply_dist_scale, Scenario};
 use crate::sim::{self, FlightResult};
 use crate::spec::{
     check_duration, check_rate, check_substeps, nominal_from, ControllerSpec, FlightSpec, SimError,
 };
+use crate::{report, review};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -132,6 +133,10 @@ pub struct FlightArgs {
     /// Print the metrics as one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// (`run`, `compare`) Write the flight review page, one self-contained HTML file: every
+    /// setting, the metrics, the constraints and the outcome, and every figure inline.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
 }
 
 /// Options of `run`.
@@ -383,26 +388,56 @@ fn check_plot_dir(dir: &Option<PathBuf>) -> Result<(), CliError> {
     Ok(())
 }
 
+/// The review page's file, opened before the flight so that a bad path fails at once.
+fn open_report(path: &Option<PathBuf>) -> Result<Option<crate::atomic::AtomicFile>, CliError> {
+    path.as_ref()
+        .map(|p| {
+            crate::atomic::AtomicFile::create(p)
+                .map_err(|e| flag_error("--report", format!("cannot write {}: {e}", p.display())))
+        })
+        .transpose()
+}
+
+fn figures_or_error(
+    f: Result<Vec<plots::Figure>, Box<dyn std::error::Error>>,
+) -> Result<Vec<plots::Figure>, CliError> {
+    f.map_err(|e| flag_error("--plots", format!("cannot draw the figures: {e}")))
+}
+
+fn save_page(file: crate::atomic::AtomicFile, page: &str, path: &Path) -> Result<(), CliError> {
+    review::write_page(file, page)
+        .map_err(|e| flag_error("--report", format!("cannot write {}: {e}", path.display())))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
 fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let spec = flight_spec(&a.flight, a.controller)?;
     check_plot_dir(&a.flight.plots)?;
+    let report_file = open_report(&a.flight.report)?;
     let ticks = (spec.duration_s * spec.rate_hz).round() as u64;
-    let mut trace = a.flight.plots.as_ref().map(|_| Trace::new(ticks, 5000));
-    let (r, wall) = fly_reporting(
-        &spec,
-        a.log.as_deref(),
-        trace.as_mut(),
-        spec.controller.kind(),
-    )?;
+    let drawn = a.flight.plots.is_some() || report_file.is_some();
+    let mut trace = drawn.then(|| Trace::new(ticks, 5000));
+    let kind = spec.controller.kind();
+    let (r, wall) = fly_reporting(&spec, a.log.as_deref(), trace.as_mut(), kind)?;
     if a.flight.json {
         let _ = writeln!(out, "{}", report::to_json(&spec, &r, wall));
     } else {
         let _ = write!(out, "{}", report::to_table(&spec, &r, wall));
     }
-    if let (Some(dir), Some(t)) = (&a.flight.plots, &trace) {
-        write_plots(dir, || {
-            plots::flight_figures(dir, spec.controller.kind(), &t.rows, &spec.params)
-        })?;
+    if let Some(t) = &trace {
+        let figures = figures_or_error(plots::flight_svgs(kind, &t.rows, &spec.params))?;
+        if let Some(dir) = &a.flight.plots {
+            write_plots(dir, || Ok(plots::write_figures(dir, &figures)?))?;
+        }
+        if let (Some(file), Some(path)) = (report_file, &a.flight.report) {
+            let flown = review::Flown {
+                spec: &spec,
+                result: &r,
+                figures: &figures,
+            };
+            save_page(file, &review::flight_page(&flown), path)?;
+        }
     }
     Ok(report::passed(&spec, &r))
 }
@@ -411,27 +446,77 @@ fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let sb = flight_spec(a, ControllerKind::Bcttc)?;
     let sp = flight_spec(a, ControllerKind::Pd)?;
     check_plot_dir(&a.plots)?;
+    let report_file = open_report(&a.report)?;
     let ticks = (sb.duration_s * sb.rate_hz).round() as u64;
-    let mut tb = a.plots.as_ref().map(|_| Trace::new(ticks, 5000));
-    let mut tp = a.plots.as_ref().map(|_| Trace::new(ticks, 5000));
-    let (rb, wb) = fly_reporting(&sb, None, tb.as_mut(), "bcttc")?;
-    let (rp, wp) = fly_reporting(&sp, None, tp.as_mut(), "pd")?;
+    let dt = 1.0 / sb.rate_hz;
+    let drawn = a.plots.is_some() || report_file.is_some();
+    let mut tb = drawn.then(|| Trace::new(ticks, 5000));
+    let mut tp = drawn.then(|| Trace::new(ticks, 5000));
+    let (mut hb, mut hp) = (IaeHistory::new(dt), IaeHistory::new(dt));
+    let (rb, wb) = fly_observed(&sb, &mut hb, tb.as_mut(), "bcttc")?;
+    let (rp, wp) = fly_observed(&sp, &mut hp, tp.as_mut(), "pd")?;
+    let side_b = report::Side {
+        spec: &sb,
+        result: &rb,
+        history: &hb,
+    };
+    let side_p = report::Side {
+        spec: &sp,
+        result: &rp,
+        history: &hp,
+    };
+    let table = report::compare_table(side_b, side_p);
     if a.json {
-        let v = serde_json::json!({"bcttc": report::to_json(&sb, &rb, wb), "pd": report::to_json(&sp, &rp, wp)});
-        let _ = writeln!(out, "{v}");
+        let _ = writeln!(out, "{}", report::compare_json(side_b, side_p, wb, wp));
     } else {
-        let _ = write!(out, "{}", report::compare_table((&sb, &rb), (&sp, &rp)));
+        let _ = write!(out, "{table}");
     }
-    if let (Some(dir), Some(tb), Some(tp)) = (&a.plots, &tb, &tp) {
-        write_plots(dir, || {
-            let mut f = plots::flight_figures(dir, "bcttc", &tb.rows, &sb.params)?;
-            f.extend(plots::flight_figures(dir, "pd", &tp.rows, &sp.params)?);
-            f.extend(plots::compare_figures(dir, &tb.rows, &tp.rows)?);
-            Ok(f)
-        })?;
+    if let (Some(tb), Some(tp)) = (&tb, &tp) {
+        let fb = figures_or_error(plots::flight_svgs("bcttc", &tb.rows, &sb.params))?;
+        let fp = figures_or_error(plots::flight_svgs("pd", &tp.rows, &sp.params))?;
+        let fc = figures_or_error(plots::compare_svgs(&tb.rows, &tp.rows))?;
+        if let Some(dir) = &a.plots {
+            write_plots(dir, || {
+                let all: Vec<_> = fb.iter().chain(&fp).chain(&fc).cloned().collect();
+                Ok(plots::write_figures(dir, &all)?)
+            })?;
+        }
+        if let (Some(file), Some(path)) = (report_file, &a.report) {
+            let b = review::Flown {
+                spec: &sb,
+                result: &rb,
+                figures: &fb,
+            };
+            let p = review::Flown {
+                spec: &sp,
+                result: &rp,
+                figures: &fp,
+            };
+            save_page(file, &review::compare_page(&b, &p, &table, &fc), path)?;
+        }
     }
     // The comparison passes when the BCTTC flight does; the PD is shown, not judged.
     Ok(report::passed(&sb, &rb))
+}
+
+/// Fly with progress, handing every row to `obs` and, when plotting, to the trace.
+fn fly_observed(
+    spec: &FlightSpec,
+    obs: &mut dyn Observer,
+    trace: Option<&mut Trace>,
+    label: &str,
+) -> Result<(FlightResult, f64), CliError> {
+    let mut progress = Progress::new(label);
+    let t0 = Instant::now();
+    let mut no_trace = ();
+    let trace: &mut dyn Observer = match trace {
+        Some(t) => t,
+        None => &mut no_trace,
+    };
+    let r = sim::fly(spec, &mut (obs, trace), &mut |d, t| progress.update(d, t))
+        .map_err(CliError::Sim)?;
+    progress.finish();
+    Ok((r, t0.elapsed().as_secs_f64()))
 }
 
 fn margin(gains: &str, json: bool, out: &mut dyn Write) -> Result<bool, CliError> {
@@ -609,6 +694,17 @@ fn gains_report(
 }
 
 fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
+    if a.flight.report.is_some() || a.flight.plots.is_some() {
+        let flag = if a.flight.report.is_some() {
+            "--report"
+        } else {
+            "--plots"
+        };
+        return Err(flag_error(
+            flag,
+            "applies to `run` and `compare`, not to `batch`".into(),
+        ));
+    }
     if a.runs == 0 {
         return Err(flag_error("--runs", "at least one flight".into()));
     }

@@ -114,13 +114,6 @@ impl SensorFaults {
         }
     }
 
-    fn gauss(&mut self) -> f64 {
-        // Box-Muller; 1 - unit() keeps the logarithm finite.
-        let u1 = 1.0 - self.rng.unit();
-        let u2 = self.rng.unit();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * core::f64::consts::PI * u2).cos()
-    }
-
     /// What the sensors report at `t_s` for the true measurement `m`.
     pub fn apply(&mut self, f: &FaultSpec, t_s: f64, m: Measurement) -> Measurement {
         if let Some((_, left)) = &mut self.held {
@@ -134,7 +127,7 @@ impl SensorFaults {
         if let Some(s) = f.noise {
             let add = |v: &mut [f32], sd: f64, this: &mut Self| {
                 for x in v.iter_mut() {
-                    *x += (sd * this.gauss()) as f32;
+                    *x += (sd * this.rng.gauss()) as f32;
                 }
             };
             add(&mut out.position, s[0], self);
@@ -193,7 +186,7 @@ impl WithGusts {
             g.amplitude = amp;
             let mut t = 0.0;
             while g.n < MAX_GUSTS {
-                t += -interval * (1.0 - rng.unit()).ln();
+                t += rng.exponential(interval);
                 if t >= duration_s {
                     break;
                 }

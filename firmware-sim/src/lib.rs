@@ -18,6 +18,7 @@ pub mod observe;
 pub mod params_file;
 pub mod plots;
 pub mod report;
+pub mod review;
 pub mod rng;
 pub mod scenario;
 pub mod sim;

@@ -25,14 +25,14 @@ pub const STEPS: u32 = 4;
 pub fn survives(r: &FlightResult) -> bool {
     r.outcome == Outcome::Completed
         && r.metrics.violations.total() == 0
-        && r.metrics.max_abs_after_20s[..3].iter().all(|e| *e < 1.0)
+        && r.metrics.position_within_after_20s(1.0)
 }
 
 /// Track: survives, position errors after 20 s below 0.5 m, yaw error below 0.5 rad.
 pub fn tracks(r: &FlightResult) -> bool {
     survives(r)
-        && r.metrics.max_abs_after_20s[..3].iter().all(|e| *e < 0.5)
-        && r.metrics.max_abs_after_20s[3] < 0.5
+        && r.metrics.position_within_after_20s(0.5)
+        && r.metrics.after_20s().is_some_and(|m| m[3] < 0.5)
 }
 
 fn fly_at(base: &FlightSpec, s: f64) -> Result<FlightResult, SimError> {

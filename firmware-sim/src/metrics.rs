@@ -49,8 +49,11 @@ pub struct Metrics {
     sq: [f64; 4],
     /// Root mean square error per axis.
     pub rms: [f64; 4],
-    /// Largest |e| after [`SETTLE_S`] per axis.
+    /// Largest |e| after [`SETTLE_S`] per axis; read it through [`Metrics::after_20s`], which
+    /// is `None` for a flight that never reached [`SETTLE_S`].
     pub max_abs_after_20s: [f64; 4],
+    /// Ticks recorded at or after [`SETTLE_S`].
+    settled_ticks: u64,
     /// Largest |e| over the whole flight.
     pub max_abs: [f64; 4],
     /// Constraint counters.
@@ -76,6 +79,7 @@ impl Metrics {
             sq: [0.0; 4],
             rms: [0.0; 4],
             max_abs_after_20s: [0.0; 4],
+            settled_ticks: 0,
             max_abs: [0.0; 4],
             violations: Violations::default(),
             ticks: 0,
@@ -115,6 +119,9 @@ impl Metrics {
             }
         }
         self.ticks += 1;
+        if row.t >= SETTLE_S {
+            self.settled_ticks += 1;
+        }
         let x = &row.x;
         self.max_tilt = self.max_tilt.max(x.euler[0].abs()).max(x.euler[1].abs());
         self.max_motor = self.max_motor.max(x.motor.max());
@@ -165,9 +172,31 @@ impl Metrics {
         }
     }
 
+    /// The largest |e| per axis after [`SETTLE_S`] (m; psi rad), or `None` when the flight
+    /// never got there (lost before 20 s, or shorter): a figure that was never measured must
+    /// not read as a perfect one.
+    pub fn after_20s(&self) -> Option<&[f64; 4]> {
+        (self.settled_ticks > 0).then_some(&self.max_abs_after_20s)
+    }
+
+    /// The flight's largest position error after [`SETTLE_S`] is below `limit_m` on every
+    /// axis (false when it never got there).
+    pub fn position_within_after_20s(&self, limit_m: f64) -> bool {
+        self.after_20s()
+            .is_some_and(|m| m[..3].iter().all(|e| *e < limit_m))
+    }
+
     /// Per-axis object `{"x": .., "y": .., "z": .., "psi": ..}`.
     pub fn axes(v: &[f64; 4]) -> Value {
         json!({"x": v[0], "y": v[1], "z": v[2], "psi": v[3]})
+    }
+
+    /// [`Metrics::axes`] of a figure that may be missing: `null` on every axis then.
+    pub fn axes_or_null(v: Option<&[f64; 4]>) -> Value {
+        match v {
+            Some(v) => Self::axes(v),
+            None => json!({"x": null, "y": null, "z": null, "psi": null}),
+        }
     }
 
     /// The `violations` object.
@@ -180,5 +209,42 @@ impl Metrics {
             "negative_square_demand": v.negative_square_demand,
             "non_finite": v.non_finite,
         })
+    }
+}
+
+/// The running IAE of a flight, tick by tick, so that two flights of different lengths can be
+/// compared over the interval both flew. Same rectangle rule as [`Metrics::record`].
+#[derive(Clone, Debug, Default)]
+pub struct IaeHistory {
+    dt: f64,
+    cumulative: Vec<[f64; 4]>,
+}
+
+impl IaeHistory {
+    /// An empty history for ticks of `dt` s.
+    pub fn new(dt: f64) -> Self {
+        Self {
+            dt,
+            cumulative: Vec::new(),
+        }
+    }
+
+    /// The IAE per axis over the first `ticks` ticks (m s; psi rad s).
+    pub fn iae_over(&self, ticks: usize) -> [f64; 4] {
+        match ticks.min(self.cumulative.len()) {
+            0 => [0.0; 4],
+            n => self.cumulative[n - 1],
+        }
+    }
+}
+
+impl crate::observe::Observer for IaeHistory {
+    fn row(&mut self, row: &Row) -> std::io::Result<()> {
+        let mut c = self.cumulative.last().copied().unwrap_or([0.0; 4]);
+        for (i, e) in Metrics::errors(row).iter().enumerate() {
+            c[i] += e.abs() * self.dt;
+        }
+        self.cumulative.push(c);
+        Ok(())
     }
 }

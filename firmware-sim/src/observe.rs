@@ -55,8 +55,9 @@ impl<O: Observer + ?Sized> Observer for &mut O {
 /// `yawyield` (1 while yaw has yielded), `sat` (saturation flags: 1 position, 2 thrust, 4/8/16
 /// roll/pitch/yaw torque, 32 propeller, 64 voltage).
 pub struct CsvLog<W: Write> {
-    out: W,
-    line: String,
+    out: csv::Writer<W>,
+    record: csv::ByteRecord,
+    field: String,
 }
 
 /// The CSV header.
@@ -64,52 +65,56 @@ pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,w
 
 impl<W: Write> CsvLog<W> {
     /// Write the header and return the log.
-    pub fn new(mut out: W) -> std::io::Result<Self> {
-        writeln!(out, "{CSV_HEADER}")?;
+    pub fn new(out: W) -> std::io::Result<Self> {
+        let mut out = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(out);
+        out.write_record(CSV_HEADER.split(','))?;
         Ok(Self {
             out,
-            line: String::with_capacity(512),
+            record: csv::ByteRecord::with_capacity(512, 64),
+            field: String::with_capacity(32),
         })
     }
 
     /// Flush and return the writer.
     pub fn finish(mut self) -> std::io::Result<W> {
         self.out.flush()?;
-        Ok(self.out)
+        self.out
+            .into_inner()
+            .map_err(|e| std::io::Error::other(e.to_string()))
+    }
+
+    /// Append one field, formatted by `Display` (for f64, the shortest text that round-trips).
+    fn push(&mut self, v: impl std::fmt::Display) {
+        use std::fmt::Write as _;
+        self.field.clear();
+        let _ = write!(self.field, "{v}");
+        self.record.push_field(self.field.as_bytes());
     }
 }
 
 impl<W: Write> Observer for CsvLog<W> {
     fn row(&mut self, r: &Row) -> std::io::Result<()> {
-        use std::fmt::Write as _;
-        let l = &mut self.line;
-        l.clear();
-        let _ = write!(l, "{}", r.t);
-        for v in r.x.to_array() {
-            let _ = write!(l, ",{v}");
-        }
-        for v in r.u {
-            let _ = write!(l, ",{v}");
+        self.record.clear();
+        self.push(r.t);
+        for v in r.x.to_array().into_iter().chain(r.u) {
+            self.push(v);
         }
         let rf = &r.reference;
         for v in [rf.position[0], rf.position[1], rf.position[2], rf.yaw] {
-            let _ = write!(l, ",{}", f64::from(v));
+            self.push(f64::from(v));
         }
         for v in r.v {
-            let _ = write!(l, ",{v}");
+            self.push(v);
         }
         match &r.output {
             Some(o) => {
-                let neg = o.rotor_squares.iter().filter(|q| **q < 0.0).count();
-                let _ = write!(
-                    l,
-                    ",{},{},{}",
-                    f64::from(o.thrust),
-                    f64::from(o.chi2d[0]),
-                    f64::from(o.chi2d[1])
-                );
-                for w in o.chi4d {
-                    let _ = write!(l, ",{}", f64::from(w));
+                for v in [o.thrust, o.chi2d[0], o.chi2d[1]]
+                    .into_iter()
+                    .chain(o.chi4d)
+                {
+                    self.push(f64::from(v));
                 }
                 let sf = &o.saturation;
                 let bits = u8::from(sf.position)
@@ -119,11 +124,16 @@ impl<W: Write> Observer for CsvLog<W> {
                     | u8::from(sf.torque[2]) << 4
                     | u8::from(sf.propeller) << 5
                     | u8::from(sf.voltage) << 6;
-                let _ = write!(l, ",{neg},{},{bits}", u8::from(o.yaw_yielded));
+                self.push(o.rotor_squares.iter().filter(|q| **q < 0.0).count());
+                self.push(u8::from(o.yaw_yielded));
+                self.push(bits);
             }
-            None => l.push_str(",,,,,,,,,,"),
+            None => {
+                for _ in 0..10 {
+                    self.record.push_field(b"");
+                }
+            }
         }
-        l.push('\n');
-        self.out.write_all(l.as_bytes())
+        Ok(self.out.write_byte_record(&self.record)?)
     }
 }

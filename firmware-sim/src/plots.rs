@@ -71,13 +71,94 @@ fn series(label: &str, color: RGBColor, dashed: bool, points: Vec<(f64, f64)>) -
 
 type PlotResult = Result<(), Box<dyn std::error::Error>>;
 
-fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> PlotResult {
+/// One rendered figure: its file stem, its title and the SVG text.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Figure {
+    /// File stem, e.g. `bcttc_states`.
+    pub name: String,
+    /// What it shows.
+    pub title: String,
+    /// The SVG document.
+    pub svg: String,
+}
+
+/// Width of the legend column right of every panel, px: legends never cover a curve.
+const LEGEND_W: u32 = 150;
+
+/// One legend entry per series and limit line, drawn in `area` beside the plot.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &[(String, RGBColor, bool)],
+) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
+    let font = ("sans-serif", 14).into_font();
+    for (k, (label, color, dashed)) in entries.iter().enumerate() {
+        let y = 24 + 20 * k as i32;
+        let style = ShapeStyle::from(color).stroke_width(if *dashed { 1 } else { 2 });
+        if *dashed {
+            for x in [8, 18] {
+                area.draw(&PathElement::new(vec![(x, y), (x + 6, y)], style))?;
+            }
+        } else {
+            area.draw(&PathElement::new(vec![(8, y), (32, y)], style))?;
+        }
+        area.draw(&Text::new(label.clone(), (40, y - 7), font.clone()))?;
+    }
+    Ok(())
+}
+
+/// Write rendered figures into `dir` as `NAME.svg`; returns the files written.
+pub fn write_figures(dir: &Path, figures: &[Figure]) -> std::io::Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir)?;
+    figures
+        .iter()
+        .map(|f| {
+            let path = dir.join(format!("{}.svg", f.name));
+            std::fs::write(&path, &f.svg).map(|_| path)
+        })
+        .collect()
+}
+
+fn draw_panels(
+    name: String,
+    title: &str,
+    panels: &[Panel],
+) -> Result<Figure, Box<dyn std::error::Error>> {
     let height = 260 * panels.len() as u32 + 40;
-    let root = SVGBackend::new(path, (1000, height)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let root = root.titled(title, ("sans-serif", 22))?;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000 + LEGEND_W, height)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let root = root.titled(title, ("sans-serif", 22))?;
+        panels_on(&root, panels)?;
+        root.present()?;
+    }
+    Ok(Figure {
+        name,
+        title: title.to_owned(),
+        svg,
+    })
+}
+
+fn panels_on<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    panels: &[Panel],
+) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
     let areas = root.split_evenly((panels.len(), 1));
-    for (area, p) in areas.iter().zip(panels) {
+    for (whole, p) in areas.iter().zip(panels) {
+        let (area, legend) = whole.split_horizontally(whole.dim_in_pixel().0 - LEGEND_W);
+        let mut entries: Vec<(String, RGBColor, bool)> = p
+            .series
+            .iter()
+            .map(|s| (s.label.clone(), s.color, s.dashed))
+            .collect();
+        entries.extend(p.limits.iter().map(|(l, _)| (l.clone(), LIMIT, true)));
+        draw_legend(&legend, &entries)?;
         let all = p.series.iter().flat_map(|s| s.points.iter());
         let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
         for (x, y) in all.filter(|(x, y)| x.is_finite() && y.is_finite()) {
@@ -98,7 +179,7 @@ fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> PlotResult {
             y1 += 1.0;
         }
         let pad = 0.05 * (y1 - y0);
-        let mut chart = ChartBuilder::on(area)
+        let mut chart = ChartBuilder::on(&area)
             .caption(&p.title, ("sans-serif", 16))
             .margin(8)
             .x_label_area_size(30)
@@ -117,39 +198,22 @@ fn draw_panels(path: &Path, title: &str, panels: &[Panel]) -> PlotResult {
                 .iter()
                 .copied()
                 .filter(|(x, y)| x.is_finite() && y.is_finite());
-            let c = s.color;
             if s.dashed {
-                chart
-                    .draw_series(DashedLineSeries::new(pts, 6, 4, style))?
-                    .label(&s.label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c));
+                chart.draw_series(DashedLineSeries::new(pts, 6, 4, style))?;
             } else {
-                chart
-                    .draw_series(LineSeries::new(pts, style))?
-                    .label(&s.label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c));
+                chart.draw_series(LineSeries::new(pts, style))?;
             }
         }
-        for (label, l) in &p.limits {
+        for (_, l) in &p.limits {
             let l = *l;
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(x0, l), (x1, l)],
-                    4,
-                    4,
-                    ShapeStyle::from(&LIMIT).stroke_width(1),
-                ))?
-                .label(label.as_str())
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], LIMIT));
+            chart.draw_series(DashedLineSeries::new(
+                [(x0, l), (x1, l)],
+                4,
+                4,
+                ShapeStyle::from(&LIMIT).stroke_width(1),
+            ))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
     }
-    root.present()?;
     Ok(())
 }
 
@@ -170,14 +234,21 @@ pub fn flight_figures(
     rows: &[Row],
     p: &Params,
 ) -> Result<Vec<PathBuf>, Box<dyn std::error::Error>> {
-    std::fs::create_dir_all(dir)?;
+    Ok(write_figures(dir, &flight_svgs(tag, rows, p)?)?)
+}
+
+/// Every figure of one flight, rendered: the 3-D path, states against references, errors,
+/// Euler angles, body rates, propeller and motor speeds with their limits, voltages.
+pub fn flight_svgs(
+    tag: &str,
+    rows: &[Row],
+    p: &Params,
+) -> Result<Vec<Figure>, Box<dyn std::error::Error>> {
     let mut files = Vec::new();
-    let file = |name: &str| dir.join(format!("{tag}_{name}.svg"));
+    let file = |name: &str| format!("{tag}_{name}");
 
     // 3-D path against the reference.
-    let f = file("path3d");
-    path3d(&f, rows)?;
-    files.push(f);
+    files.push(path3d(file("path3d"), rows)?);
 
     let names = ["x (m)", "y (m)", "z (m)", "psi (rad)"];
     let refs: [fn(&Row) -> f64; 4] = [
@@ -203,9 +274,11 @@ pub fn flight_figures(
             limits: vec![],
         })
         .collect();
-    let f = file("states");
-    draw_panels(&f, "Positions and yaw against their references", &panels)?;
-    files.push(f);
+    files.push(draw_panels(
+        file("states"),
+        "Positions and yaw against their references",
+        &panels,
+    )?);
 
     let panels: Vec<Panel> = (0..4)
         .map(|i| Panel {
@@ -220,13 +293,10 @@ pub fn flight_figures(
             limits: vec![("0".into(), 0.0)],
         })
         .collect();
-    let f = file("errors");
-    draw_panels(&f, "Tracking errors", &panels)?;
-    files.push(f);
+    files.push(draw_panels(file("errors"), "Tracking errors", &panels)?);
 
-    let f = file("euler");
-    draw_panels(
-        &f,
+    files.push(draw_panels(
+        file("euler"),
         "Euler angles against the desired attitude of (74)",
         &[
             Panel {
@@ -248,13 +318,11 @@ pub fn flight_figures(
                 limits: vec![],
             },
         ],
-    )?;
-    files.push(f);
+    )?);
 
-    let f = file("rates");
     let rate_names = ["p", "q", "r"];
-    draw_panels(
-        &f,
+    files.push(draw_panels(
+        file("rates"),
         "Body rates",
         &[Panel {
             title: "body rates".into(),
@@ -264,12 +332,10 @@ pub fn flight_figures(
                 .collect(),
             limits: vec![],
         }],
-    )?;
-    files.push(f);
+    )?);
 
-    let f = file("speeds");
-    draw_panels(
-        &f,
+    files.push(draw_panels(
+        file("speeds"),
         "Propeller and motor speeds with their limits",
         &[
             Panel {
@@ -304,12 +370,10 @@ pub fn flight_figures(
                 limits: vec![("w_e^m".into(), p.we_max)],
             },
         ],
-    )?;
-    files.push(f);
+    )?);
 
-    let f = file("voltages");
-    draw_panels(
-        &f,
+    files.push(draw_panels(
+        file("voltages"),
         "Armature voltages applied after the ESC (18)-(19)",
         &[Panel {
             title: "applied voltages".into(),
@@ -329,14 +393,42 @@ pub fn flight_figures(
                 ("u^m - u^0".into(), p.u5_max - p.u5_dead),
             ],
         }],
-    )?;
-    files.push(f);
+    )?);
     Ok(files)
 }
 
-fn path3d(path: &Path, rows: &[Row]) -> PlotResult {
-    let root = SVGBackend::new(path, (900, 800)).into_drawing_area();
-    root.fill(&WHITE)?;
+const PATH3D_TITLE: &str = "3-D path against the reference";
+
+fn path3d(name: String, rows: &[Row]) -> Result<Figure, Box<dyn std::error::Error>> {
+    let mut svg = String::new();
+    {
+        let whole = SVGBackend::with_string(&mut svg, (900 + LEGEND_W, 800)).into_drawing_area();
+        whole.fill(&WHITE)?;
+        let (root, legend) = whole.split_horizontally(900);
+        draw_legend(
+            &legend,
+            &[
+                ("actual (x, y, z)".into(), COLORS[0], false),
+                ("reference".into(), REF, true),
+            ],
+        )?;
+        path3d_on(&root, rows)?;
+        whole.present()?;
+    }
+    Ok(Figure {
+        name,
+        title: PATH3D_TITLE.to_owned(),
+        svg,
+    })
+}
+
+fn path3d_on<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    rows: &[Row],
+) -> PlotResult
+where
+    DB::ErrorType: 'static,
+{
     let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
     for r in rows {
         for i in 0..3 {
@@ -358,8 +450,8 @@ fn path3d(path: &Path, rows: &[Row]) -> PlotResult {
             hi[i] += 0.5;
         }
     }
-    let mut chart = ChartBuilder::on(&root)
-        .caption("3-D path against the reference", ("sans-serif", 22))
+    let mut chart = ChartBuilder::on(root)
+        .caption(PATH3D_TITLE, ("sans-serif", 22))
         .margin(20)
         .build_cartesian_3d(lo[0]..hi[0], lo[2]..hi[2], lo[1]..hi[1])?;
     chart.with_projection(|mut pb| {
@@ -373,30 +465,20 @@ fn path3d(path: &Path, rows: &[Row]) -> PlotResult {
         .iter()
         .filter(|r| r.x.is_finite())
         .map(|r| (r.x.position[0], r.x.position[2], r.x.position[1]));
-    chart
-        .draw_series(LineSeries::new(
-            actual,
-            ShapeStyle::from(&COLORS[0]).stroke_width(2),
-        ))?
-        .label("actual (x, y, z)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], COLORS[0]));
+    chart.draw_series(LineSeries::new(
+        actual,
+        ShapeStyle::from(&COLORS[0]).stroke_width(2),
+    ))?;
     let reference = rows.iter().map(|r| {
         let p = r.reference.position;
         (f64::from(p[0]), f64::from(p[2]), f64::from(p[1]))
     });
-    chart
-        .draw_series(LineSeries::new(
-            reference,
-            ShapeStyle::from(&REF).stroke_width(1),
-        ))?
-        .label("reference")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], REF));
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.8))
-        .draw()?;
-    root.present()?;
+    chart.draw_series(DashedLineSeries::new(
+        reference,
+        6,
+        4,
+        ShapeStyle::from(&REF).stroke_width(1),
+    ))?;
     Ok(())
 }
 
@@ -407,7 +489,11 @@ pub fn compare_figures(
     bcttc: &[Row],
     pd: &[Row],
 ) -> Result<Vec<PathBuf>, Box<dyn std::error::Error>> {
-    std::fs::create_dir_all(dir)?;
+    Ok(write_figures(dir, &compare_svgs(bcttc, pd)?)?)
+}
+
+/// The comparison figures, rendered.
+pub fn compare_svgs(bcttc: &[Row], pd: &[Row]) -> Result<Vec<Figure>, Box<dyn std::error::Error>> {
     let names = ["x (m)", "y (m)", "z (m)", "psi (rad)"];
     let panels: Vec<Panel> = (0..4)
         .map(|i| Panel {
@@ -425,15 +511,13 @@ pub fn compare_figures(
             limits: vec![("0".into(), 0.0)],
         })
         .collect();
-    let f1 = dir.join("compare_errors.svg");
-    draw_panels(
-        &f1,
+    let f1 = draw_panels(
+        "compare_errors".into(),
         "Tracking errors: BCTTC against the PD baseline",
         &panels,
     )?;
-    let f2 = dir.join("compare_pd_rotor_squares.svg");
-    draw_panels(
-        &f2,
+    let f2 = draw_panels(
+        "compare_pd_rotor_squares".into(),
         "Rotor squares the PD demanded (negative ones cannot be flown)",
         &[Panel {
             title: "w_i^2 demanded by the PD".into(),

@@ -1,6 +1,6 @@
 //! The metrics JSON of INTERFACES.md and the tables people read.
 
-use crate::metrics::{Metrics, AXES};
+use crate::metrics::{IaeHistory, Metrics, AXES};
 use crate::sim::{FlightResult, Outcome};
 use crate::spec::FlightSpec;
 use serde_json::{json, Value};
@@ -45,7 +45,7 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
         "iae": Metrics::axes(&m.iae),
         "itae": Metrics::axes(&m.itae),
         "rms": Metrics::axes(&m.rms),
-        "max_abs_after_20s": Metrics::axes(&m.max_abs_after_20s),
+        "max_abs_after_20s": Metrics::axes_or_null(m.after_20s()),
         "violations": m.violations_json(),
         "max_tilt_rad": m.max_tilt,
         "max_motor_speed": m.max_motor,
@@ -97,12 +97,14 @@ pub fn to_table(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> String {
         "{:<5} {:>12} {:>14} {:>10} {:>16}",
         "axis", "IAE", "ITAE", "RMS", "max|e| t>=20s"
     );
+    let after = m.after_20s();
     for (i, a) in AXES.iter().enumerate() {
         let unit = if i == 3 { "rad" } else { "m" };
+        let late = after.map_or_else(|| "—".to_owned(), |v| format!("{:.4}", v[i]));
         let _ = writeln!(
             s,
-            "{:<5} {:>12.4} {:>14.3} {:>10.4} {:>12.4} {unit}",
-            a, m.iae[i], m.itae[i], m.rms[i], m.max_abs_after_20s[i]
+            "{:<5} {:>12.4} {:>14.3} {:>10.4} {:>12} {unit}",
+            a, m.iae[i], m.itae[i], m.rms[i], late
         );
     }
     let v = &m.violations;
@@ -120,39 +122,132 @@ pub fn to_table(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> String {
         s,
         "IAE in m s (psi: rad s), ITAE in m s^2 (rad s^2); wall time {wall_s:.3} s"
     );
+    if let Outcome::Diverged { t_s, .. } = &r.outcome {
+        let _ = writeln!(
+            s,
+            "IAE, ITAE and RMS cover the {t_s:.3} s flown; no figure after 20 s where it was lost before"
+        );
+    }
     s
 }
 
-/// The `compare` table: a Table II analog, with the BCTTC/PD ratio per axis.
-pub fn compare_table(b: (&FlightSpec, &FlightResult), p: (&FlightSpec, &FlightResult)) -> String {
-    let (mb, mp) = (&b.1.metrics, &p.1.metrics);
+/// One side of a comparison: the flight, its result and its running IAE.
+#[derive(Clone, Copy)]
+pub struct Side<'a> {
+    /// The flight.
+    pub spec: &'a FlightSpec,
+    /// What happened.
+    pub result: &'a FlightResult,
+    /// Its IAE tick by tick.
+    pub history: &'a IaeHistory,
+}
+
+impl Side<'_> {
+    fn lost_at(&self) -> Option<f64> {
+        match &self.result.outcome {
+            Outcome::Completed => None,
+            Outcome::Diverged { t_s, .. } => Some(*t_s),
+        }
+    }
+}
+
+/// When the two flights flew different lengths (one was lost): the ticks both flew, and each
+/// side's IAE over them.
+fn common_interval(b: &Side, p: &Side) -> Option<(u64, [f64; 4], [f64; 4])> {
+    let n = b.result.ticks.min(p.result.ticks);
+    (b.result.ticks != p.result.ticks).then(|| {
+        let k = n as usize;
+        (n, b.history.iae_over(k), p.history.iae_over(k))
+    })
+}
+
+/// The `compare --json` object: each flight's metrics, and where the two flew different
+/// lengths, both IAE over the interval both flew (`common`).
+pub fn compare_json(b: Side, p: Side, wall_b: f64, wall_p: f64) -> Value {
+    let common = common_interval(&b, &p).map(|(n, ib, ip)| {
+        json!({"ticks": n, "t_s": n as f64 / b.spec.rate_hz,
+               "bcttc_iae": Metrics::axes(&ib), "pd_iae": Metrics::axes(&ip)})
+    });
+    json!({
+        "bcttc": to_json(b.spec, b.result, wall_b),
+        "pd": to_json(p.spec, p.result, wall_p),
+        "common": common,
+    })
+}
+
+/// The `compare` table: a Table II analog. The BCTTC/PD ratio per axis is given only for two
+/// flights of the same length; where one was lost, the table says where, and compares both over
+/// the interval both flew.
+pub fn compare_table(b: Side, p: Side) -> String {
+    let (mb, mp) = (&b.result.metrics, &p.result.metrics);
     let mut s = String::new();
-    let _ = writeln!(s, "{}", headline(b.0, b.1));
-    let _ = writeln!(s, "{}", headline(p.0, p.1));
+    let _ = writeln!(s, "{}", headline(b.spec, b.result));
+    let _ = writeln!(s, "{}", headline(p.spec, p.result));
     let _ = writeln!(s);
+    let common = common_interval(&b, &p);
+    let ratio_head = match common {
+        None => format!(" | {:>9} {:>9}", "IAE ratio", "ITAE ratio"),
+        Some(_) => String::new(),
+    };
     let _ = writeln!(
         s,
-        "{:<5} | {:>10} {:>12} | {:>10} {:>12} | {:>9} {:>9}",
-        "", "BCTTC IAE", "BCTTC ITAE", "PD IAE", "PD ITAE", "IAE ratio", "ITAE ratio"
+        "{:<5} | {:>10} {:>12} | {:>10} {:>12}{ratio_head}",
+        "", "BCTTC IAE", "BCTTC ITAE", "PD IAE", "PD ITAE"
     );
     for (i, a) in AXES.iter().enumerate() {
+        let ratios = match common {
+            None => format!(
+                " | {:>9.3} {:>9.3}",
+                mb.iae[i] / mp.iae[i],
+                mb.itae[i] / mp.itae[i]
+            ),
+            Some(_) => String::new(),
+        };
         let _ = writeln!(
             s,
-            "{:<5} | {:>10.4} {:>12.3} | {:>10.4} {:>12.3} | {:>9.3} {:>9.3}",
+            "{:<5} | {:>10.4} {:>12.3} | {:>10.4} {:>12.3}{ratios}",
             format!("{a}_e"),
             mb.iae[i],
             mb.itae[i],
             mp.iae[i],
             mp.itae[i],
-            mb.iae[i] / mp.iae[i],
-            mb.itae[i] / mp.itae[i]
         );
     }
     let _ = writeln!(
         s,
-        "negative rotor squares demanded (ticks): BCTTC {}, PD {} of {} ticks",
-        mb.violations.negative_square_demand, mp.violations.negative_square_demand, p.1.ticks
+        "negative rotor squares demanded (ticks): BCTTC {} of {}, PD {} of {} ticks",
+        mb.violations.negative_square_demand,
+        b.result.ticks,
+        mp.violations.negative_square_demand,
+        p.result.ticks
     );
-    let _ = writeln!(s, "IAE in m s (psi: rad s), ITAE in m s^2 (rad s^2), SI units over the flight; ratio = BCTTC / PD");
+    if let Some((n, ib, ip)) = common {
+        let t = n as f64 / b.spec.rate_hz;
+        let lost: Vec<String> = [("BCTTC", &b), ("PD", &p)]
+            .iter()
+            .filter_map(|(name, side)| side.lost_at().map(|t| format!("{name} lost at {t:.3} s")))
+            .collect();
+        let _ = writeln!(
+            s,
+            "{}: no ratio over flights of different length. Over the first {t:.3} s, which both flew:",
+            lost.join(", ")
+        );
+        let _ = writeln!(
+            s,
+            "{:<5} | {:>10} | {:>10} | {:>9}",
+            "", "BCTTC IAE", "PD IAE", "IAE ratio"
+        );
+        for (i, a) in AXES.iter().enumerate() {
+            let _ = writeln!(
+                s,
+                "{:<5} | {:>10.4} | {:>10.4} | {:>9.3}",
+                format!("{a}_e"),
+                ib[i],
+                ip[i],
+                ib[i] / ip[i]
+            );
+        }
+    }
+    let _ = writeln!(s, "IAE in m s (psi: rad s), ITAE in m s^2 (rad s^2), SI units over each flight; ratio = BCTTC / PD");
     s
 }

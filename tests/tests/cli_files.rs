@@ -172,7 +172,8 @@ fn scenario_files_are_read_and_checked() {
     let (code, out) = run_cli(&["run", "--scenario", p.to_str().unwrap(), "--json"]);
     assert_eq!(code, 0, "{out}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert!(v["max_abs_after_20s"]["x"].as_f64().unwrap() == 0.0);
+    // A 2 s flight has no error after 20 s: null, not a perfect zero.
+    assert!(v["max_abs_after_20s"]["x"].is_null(), "{v}");
     // Holding the start point: no lateral error at all; z sags about a centimetre while mu_5
     // learns the dead zone (v_5 of (112) starts at the applied, not the nominal, voltage).
     assert!(v["iae"]["x"].as_f64().unwrap() < 1e-6, "{v}");

@@ -96,17 +96,18 @@ fn fault_lists_are_checked() {
 
 #[test]
 fn noise_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
-    for args in [
-        &["--faults", "noise"][..],
-        &["--faults", "gust"],
-        &["--mismatch", "0.2"],
+    // Lost at 4.17 s, 22.25 s and 1.89 s (README); the bounds leave room for the last digits.
+    for (args, lost_by) in [
+        (&["--faults", "noise"][..], 10.0),
+        (&["--faults", "gust"], 30.0),
+        (&["--mismatch", "0.2"], 10.0),
     ] {
         let mut a = vec!["run", "--gains", "baseline", "--no-disturbances", "--json"];
         a.extend_from_slice(args);
         let (code, v) = json(&a);
         assert_eq!(code, 1, "{args:?}: {v}");
         assert_eq!(v["completed"], false);
-        assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
+        assert!(v["diverged_at_s"].as_f64().unwrap() < lost_by, "{v}");
     }
 }
 

@@ -442,3 +442,57 @@ fn margin_flies_a_grid_and_bisects_below_the_first_failure() {
     assert_eq!(v["track"], 0.0, "{v}");
     assert!(v["track_iae"].is_null());
 }
+
+/// Text output of a command line.
+fn text_of(args: &[&str]) -> (u8, String) {
+    let cli =
+        Cli::try_parse_from(std::iter::once("firmware-sim").chain(args.iter().copied())).unwrap();
+    let mut out = Vec::new();
+    let code = execute(&cli, &mut out);
+    (code, String::from_utf8(out).unwrap())
+}
+
+#[test]
+fn a_flight_lost_before_20_s_has_no_after_20_s_figure() {
+    for args in [
+        &["run", "--gains", "paper", "--no-disturbances"][..],
+        &["run", "--faults", "noise", "--no-disturbances"],
+    ] {
+        let (code, table) = text_of(args);
+        assert_eq!(code, 1, "{table}");
+        // One dash per axis in the after-20 s column, and no zero posing as a figure there.
+        assert_eq!(table.matches('—').count(), 4, "{table}");
+        assert!(table.contains("cover the"), "{table}");
+        let mut json_args = args.to_vec();
+        json_args.push("--json");
+        let (_, out) = text_of(&json_args);
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        for axis in ["x", "y", "z", "psi"] {
+            assert!(v["max_abs_after_20s"][axis].is_null(), "{v}");
+        }
+    }
+}
+
+#[test]
+fn compare_takes_no_ratio_over_flights_of_different_length() {
+    // With every disturbance the PD is lost at 1.888 s and the BCTTC flies the 100 s.
+    let (code, table) = text_of(&["compare"]);
+    assert_eq!(code, 0, "{table}");
+    assert!(!table.contains("IAE ratio ITAE ratio"), "{table}");
+    assert!(table.contains("PD lost at 1.888 s: no ratio"), "{table}");
+    let (_, out) = text_of(&["compare", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["common"]["ticks"], 1888, "{v}");
+    // Over the interval both flew, the BCTTC is ahead on every axis.
+    for axis in ["x", "y", "z", "psi"] {
+        let b = v["common"]["bcttc_iae"][axis].as_f64().unwrap();
+        let p = v["common"]["pd_iae"][axis].as_f64().unwrap();
+        assert!(b < p, "{axis}: {b} vs {p}");
+    }
+    // Without disturbances both fly the 100 s, and the ratio is printed.
+    let (_, table) = text_of(&["compare", "--no-disturbances"]);
+    assert!(table.contains("IAE ratio ITAE ratio"), "{table}");
+    let (_, out) = text_of(&["compare", "--no-disturbances", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["common"].is_null(), "{v}");
+}
