@@ -54,9 +54,8 @@ fn check_page(doc: &Html, figures: &[String]) {
     }
     assert_eq!(select(doc, "figure").len(), figures.len());
     assert!(select(doc, "script, link, img, iframe, object").is_empty());
-    for e in select(doc, "[src], [href]") {
-        panic!("a resource is fetched: {:?}", e.value());
-    }
+    let fetched: Vec<_> = select(doc, "[src], [href]").iter().map(|e| e.html()).collect();
+    assert!(fetched.is_empty(), "resources fetched: {fetched:?}");
 }
 
 const FLIGHT: [&str; 7] = [
