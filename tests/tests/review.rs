@@ -54,7 +54,10 @@ fn check_page(doc: &Html, figures: &[String]) {
     }
     assert_eq!(select(doc, "figure").len(), figures.len());
     assert!(select(doc, "script, link, img, iframe, object").is_empty());
-    let fetched: Vec<_> = select(doc, "[src], [href]").iter().map(|e| e.html()).collect();
+    let fetched: Vec<_> = select(doc, "[src], [href]")
+        .iter()
+        .map(|e| e.html())
+        .collect();
     assert!(fetched.is_empty(), "resources fetched: {fetched:?}");
 }
 
