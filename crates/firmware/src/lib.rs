@@ -20,6 +20,7 @@
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
 mod fmt;
+pub mod replay;
 pub mod sensor;
 
 use bctt_core::{Bctt, Measurement, Pd, Reference, Saturation, StepError, Trajectory};
@@ -416,5 +417,10 @@ where
     /// The battery sensor.
     pub fn battery_mut(&mut self) -> &mut B {
         &mut self.battery
+    }
+
+    /// The reference source (a replay feeds it between ticks).
+    pub fn trajectory_mut(&mut self) -> &mut T {
+        &mut self.trajectory
     }
 }
