@@ -153,13 +153,8 @@ impl SetDutyCycle for KeptDuty {
 }
 
 /// FNV-1a over every tick's duties, voltage bits and fault (`fnv`, no_std).
+#[derive(Default)]
 pub struct OutputHash(fnv::FnvHasher);
-
-impl Default for OutputHash {
-    fn default() -> Self {
-        Self(fnv::FnvHasher::default())
-    }
-}
 
 impl OutputHash {
     /// Fold in one tick.
