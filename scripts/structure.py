@@ -14,7 +14,7 @@ import re
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-CRATES = ["crates/bctt-core", "crates/plant", "crates/firmware", "crates/estimator", "firmware-sim"]
+CRATES = ["crates/bctt-core", "crates/plant", "crates/firmware", "crates/estimator", "firmware-sim", "boards/stm32f405"]
 MAX_FN_LINES = 80
 LONG_FN_CRATES = {"crates/bctt-core"}
 

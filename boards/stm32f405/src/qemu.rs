@@ -1,0 +1,174 @@
+//! The replay image for QEMU's `netduinoplus2` (an STM32F405): the firmware path of the flashed
+//! image, fed a recorded SIL flight instead of sensors.
+//!
+//! What differs from the flashed image, all behind the `qemu` feature: no clock tree is set up
+//! (QEMU models no RCC, so a PLL never reports lock; the core runs at whatever QEMU emulates),
+//! the ESC channels keep their duty in memory instead of driving TIM8, the measurements, supply
+//! and references come from `replay.bin` (written by `bctt-replay record`) over semihosting,
+//! and the results are printed over semihosting. The controller, the flight loop, the volts to
+//! duty conversion and the arithmetic are those of the flashed image.
+//!
+//! Instruction counts: QEMU runs with `-icount shift=0`, one instruction per nanosecond of
+//! virtual time, and SysTick counts the emulated core clock. A loop of known length (two
+//! Thumb-2 instructions an iteration, `subs` and `bne`) calibrates SysTick counts per
+//! instruction; each tick's count is the SysTick difference across it, divided by that.
+//!
+//! Printed, one `name value` a line: `ticks`, `hash` (the same FNV-1a as `bctt-replay hash`),
+//! `systick_per_kinsn` (SysTick counts per 1000 instructions), `tick_instructions` and
+//! `bctt_instructions` (mean per tick: the whole flight-loop tick, and the controller's step
+//! alone), `stack_bytes` (the high-water mark).
+
+use cortex_m::peripheral::{syst::SystClkSource, SYST};
+use cortex_m_semihosting::{debug, hprintln, nr, syscall};
+use firmware::replay::{replay_controller, Record, Replay, RECORD_BYTES};
+use firmware::{ControlOutput, FlightController};
+
+/// Records read per semihosting call.
+const CHUNK: usize = 16;
+/// Iterations of the calibration loop.
+const CALIBRATION_ITERATIONS: u32 = 1_000_000;
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo) -> ! {
+    hprintln!("panic: {}", info);
+    exit(debug::EXIT_FAILURE)
+}
+
+fn fail(what: &str) -> ! {
+    hprintln!("error: {}", what);
+    exit(debug::EXIT_FAILURE)
+}
+
+/// End the emulation with `status` (semihosting SYS_EXIT); waits if the host ignores it.
+fn exit(status: debug::ExitStatus) -> ! {
+    debug::exit(status);
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+/// SysTick counts elapsed from `start` to `end` (a 24-bit down-counter).
+fn elapsed(start: u32, end: u32) -> u32 {
+    start.wrapping_sub(end) & 0x00FF_FFFF
+}
+
+/// SysTick counts per 1000 instructions, from a loop of known length.
+fn calibrate() -> u64 {
+    let mut counts = 0u64;
+    // Eight rounds, so that no round exceeds SysTick's 24 bits.
+    for _ in 0..8 {
+        let t0 = SYST::get_current();
+        // SAFETY: a register-only countdown loop; it touches no memory.
+        unsafe {
+            core::arch::asm!(
+                "1:",
+                "subs {0}, {0}, #1",
+                "bne 1b",
+                inout(reg) CALIBRATION_ITERATIONS / 8 => _,
+                options(nomem, nostack)
+            );
+        }
+        counts += u64::from(elapsed(t0, SYST::get_current()));
+    }
+    counts * 1000 / (2 * u64::from(CALIBRATION_ITERATIONS))
+}
+
+/// The controller, with the SysTick counts of its steps.
+struct Timed<C> {
+    inner: C,
+    counts: u64,
+}
+
+impl<C: FlightController> FlightController for Timed<C> {
+    fn control(
+        &mut self,
+        meas: &bctt_core::Measurement,
+        reference: &bctt_core::Reference,
+    ) -> Result<ControlOutput, bctt_core::StepError> {
+        let t0 = SYST::get_current();
+        let out = self.inner.control(meas, reference);
+        self.counts += u64::from(elapsed(t0, SYST::get_current()));
+        out
+    }
+
+    fn set_supply(&mut self, volts: f32) -> Result<(), bctt_core::StepError> {
+        self.inner.set_supply(volts)
+    }
+}
+
+struct NoDelay;
+impl embedded_hal::delay::DelayNs for NoDelay {
+    fn delay_ns(&mut self, _ns: u32) {}
+}
+
+/// Read up to `buf.len()` bytes of the open file `fd`; the number read.
+fn read(fd: usize, buf: &mut [u8]) -> usize {
+    // SAFETY: SYS_READ writes at most `buf.len()` bytes into `buf` and returns how many it did
+    // not read.
+    let left = unsafe { syscall!(READ, fd, buf.as_mut_ptr(), buf.len()) };
+    buf.len().saturating_sub(left)
+}
+
+pub fn run() -> ! {
+    let Some(mut cp) = cortex_m::Peripherals::take() else {
+        fail("peripherals taken")
+    };
+    cp.SYST.set_clock_source(SystClkSource::Core);
+    cp.SYST.set_reload(0x00FF_FFFF);
+    cp.SYST.clear_current();
+    cp.SYST.enable_counter();
+    let per_kinsn = calibrate();
+    if per_kinsn == 0 {
+        fail("SysTick does not count");
+    }
+
+    let name = b"replay.bin\0";
+    // SAFETY: a NUL-terminated name and its length without the NUL.
+    let fd = unsafe { syscall!(OPEN, name.as_ptr(), nr::open::R_BINARY, name.len() - 1) };
+    if fd == usize::MAX {
+        fail("cannot open replay.bin");
+    }
+    let mut buf = [0u8; CHUNK * RECORD_BYTES];
+    let mut got = read(fd, &mut buf);
+    if got < RECORD_BYTES {
+        fail("replay.bin holds no record");
+    }
+    let first = Record::decode(buf[..RECORD_BYTES].try_into().unwrap_or(&[0; RECORD_BYTES]));
+    let Some(bctt) = replay_controller(&first) else {
+        fail("controller configuration")
+    };
+    let mut replay: Replay<Timed<bctt_core::Bctt>, 64> = Replay::new(
+        Timed {
+            inner: bctt,
+            counts: 0,
+        },
+        &mut NoDelay,
+    );
+    let mut tick_counts = 0u64;
+    while got >= RECORD_BYTES {
+        for chunk in buf[..got - got % RECORD_BYTES].chunks_exact(RECORD_BYTES) {
+            let Ok(bytes) = chunk.try_into() else {
+                fail("record size")
+            };
+            let r = Record::decode(bytes);
+            let t0 = SYST::get_current();
+            replay.step(&r);
+            tick_counts += u64::from(elapsed(t0, SYST::get_current()));
+        }
+        got = read(fd, &mut buf);
+    }
+    // SAFETY: closes the file opened above.
+    unsafe { syscall!(CLOSE, fd) };
+    let ticks = u64::from(replay.ticks);
+    let per_tick = |counts: u64| counts * 1000 / per_kinsn / ticks.max(1);
+    hprintln!("ticks {}", ticks);
+    hprintln!("hash 0x{:016x}", replay.hash.value());
+    hprintln!("systick_per_kinsn {}", per_kinsn);
+    hprintln!("tick_instructions {}", per_tick(tick_counts));
+    hprintln!(
+        "bctt_instructions {}",
+        per_tick(replay.flight.controller().counts)
+    );
+    hprintln!("stack_bytes {}", crate::stack::high_water_bytes());
+    exit(debug::EXIT_SUCCESS)
+}

@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Replay a recorded SIL flight on an emulated STM32F405 (QEMU netduinoplus2) and compare every
+# output with the host, bit for bit. Prints one `name value` a line (INTERFACES.md style):
+#   arm_replay_ticks, host_hash, arm_hash          the stream and both output hashes
+#   arm_tick_instructions, arm_bctt_instructions   Thumb-2 instructions per tick (QEMU icount,
+#                                                  SysTick calibrated on a loop of known length)
+#   arm_stack_bytes                                stack high-water mark of the replay image
+#   arm_flash_bytes, arm_ram_bytes                 of the image that is flashed: vector table,
+#                                                  code, constants and data; statics plus the
+#                                                  replay image's stack high-water mark
+# Exits 1 when the hashes differ. Needs the thumbv7em-none-eabihf target and qemu-system-arm.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ticks=${1:-10000}
+board=boards/stm32f405
+elf=$board/target/thumbv7em-none-eabihf/release/bctt-stm32f405
+
+cargo build --release -q -p firmware-sim --bin bctt-replay
+(cd $board && cargo build --release -q)
+read -r flash_vt flash_text flash_ro flash_data static_bss < <(size -A "$elf" | awk '
+  $1 == ".vector_table" { vt = $2 } $1 == ".text" { t = $2 } $1 == ".rodata" { r = $2 }
+  $1 == ".data" { d = $2 } $1 == ".bss" || $1 == ".uninit" { b += $2 }
+  END { print vt + 0, t + 0, r + 0, d + 0, b + 0 }')
+(cd $board && cargo build --release -q --features qemu)
+
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+target/release/bctt-replay record "$work/replay.bin" "$ticks" > "$work/record.txt"
+grep -q "^sil_match $ticks$" "$work/record.txt"
+target/release/bctt-replay hash "$work/replay.bin" > "$work/host.txt"
+(cd "$work" && timeout 900 qemu-system-arm -machine netduinoplus2 -nographic -monitor none \
+    -serial none -semihosting-config enable=on,target=native -icount shift=0 \
+    -kernel "$OLDPWD/$elf") > "$work/arm.txt"
+get() { awk -v k="$1" '$1 == k { print $2 }' "$2"; }
+host_hash=$(get hash "$work/host.txt")
+arm_hash=$(get hash "$work/arm.txt")
+stack=$(get stack_bytes "$work/arm.txt")
+echo "arm_replay_ticks $(get ticks "$work/arm.txt")"
+echo "host_hash $host_hash"
+echo "arm_hash $arm_hash"
+echo "arm_systick_per_kinsn $(get systick_per_kinsn "$work/arm.txt")"
+echo "arm_tick_instructions $(get tick_instructions "$work/arm.txt")"
+echo "arm_bctt_instructions $(get bctt_instructions "$work/arm.txt")"
+echo "arm_stack_bytes $stack"
+echo "arm_flash_bytes $((flash_vt + flash_text + flash_ro + flash_data))"
+echo "arm_ram_bytes $((flash_data + static_bss + stack))"
+if [ "$(get ticks "$work/arm.txt")" != "$ticks" ] || [ -z "$host_hash" ] || [ "$host_hash" != "$arm_hash" ]; then
+    echo "FAIL: the emulated MCU's outputs differ from the host's" >&2
+    exit 1
+fi
