@@ -10,6 +10,7 @@ use crate::scenario::{apply_dist_scale, Scenario};
 use crate::sim::{self, FlightResult};
 use crate::spec::{
     check_duration, check_rate, check_substeps, nominal_from, ControllerSpec, FlightSpec, SimError,
+    Traj,
 };
 use crate::{report, review};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -57,6 +58,19 @@ pub enum Command {
     },
     /// Monte Carlo: many randomized flights on every core; a summary table (or JSON).
     Batch(BatchArgs),
+    /// The tracking envelope: a figure-eight 1 m across at rising peak speeds; RMS and max
+    /// position error against speed, and where thrust or tilt saturates.
+    Envelope {
+        /// `paper`, `baseline`, `yaw-last`, `tuned`, or a TOML file.
+        #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
+        gains: String,
+        /// Write the envelope figure (SVG) into this directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// The plant parameters, the limits derived from them, and a feasibility verdict (exit
     /// status 1 when infeasible).
     Params {
@@ -127,6 +141,10 @@ pub struct FlightArgs {
     /// [default: the scenario's, 1].
     #[arg(long = "fault-seed")]
     pub fault_seed: Option<u64>,
+    /// Fly time-stamped setpoints from a CSV file (`t,x,y,z,yaw`, optionally `vx,vy,vz`)
+    /// instead of the scenario's reference.
+    #[arg(long)]
+    pub trajectory: Option<PathBuf>,
     /// Write the figures (SVG) into this directory.
     #[arg(long)]
     pub plots: Option<PathBuf>,
@@ -239,6 +257,10 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
     if a.no_disturbances {
         sc.disturbances = [0.0; 5];
     }
+    if let Some(p) = &a.trajectory {
+        let track = crate::setpoints::Setpoints::read(p).map_err(CliError::Input)?;
+        sc.trajectory = Traj::Setpoints(std::sync::Arc::new(track));
+    }
     if let Some(s) = &a.dist_scale {
         apply_dist_scale(s, &mut sc.disturbances).map_err(CliError::Input)?;
     }
@@ -264,7 +286,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         params: np.params,
         nominal,
         controller,
-        trajectory: sc.trajectory,
+        trajectory: sc.trajectory.clone(),
         disturbances: sc.disturbances,
         disturbance_phase: [0.0; 5],
         rate_hz: sc.rate_hz,
@@ -331,7 +353,7 @@ impl Progress {
 pub fn fly_reporting(
     spec: &FlightSpec,
     log: Option<&Path>,
-    trace: Option<&mut Trace>,
+    trace: Option<&mut dyn Observer>,
     label: &str,
 ) -> Result<(FlightResult, f64), CliError> {
     let mut progress = Progress::new(label);
@@ -419,11 +441,40 @@ fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let drawn = a.flight.plots.is_some() || report_file.is_some();
     let mut trace = drawn.then(|| Trace::new(ticks, 5000));
     let kind = spec.controller.kind();
-    let (r, wall) = fly_reporting(&spec, a.log.as_deref(), trace.as_mut(), kind)?;
+    let mut step = match &spec.trajectory {
+        Traj::Step(s) => Some(crate::metrics::StepWatch::new(*s)),
+        _ => None,
+    };
+    let (r, wall) = {
+        let mut obs: (Option<&mut Trace>, Option<&mut crate::metrics::StepWatch>) =
+            (trace.as_mut(), step.as_mut());
+        fly_reporting(&spec, a.log.as_deref(), Some(&mut obs), kind)?
+    };
+    let response = step.as_ref().map(crate::metrics::StepWatch::response);
     if a.flight.json {
-        let _ = writeln!(out, "{}", report::to_json(&spec, &r, wall));
+        let mut v = report::to_json(&spec, &r, wall);
+        if let (Some(resp), Some(o)) = (response, v.as_object_mut()) {
+            o.insert(
+                "step".into(),
+                serde_json::to_value(resp).unwrap_or_default(),
+            );
+        }
+        let _ = writeln!(out, "{v}");
     } else {
         let _ = write!(out, "{}", report::to_table(&spec, &r, wall));
+        if let Some(s) = response {
+            let f = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), |v| format!("{v:.2} s"));
+            let _ = writeln!(
+                out,
+                "step of {:.2} m in {}: rise (10-90 %) {}, overshoot {:.1} %, settled to {} m after {}",
+                s.size_m,
+                ["x", "y", "z"][s.axis],
+                f(s.rise_s),
+                100.0 * s.overshoot,
+                crate::metrics::STEP_SETTLE_BAND_M,
+                f(s.settling_s)
+            );
+        }
     }
     if let Some(t) = &trace {
         let figures = figures_or_error(plots::flight_svgs(kind, &t.rows, &spec.params))?;
@@ -569,6 +620,33 @@ fn margin(gains: &str, json: bool, out: &mut dyn Write) -> Result<bool, CliError
         }
     }
     Ok(true)
+}
+
+fn envelope(
+    gains: &str,
+    plots: &Option<PathBuf>,
+    json: bool,
+    out: &mut dyn Write,
+) -> Result<bool, CliError> {
+    let args = FlightArgs {
+        scenario: "hover".into(),
+        gains: Some(gains.into()),
+        pd_gains: "flying".into(),
+        ..FlightArgs::default()
+    };
+    check_plot_dir(plots)?;
+    let base = flight_spec(&args, ControllerKind::Bcttc)?;
+    let e = crate::envelope::envelope(&base).map_err(CliError::Sim)?;
+    if json {
+        let _ = writeln!(out, "{}", serde_json::to_value(&e).unwrap_or_default());
+    } else {
+        let _ = write!(out, "{}", crate::envelope::table(&e));
+    }
+    if let Some(dir) = plots {
+        let figs = figures_or_error(plots::envelope_svg(&e).map(|f| vec![f]))?;
+        write_plots(dir, || Ok(plots::write_figures(dir, &figs)?))?;
+    }
+    Ok(e.points.iter().all(|p| p.completed))
 }
 
 fn gains_report(
@@ -732,6 +810,7 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
         Command::Compare(a) => compare(a, out),
         Command::Batch(a) => batch(a, out),
         Command::Margin { gains, json } => margin(gains, *json, out),
+        Command::Envelope { gains, plots, json } => envelope(gains, plots, *json, out),
         Command::Gains {
             gains,
             params,

@@ -8,6 +8,7 @@
 pub mod atomic;
 pub mod batch;
 pub mod cli;
+pub mod envelope;
 pub mod faults;
 pub mod fileerr;
 pub mod gains_file;
@@ -21,6 +22,7 @@ pub mod report;
 pub mod review;
 pub mod rng;
 pub mod scenario;
+pub mod setpoints;
 pub mod sim;
 pub mod spec;
 

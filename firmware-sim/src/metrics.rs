@@ -248,3 +248,92 @@ impl crate::observe::Observer for IaeHistory {
         Ok(())
     }
 }
+
+/// Settling band of a step response, m.
+pub const STEP_SETTLE_BAND_M: f64 = 0.02;
+
+/// The response to a position step along its largest axis: 10-90 % rise time, overshoot, and
+/// the time after the step from which the error stays within [`STEP_SETTLE_BAND_M`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct StepResponse {
+    /// The axis that steps (0 x, 1 y, 2 z).
+    pub axis: usize,
+    /// The step, m.
+    pub size_m: f64,
+    /// 10 % to 90 % of the step, s (none: never reached 90 %).
+    pub rise_s: Option<f64>,
+    /// Largest excursion past the target, as a fraction of the step.
+    pub overshoot: f64,
+    /// From the step until the error last left the band, s (none: never inside it at the end).
+    pub settling_s: Option<f64>,
+}
+
+/// Watches a flight for [`StepResponse`].
+#[derive(Clone, Debug)]
+pub struct StepWatch {
+    step: bctt_core::Step,
+    axis: usize,
+    t10: Option<f64>,
+    t90: Option<f64>,
+    peak: f64,
+    last_out: Option<f64>,
+    inside_at_end: bool,
+}
+
+impl StepWatch {
+    /// For `step`.
+    pub fn new(step: bctt_core::Step) -> Self {
+        let d = |i: usize| (step.to[i] - step.from[i]).abs();
+        let axis = (0..3).fold(0, |a, i| if d(i) > d(a) { i } else { a });
+        Self {
+            step,
+            axis,
+            t10: None,
+            t90: None,
+            peak: 0.0,
+            last_out: None,
+            inside_at_end: false,
+        }
+    }
+
+    /// The response seen.
+    pub fn response(&self) -> StepResponse {
+        let a = self.axis;
+        let size = f64::from(self.step.to[a] - self.step.from[a]);
+        let at = f64::from(self.step.at_s);
+        StepResponse {
+            axis: a,
+            size_m: size,
+            rise_s: self.t10.zip(self.t90).map(|(a, b)| b - a),
+            overshoot: (self.peak - 1.0).max(0.0),
+            settling_s: self
+                .inside_at_end
+                .then(|| self.last_out.map_or(0.0, |t| t - at).max(0.0)),
+        }
+    }
+}
+
+impl crate::observe::Observer for StepWatch {
+    fn row(&mut self, r: &Row) -> std::io::Result<()> {
+        let a = self.axis;
+        let (from, to) = (f64::from(self.step.from[a]), f64::from(self.step.to[a]));
+        if r.t < f64::from(self.step.at_s) || to == from {
+            return Ok(());
+        }
+        // Progress along the step: 0 at the start, 1 at the target.
+        let q = (r.x.position[a] - from) / (to - from);
+        if q >= 0.1 && self.t10.is_none() {
+            self.t10 = Some(r.t);
+        }
+        if q >= 0.9 && self.t90.is_none() {
+            self.t90 = Some(r.t);
+        }
+        self.peak = self.peak.max(q);
+        let err = (r.x.position - nalgebra::Vector3::from(self.step.to.map(f64::from))).norm();
+        self.inside_at_end = err <= STEP_SETTLE_BAND_M;
+        if !self.inside_at_end {
+            self.last_out = Some(r.t);
+        }
+        Ok(())
+    }
+}

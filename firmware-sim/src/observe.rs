@@ -43,6 +43,15 @@ impl<A: Observer, B: Observer> Observer for (A, B) {
     }
 }
 
+impl<O: Observer> Observer for Option<O> {
+    fn row(&mut self, row: &Row) -> std::io::Result<()> {
+        match self {
+            Some(o) => o.row(row),
+            None => Ok(()),
+        }
+    }
+}
+
 impl<O: Observer + ?Sized> Observer for &mut O {
     fn row(&mut self, row: &Row) -> std::io::Result<()> {
         (**self).row(row)

@@ -537,3 +537,69 @@ pub fn compare_svgs(bcttc: &[Row], pd: &[Row]) -> Result<Vec<Figure>, Box<dyn st
     )?;
     Ok(vec![f1, f2])
 }
+
+/// The tracking envelope: RMS and largest error after the first lap against peak speed, with
+/// the physical edge as a vertical line.
+pub fn envelope_svg(e: &crate::envelope::Envelope) -> Result<Figure, Box<dyn std::error::Error>> {
+    let title = "Tracking envelope: figure-eight 1 m across, errors after the first lap";
+    let mut svg = String::new();
+    {
+        let whole = SVGBackend::with_string(&mut svg, (900 + LEGEND_W, 500)).into_drawing_area();
+        whole.fill(&WHITE)?;
+        let (area, legend) = whole.split_horizontally(900);
+        let pick = |f: fn(&crate::envelope::Point) -> Option<f64>| -> Vec<(f64, f64)> {
+            e.points
+                .iter()
+                .filter_map(|p| f(p).map(|v| (p.peak_speed_mps, v)))
+                .collect()
+        };
+        let rms = pick(|p| p.rms_m);
+        let max = pick(|p| p.max_m);
+        let top = max.iter().map(|p| p.1).fold(0.1, f64::max) * 1.1;
+        let x1 = crate::envelope::SPEEDS
+            .iter()
+            .copied()
+            .fold(e.edge_speed_mps, f64::max)
+            * 1.05;
+        let mut chart = ChartBuilder::on(&area)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x1, 0.0..top)?;
+        chart
+            .configure_mesh()
+            .x_desc("peak speed (m/s)")
+            .y_desc("position error (m)")
+            .light_line_style(WHITE.mix(0.0))
+            .draw()?;
+        for (pts, c) in [(&rms, COLORS[0]), (&max, COLORS[1])] {
+            chart.draw_series(LineSeries::new(
+                pts.iter().copied(),
+                ShapeStyle::from(&c).stroke_width(2),
+            ))?;
+            chart.draw_series(pts.iter().map(|p| Circle::new(*p, 3, c.filled())))?;
+        }
+        let edge = e.edge_speed_mps;
+        chart.draw_series(DashedLineSeries::new(
+            [(edge, 0.0), (edge, top)],
+            4,
+            4,
+            ShapeStyle::from(&LIMIT).stroke_width(1),
+        ))?;
+        draw_legend(
+            &legend,
+            &[
+                ("RMS".into(), COLORS[0], false),
+                ("max".into(), COLORS[1], false),
+                ("thrust edge".into(), LIMIT, true),
+            ],
+        )?;
+        whole.present()?;
+    }
+    Ok(Figure {
+        name: "envelope".into(),
+        title: title.to_owned(),
+        svg,
+    })
+}

@@ -12,7 +12,7 @@
 use crate::metrics::{AXES, SETTLE_S};
 use crate::plots::Figure;
 use crate::sim::{FlightResult, Outcome};
-use crate::spec::{ControllerSpec, FlightSpec, Traj};
+use crate::spec::{ControllerSpec, FlightSpec};
 use std::fmt::Write;
 
 /// One flight on the page: its spec, its result and its figures.
@@ -87,10 +87,7 @@ fn outcome_html(label: &str, r: &FlightResult) -> String {
 fn settings_html(s: &FlightSpec) -> String {
     let mut t = String::from("<table>\n");
     let (x, f) = (&s.initial, &s.faults);
-    let trajectory = match &s.trajectory {
-        Traj::Paper => "Section VI curve".to_owned(),
-        Traj::Hover(h) => format!("hold {:?} m at yaw {} rad", h.position, h.yaw),
-    };
+    let trajectory = s.trajectory.describe();
     for (k, v) in [
         ("scenario", s.scenario.clone()),
         ("controller", s.controller.kind().to_owned()),

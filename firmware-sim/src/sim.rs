@@ -148,7 +148,7 @@ pub fn fly(
             measurement: measure(&spec.initial),
         },
         battery,
-        spec.trajectory,
+        spec.trajectory.clone(),
         dt as f32,
     );
     if let Some(tau) = spec.position_filter_s {

@@ -41,13 +41,24 @@ pub fn check_substeps(n: i64) -> Result<u32, String> {
     }
 }
 
+/// Most waypoints a scenario file may give.
+pub const MAX_WAYPOINTS: usize = 32;
+
 /// Which reference to fly.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum Traj {
     /// Section VI.
     Paper,
     /// Hold a point.
     Hover(bctt_core::reference::Hover),
+    /// A position step.
+    Step(bctt_core::Step),
+    /// A Lissajous figure: a figure-eight, a circle, or any other.
+    Lissajous(bctt_core::Lissajous),
+    /// Piecewise polynomials through waypoints.
+    Waypoints(Box<bctt_core::Waypoints<MAX_WAYPOINTS>>),
+    /// Time-stamped setpoints from a file, interpolated.
+    Setpoints(std::sync::Arc<crate::setpoints::Setpoints>),
 }
 
 impl Trajectory for Traj {
@@ -55,6 +66,27 @@ impl Trajectory for Traj {
         match self {
             Traj::Paper => bctt_core::PaperTrajectory.sample(t_s),
             Traj::Hover(h) => h.sample(t_s),
+            Traj::Step(s) => s.sample(t_s),
+            Traj::Lissajous(l) => l.sample(t_s),
+            Traj::Waypoints(w) => w.sample(t_s),
+            Traj::Setpoints(s) => s.sample(t_s),
+        }
+    }
+}
+
+impl Traj {
+    /// What it is, for reports.
+    pub fn describe(&self) -> String {
+        match self {
+            Traj::Paper => "Section VI curve".to_owned(),
+            Traj::Hover(h) => format!("hold {:?} m at yaw {} rad", h.position, h.yaw),
+            Traj::Step(s) => format!("step from {:?} to {:?} m at {} s", s.from, s.to, s.at_s),
+            Traj::Lissajous(l) => format!(
+                "Lissajous about {:?} m, amplitudes {:?} m, frequencies {:?} rad/s, phases {:?} rad",
+                l.center, l.amplitude, l.omega, l.phase
+            ),
+            Traj::Waypoints(w) => format!("{} waypoints, minimum jerk between them", w.points().len()),
+            Traj::Setpoints(s) => format!("{} setpoints from {}", s.len(), s.source()),
         }
     }
 }

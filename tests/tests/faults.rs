@@ -211,3 +211,25 @@ fn a_position_low_pass_rides_out_the_sensor_noise() {
     assert_eq!(code, 0, "{v}");
     assert!(v["max_abs_after_20s"]["z"].as_f64().unwrap() < 0.2, "{v}");
 }
+
+/// The README's mismatch figure: 143 of 200 seeded draws (71.5 %) of a 20 % model mismatch
+/// complete without disturbances. A deterministic figure of the seeded batch; a change in the
+/// controller or the draws that moves it must move the README with it.
+#[test]
+fn the_readme_mismatch_batch_figure_holds() {
+    let (code, v) = json(&[
+        "batch",
+        "--runs",
+        "200",
+        "--seed",
+        "1",
+        "--mismatch",
+        "0.2",
+        "--no-disturbances",
+        "--json",
+    ]);
+    assert_eq!(code, 1, "not every flight completes");
+    assert_eq!(v["completed_fraction"], 0.715, "{v}");
+    assert_eq!(v["panics"], 0);
+    assert_eq!(v["commands_out_of_range"], 0);
+}

@@ -35,5 +35,7 @@ pub use io::{Measurement, Reference, Signal, StepError};
 pub use model::{Hover, NominalModel, RPM_3000};
 pub use nalgebra;
 pub use pd::{Pd, PdCommand, PdGains};
-pub use reference::{PaperTrajectory, Trajectory};
+pub use reference::{
+    Lissajous, PaperTrajectory, Step, Trajectory, TrajectoryError, Waypoint, Waypoints,
+};
 pub use yaw::YawMode;
