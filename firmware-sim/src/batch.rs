@@ -80,24 +80,26 @@ pub fn run_with(
     (0..runs)
         .into_par_iter()
         .map(|i| {
-            let spec = randomize(base, seed, i, mismatch);
-            let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
-                sim::fly(&spec, &mut (), &mut |_, _| {})
-            }));
-            let out = match r {
-                Ok(Ok(res)) => FlightOutcome::Flown(Box::new(res)),
-                Ok(Err(e)) => FlightOutcome::Refused(e.to_string()),
-                Err(p) => FlightOutcome::Panicked(
-                    p.downcast_ref::<&str>()
-                        .map(|s| s.to_string())
-                        .or_else(|| p.downcast_ref::<String>().cloned())
-                        .unwrap_or_else(|| "panic".into()),
-                ),
-            };
+            let out = fly_one(&randomize(base, seed, i, mismatch));
             progress(done.fetch_add(1, Ordering::Relaxed) + 1);
             out
         })
         .collect()
+}
+
+/// Fly one spec; a panic of the simulation is caught and reported, not propagated.
+pub fn fly_one(spec: &FlightSpec) -> FlightOutcome {
+    let r = std::panic::catch_unwind(AssertUnwindSafe(|| sim::fly(spec, &mut (), &mut |_, _| {})));
+    match r {
+        Ok(Ok(res)) => FlightOutcome::Flown(Box::new(res)),
+        Ok(Err(e)) => FlightOutcome::Refused(e.to_string()),
+        Err(p) => FlightOutcome::Panicked(
+            p.downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| p.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "panic".into()),
+        ),
+    }
 }
 
 /// Percentile `q` in [0, 1] of sorted values (nearest rank); 0 for none.
@@ -423,6 +425,19 @@ pub fn table(v: &Summary) -> String {
     s
 }
 
+/// A progress bar over `total` flights, labelled `label`, on stderr.
+pub fn flights_bar(label: &str, total: u64) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{label} [{{bar:40}}] {{pos}}/{{len}} flights {{elapsed_precise}} (eta {{eta}})"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar
+}
+
 /// Run a batch with a progress bar and return the summary.
 pub fn run_with_progress(
     base: &FlightSpec,
@@ -431,14 +446,7 @@ pub fn run_with_progress(
     faults: &[String],
     mismatch: f64,
 ) -> Summary {
-    let bar = indicatif::ProgressBar::new(runs);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "batch [{bar:40}] {pos}/{len} flights {elapsed_precise} (eta {eta})",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
+    let bar = flights_bar("batch", runs);
     let t0 = Instant::now();
     let outcomes = run_with(base, runs, seed, mismatch, &|d| bar.set_position(d));
     bar.finish_and_clear();

@@ -58,6 +58,9 @@ pub enum Command {
     },
     /// Monte Carlo: many randomized flights on every core; a summary table (or JSON).
     Batch(BatchArgs),
+    /// The survival matrix: every non-empty subset of d1..d5 at full size, randomized flights
+    /// each; per subset and overall the completed and tracked fractions.
+    Matrix(MatrixArgs),
     /// The tracking envelope: a figure-eight 1 m across at rising peak speeds; RMS and max
     /// position error against speed, and where thrust or tilt saturates.
     Envelope {
@@ -182,6 +185,20 @@ pub struct BatchArgs {
     pub runs: u64,
     /// Seed of the batch: flight `i` draws from `(seed, i)` alone.
     #[arg(long)]
+    pub seed: u64,
+}
+
+/// Options of `matrix`.
+#[derive(Args, Debug, Clone)]
+pub struct MatrixArgs {
+    /// Shared flight options (the disturbances are the matrix's own).
+    #[command(flatten)]
+    pub flight: FlightArgs,
+    /// Flights per subset.
+    #[arg(long, default_value_t = 20)]
+    pub runs: u64,
+    /// Seed: flight `i` of every subset draws from `(seed, i)`.
+    #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
 
@@ -622,6 +639,43 @@ fn margin(gains: &str, json: bool, out: &mut dyn Write) -> Result<bool, CliError
     Ok(true)
 }
 
+fn matrix(a: &MatrixArgs, out: &mut dyn Write) -> Result<bool, CliError> {
+    let f = &a.flight;
+    for (set, flag) in [
+        (f.no_disturbances, "--no-disturbances"),
+        (f.dist_scale.is_some(), "--dist-scale"),
+        (f.report.is_some(), "--report"),
+        (f.plots.is_some(), "--plots"),
+    ] {
+        if set {
+            return Err(flag_error(
+                flag,
+                "not for `matrix`, which sets the disturbances and draws no figure".into(),
+            ));
+        }
+    }
+    if a.runs == 0 {
+        return Err(flag_error(
+            "--runs",
+            "at least one flight per subset".into(),
+        ));
+    }
+    let mut spec = flight_spec(f, ControllerKind::Bcttc)?;
+    spec.nominal = nominal_from(&spec.params);
+    let total = a.runs * u64::from(crate::matrix::SUBSETS);
+    let bar = crate::batch::flights_bar("matrix", total);
+    let m = crate::matrix::matrix(&spec, a.runs, a.seed, spec.mismatch, &|d| {
+        bar.set_position(d)
+    });
+    bar.finish_and_clear();
+    if f.json {
+        let _ = writeln!(out, "{}", serde_json::to_value(&m).unwrap_or_default());
+    } else {
+        let _ = write!(out, "{}", crate::matrix::table(&m));
+    }
+    Ok(m.panics_or_refused == 0 && m.completed_fraction == 1.0)
+}
+
 fn envelope(
     gains: &str,
     plots: &Option<PathBuf>,
@@ -811,6 +865,7 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
         Command::Batch(a) => batch(a, out),
         Command::Margin { gains, json } => margin(gains, *json, out),
         Command::Envelope { gains, plots, json } => envelope(gains, plots, *json, out),
+        Command::Matrix(a) => matrix(a, out),
         Command::Gains {
             gains,
             params,

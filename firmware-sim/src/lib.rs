@@ -14,6 +14,7 @@ pub mod fileerr;
 pub mod gains_file;
 pub mod hal;
 pub mod margin;
+pub mod matrix;
 pub mod metrics;
 pub mod observe;
 pub mod params_file;

@@ -5,6 +5,7 @@ pub mod disturbance;
 pub mod esc;
 mod model;
 mod params;
+pub mod sensors;
 mod state;
 
 pub use disturbance::{Disturbance, DisturbanceValue, NoDisturbance, PaperDisturbances};
