@@ -73,6 +73,26 @@ fn the_readme_examples_fly_with_their_figures() {
 }
 
 #[test]
+fn the_readme_setpoint_example_flies_with_its_figures() {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples/setpoints.csv");
+    let (code, out) = run(&[
+        "run",
+        "--trajectory",
+        p.to_str().unwrap(),
+        "--no-disturbances",
+        "--duration",
+        "30",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for (axis, want) in [("x", 0.036), ("y", 0.048), ("z", 0.182)] {
+        let rms = v["rms"][axis].as_f64().unwrap();
+        assert!((rms - want).abs() < 0.001, "{axis}: {rms}");
+    }
+}
+
+#[test]
 fn every_kind_flies_from_a_scenario_file() {
     for (name, t) in [
         (
