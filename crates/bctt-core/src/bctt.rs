@@ -348,8 +348,7 @@ mod tests {
     use super::*;
     use crate::config::{Gains, Options, YawYield};
     use crate::model::NominalModel;
-
-    const DT: f32 = 1e-3;
+    use crate::testutil::{close, DT};
 
     fn model() -> NominalModel {
         NominalModel::consistent()
@@ -363,10 +362,6 @@ mod tests {
     fn hover_meas() -> Measurement {
         let h = model().hover();
         Measurement::at_rest([0.0, 0.0, 2.0], h.w, h.we)
-    }
-
-    fn close(a: f32, b: f32, rel: f32) -> bool {
-        (a - b).abs() <= rel * b.abs().max(1e-6)
     }
 
     #[test]

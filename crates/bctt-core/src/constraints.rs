@@ -159,10 +159,7 @@ pub fn extract(
 mod tests {
     use super::*;
     use crate::model::NominalModel;
-
-    fn close(a: f32, b: f32, rel: f32) -> bool {
-        (a - b).abs() <= rel * b.abs().max(1e-6)
-    }
+    use crate::testutil::close;
 
     #[test]
     fn yaw_first_levels_follow_34_36() {

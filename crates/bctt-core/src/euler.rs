@@ -215,16 +215,11 @@ mod tests {
     //! The stage alone, against values worked by hand from (75)-(80), with the baseline gains:
     //! P2 = diag(5, 5, 2), K2 = 0.01, epsilon_2 = 0.01, beta = 1.
     use super::*;
-
-    const DT: f32 = 1e-3;
+    use crate::testutil::{close, DT};
 
     fn stage(o: Options) -> (Consts, Gains) {
         let g = Gains::baseline();
         (Consts::new(&g, &o, DT), g)
-    }
-
-    fn close(a: f32, b: f32, rel: f32) -> bool {
-        (a - b).abs() <= rel * b.abs().max(1e-6)
     }
 
     fn input(euler: [f32; 3], r: &Reference, yielded: bool) -> Input<'_> {

@@ -39,3 +39,15 @@ pub use reference::{
     Lissajous, PaperTrajectory, Step, Trajectory, TrajectoryError, Waypoint, Waypoints,
 };
 pub use yaw::YawMode;
+
+/// What the unit tests of every stage share.
+#[cfg(test)]
+mod testutil {
+    /// The control period of the tests, s (1 kHz).
+    pub const DT: f32 = 1e-3;
+
+    /// `a` within `rel` of `b`, relative (absolute below 1e-6).
+    pub fn close(a: f32, b: f32, rel: f32) -> bool {
+        (a - b).abs() <= rel * b.abs().max(1e-6)
+    }
+}

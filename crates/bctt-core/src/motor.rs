@@ -173,18 +173,13 @@ mod tests {
     //! The stage alone, against values worked by hand from (108)-(113), with the baseline
     //! gains: P5 = 10, K5 = 0.01, epsilon_5 = 0.01, L_5 = 0.
     use super::*;
-
-    const DT: f32 = 1e-3;
+    use crate::testutil::{close, DT};
 
     fn stage() -> (Consts, Gains, Limits, NominalModel) {
         let m = NominalModel::consistent();
         let g = Gains::baseline();
         let k = Consts::new(&g, &Options::baseline(), &m, DT);
         (k, g, Limits::new(&m, 0.85, None), m)
-    }
-
-    fn close(a: f32, b: f32, rel: f32) -> bool {
-        (a - b).abs() <= rel * b.abs().max(1e-6)
     }
 
     /// The shaft torque that holds `we` (rad/s) in steady state, from (16).

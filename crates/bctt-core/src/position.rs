@@ -212,8 +212,7 @@ mod tests {
     use super::*;
     use crate::config::Config;
     use crate::law::zoh;
-
-    const DT: f32 = 1e-3;
+    use crate::testutil::{close, DT};
 
     fn stage() -> (Consts, Gains, Limits, NominalModel) {
         let m = NominalModel::consistent();
@@ -221,10 +220,6 @@ mod tests {
         let k = Consts::new(cfg.gains(), cfg.options(), &m, DT);
         let lim = Limits::new(&m, cfg.options().thrust_reserve, None);
         (k, *cfg.gains(), lim, m)
-    }
-
-    fn close(a: f32, b: f32, rel: f32) -> bool {
-        (a - b).abs() <= rel * b.abs().max(1e-6)
     }
 
     fn input(r: &Reference) -> Input<'_> {

@@ -174,17 +174,12 @@ mod tests {
     //! The stage alone, against values worked by hand from (100)-(106), with the baseline
     //! gains: P4 = 1, K4 = 0.01, epsilon_4 = 0.01, beta = 1.
     use super::*;
-
-    const DT: f32 = 1e-3;
+    use crate::testutil::{close, DT};
 
     fn stage() -> (Consts, Gains, Limits, NominalModel) {
         let m = NominalModel::consistent();
         let g = Gains::baseline();
         (Consts::new(&g, &m, DT), g, Limits::new(&m, 0.85, None), m)
-    }
-
-    fn close(a: f32, b: f32, rel: f32) -> bool {
-        (a - b).abs() <= rel * b.abs().max(1e-6)
     }
 
     #[test]

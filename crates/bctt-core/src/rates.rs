@@ -175,18 +175,13 @@ mod tests {
     //! baseline gains: P3 = 10, epsilon_3 = 0.01, roll/pitch first.
     use super::*;
     use crate::config::Config;
-
-    const DT: f32 = 1e-3;
+    use crate::testutil::{close, DT};
 
     fn stage() -> (Consts, Gains, Limits, NominalModel) {
         let m = NominalModel::consistent();
         let cfg = Config::try_new(m, Gains::baseline(), Options::baseline(), DT).unwrap();
         let k = Consts::new(cfg.gains(), cfg.options(), &m, DT);
         (k, *cfg.gains(), Limits::new(&m, 0.85, None), m)
-    }
-
-    fn close(a: f32, b: f32, rel: f32) -> bool {
-        (a - b).abs() <= rel * b.abs().max(1e-6)
     }
 
     fn at_hover(rates: [f32; 3], m: &NominalModel) -> Input {

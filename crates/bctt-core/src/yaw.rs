@@ -182,8 +182,7 @@ impl Supervisor {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    const DT: f32 = 1e-3;
+    use crate::testutil::DT;
 
     const Y: YawYield = YawYield {
         after_s: 0.05,
