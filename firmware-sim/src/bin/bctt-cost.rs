@@ -1,5 +1,7 @@
 //! The workload `scripts/cost.sh` measures under callgrind: one of
-//! `bctt` (10 000 `Bctt::step`), `pd` (10 000 PD steps) or `plant` (10 000 RK4 substeps), each
+//! `bctt` (10 000 `Bctt::step`), `pd` (10 000 PD steps), `plant` (10 000 RK4 substeps) or
+//! `estimator` (10 000 estimator steps on the flight's ideal sensor readings, a pose fix every
+//! tenth tick), each
 //! replaying inputs recorded from a paper flight after a 5 s warm-up, so the controller state
 //! and the inputs are those of real flight. The measured loops are the `#[inline(never)]`
 //! functions `measure_*`; callgrind collects only inside them.
@@ -63,6 +65,45 @@ fn measure_plant(
     acc
 }
 
+/// One tick of sensor samples.
+type Samples = (estimator::ImuSample, Option<estimator::PoseFix>, [f32; 4]);
+
+#[inline(never)]
+fn measure_estimator(e: &mut estimator::Estimator<12>, inputs: &[Samples]) -> f32 {
+    let mut acc = 0.0;
+    for (imu, pose, tel) in inputs {
+        if let Ok(est) = e.step(black_box(imu), pose.as_ref(), black_box(tel)) {
+            acc += est.position[2];
+        }
+    }
+    acc
+}
+
+/// The ideal sensor readings of the recorded rows, a pose fix every tenth tick.
+fn samples(
+    spec: &FlightSpec,
+    rows: &[(Measurement, Reference, State, [f64; 4], f64)],
+) -> Vec<Samples> {
+    let p = Plant::new(spec.params, PaperDisturbances::scaled(spec.disturbances));
+    let f3 = |v: &nalgebra::Vector3<f64>| [v[0] as f32, v[1] as f32, v[2] as f32];
+    rows.iter()
+        .enumerate()
+        .map(|(k, (_, _, x, u, t))| {
+            let r =
+                plant::sensors::read(x, &p.derivative(*t, x, &Vector4::from(*u)), spec.params.g);
+            let imu = estimator::ImuSample {
+                gyro: f3(&r.rates),
+                accel: f3(&r.specific_force),
+            };
+            let pose = (k % 10 == 0).then(|| estimator::PoseFix {
+                position: f3(&r.position),
+                euler: f3(&r.euler),
+            });
+            (imu, pose, r.motor.map(|w| w as f32).into())
+        })
+        .collect()
+}
+
 fn main() {
     let what = std::env::args().nth(1).unwrap_or_else(|| "bctt".into());
     // The paper flight, every disturbance at full size but d2 and d3 at 0.3 (what the baseline
@@ -95,8 +136,32 @@ fn main() {
             let p = Plant::new(spec.params, PaperDisturbances::scaled(spec.disturbances));
             measure_plant(&p, &rows[WARMUP..WARMUP + N], dt / f64::from(spec.substeps))
         }
+        "estimator" => {
+            let s = samples(&spec, &rows[..WARMUP + N]);
+            let n = &spec.nominal;
+            let rotor = estimator::RotorModel {
+                n: n.n,
+                r: n.r,
+                eta: n.eta,
+                k: n.k,
+                c: n.c,
+                ir: n.ir,
+            };
+            let cfg = estimator::Config::mocap(dt as f32, n.g, rotor);
+            let m = &rows[0].0;
+            let start = estimator::Start {
+                position: m.position,
+                euler: m.euler,
+                motor: m.motor,
+            };
+            let mut e = estimator::Estimator::<12>::new(cfg, &start).expect("estimator");
+            for (imu, pose, tel) in &s[..WARMUP] {
+                let _ = e.step(imu, pose.as_ref(), tel);
+            }
+            f64::from(measure_estimator(&mut e, &s[WARMUP..WARMUP + N]))
+        }
         other => {
-            eprintln!("unknown workload `{other}` (bctt, pd or plant)");
+            eprintln!("unknown workload `{other}` (bctt, pd, plant or estimator)");
             std::process::exit(2);
         }
     };

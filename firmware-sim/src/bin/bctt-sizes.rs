@@ -15,6 +15,10 @@ fn main() {
         core::mem::size_of::<bctt_core::Bctt>()
     );
     println!("firmware_size_bytes {}", core::mem::size_of::<Loop>());
+    println!(
+        "estimator_size_bytes {}",
+        core::mem::size_of::<estimator::Estimator<12>>()
+    );
     eprintln!(
         "(telemetry: {} frames of {} bytes; the simulated sensors hold a {}-byte measurement)",
         TELEMETRY_FRAMES,

@@ -1,0 +1,344 @@
+#![doc = include_str!("../README.md")]
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+
+mod attitude;
+mod filter;
+mod position;
+mod rotor;
+
+pub use rotor::RotorModel;
+
+use attitude::Attitude;
+use core::fmt;
+use filter::LowPass;
+use nalgebra::{UnitQuaternion, Vector3};
+use position::Position;
+
+type V3 = Vector3<f32>;
+
+/// The gyro's full scale, rad/s (2000 deg/s): a reading beyond it is refused.
+pub const GYRO_FULL_SCALE: f32 = 34.9;
+/// The accelerometer's full scale, m/s^2 (16 g).
+pub const ACCEL_FULL_SCALE: f32 = 157.0;
+/// The largest motor speed a telemetry reading may report, rad/s.
+pub const TELEMETRY_FULL_SCALE: f32 = 10_000.0;
+/// The largest position a pose fix may report, m.
+pub const POSE_FULL_SCALE: f32 = 10_000.0;
+
+/// One IMU sample, body axes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ImuSample {
+    /// Body rates, rad/s.
+    pub gyro: [f32; 3],
+    /// Specific force, m/s^2 (`+g` on the body z axis at rest).
+    pub accel: [f32; 3],
+}
+
+/// One pose fix (motion capture, vision), describing the vehicle
+/// [`Config::pose_delay_ticks`] ticks before it arrives.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct PoseFix {
+    /// Position, earth frame, z up, m.
+    pub position: [f32; 3],
+    /// Roll, pitch, yaw (ZYX), rad.
+    pub euler: [f32; 3],
+}
+
+/// The estimate: the full state the controller feeds back.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Estimate {
+    /// Position, m.
+    pub position: [f32; 3],
+    /// Velocity, earth frame, m/s.
+    pub velocity: [f32; 3],
+    /// Roll, pitch, yaw, rad.
+    pub euler: [f32; 3],
+    /// Body rates, low-passed and unbiased, rad/s.
+    pub rates: [f32; 3],
+    /// Propeller speeds, rad/s.
+    pub prop: [f32; 4],
+    /// Motor speeds, low-passed telemetry, rad/s.
+    pub motor: [f32; 4],
+    /// Specific force, low-passed, body axes, m/s^2 (for disturbance observers).
+    pub specific_force: [f32; 3],
+    /// The gyro bias learned, rad/s.
+    pub gyro_bias: [f32; 3],
+}
+
+/// Which input was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum Input {
+    /// [`ImuSample::gyro`].
+    Gyro,
+    /// [`ImuSample::accel`].
+    Accel,
+    /// A [`PoseFix`].
+    Pose,
+    /// The motor-speed telemetry.
+    Telemetry,
+}
+
+/// Why a sample was refused. The estimate is left exactly as it was.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum EstimateError {
+    /// NaN or infinite.
+    NonFinite(Input),
+    /// Beyond the sensor's full scale.
+    OutOfRange(Input),
+}
+
+impl fmt::Display for EstimateError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NonFinite(i) => write!(f, "non-finite {i:?} sample"),
+            Self::OutOfRange(i) => write!(f, "{i:?} sample beyond full scale"),
+        }
+    }
+}
+
+impl core::error::Error for EstimateError {}
+
+/// A refused configuration, naming the field.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ConfigError {
+    /// The field.
+    pub field: &'static str,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "estimator configuration: `{}` is out of range",
+            self.field
+        )
+    }
+}
+
+impl core::error::Error for ConfigError {}
+
+/// The estimator's configuration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Config {
+    /// The tick, s.
+    pub dt_s: f32,
+    /// Gravity, m/s^2.
+    pub gravity: f32,
+    /// Gyro low-pass cutoff, Hz (for the rates fed back; the attitude integrates the raw gyro).
+    pub gyro_cutoff_hz: f32,
+    /// Accelerometer low-pass cutoff, Hz (reported; the Kalman filter takes the raw samples).
+    pub accel_cutoff_hz: f32,
+    /// Telemetry low-pass cutoff, Hz.
+    pub telemetry_cutoff_hz: f32,
+    /// Mahony proportional gain on the attitude error, 1/s.
+    pub kp: f32,
+    /// Mahony integral gain (gyro bias), 1/s^2.
+    pub ki: f32,
+    /// White acceleration noise of the process model, m/s^2 per tick.
+    pub accel_noise: f32,
+    /// Pose-fix position noise, m.
+    pub position_noise: f32,
+    /// How many ticks old a pose fix is when it arrives.
+    pub pose_delay_ticks: usize,
+    /// The rotor constants of (14)-(16).
+    pub rotor: RotorModel,
+}
+
+impl Config {
+    /// Filters and gains for a motion-capture pose fix and a flight-controller IMU: gyro 80 Hz
+    /// and accelerometer 30 Hz low-passes (Crazyflie's), telemetry 50 Hz, Mahony `kp` 1 1/s and
+    /// `ki` 0.05 1/s^2, process noise 0.5 m/s^2 (Crazyflie's), position noise 0.01 m, a pose
+    /// latency of 10 ms.
+    pub fn mocap(dt_s: f32, gravity: f32, rotor: RotorModel) -> Self {
+        Self {
+            dt_s,
+            gravity,
+            gyro_cutoff_hz: 80.0,
+            accel_cutoff_hz: 30.0,
+            telemetry_cutoff_hz: 50.0,
+            kp: 1.0,
+            ki: 0.05,
+            accel_noise: 0.5,
+            position_noise: 0.01,
+            pose_delay_ticks: libm::roundf(0.01 / dt_s) as usize,
+            rotor,
+        }
+    }
+}
+
+/// Where the vehicle starts: position (m), attitude (rad) and motor speeds (rad/s).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Start {
+    /// Position, m.
+    pub position: [f32; 3],
+    /// Roll, pitch, yaw, rad.
+    pub euler: [f32; 3],
+    /// Motor speeds, rad/s.
+    pub motor: [f32; 4],
+}
+
+/// The estimator, with `D` ticks of delayed horizon (the pose latency must be below `D`).
+#[derive(Clone, Copy, Debug)]
+pub struct Estimator<const D: usize> {
+    cfg: Config,
+    gyro_lp: LowPass<3>,
+    accel_lp: LowPass<3>,
+    motor_lp: LowPass<4>,
+    att: Attitude<D>,
+    pos: Position<D>,
+    prop: [f32; 4],
+    since_fix: u32,
+    last: Estimate,
+}
+
+fn check(v: &[f32], limit: f32, what: Input) -> Result<(), EstimateError> {
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(EstimateError::NonFinite(what));
+    }
+    if v.iter().any(|x| x.abs() > limit) {
+        return Err(EstimateError::OutOfRange(what));
+    }
+    Ok(())
+}
+
+fn quaternion(euler: &[f32; 3]) -> UnitQuaternion<f32> {
+    UnitQuaternion::from_euler_angles(euler[0], euler[1], euler[2])
+}
+
+impl<const D: usize> Estimator<D> {
+    /// An estimator started at `start`, at rest, on the configuration `cfg`, which is
+    /// checked: every figure finite and positive (the integral gain and the delay may be zero),
+    /// the cutoffs below the Nyquist rate, the delay below `D`.
+    pub fn new(cfg: Config, start: &Start) -> Result<Self, ConfigError> {
+        let r = &cfg.rotor;
+        for (field, v) in [
+            ("dt_s", cfg.dt_s),
+            ("gravity", cfg.gravity),
+            ("kp", cfg.kp),
+            ("accel_noise", cfg.accel_noise),
+            ("position_noise", cfg.position_noise),
+            ("rotor.n", r.n),
+            ("rotor.r", r.r),
+            ("rotor.eta", r.eta),
+            ("rotor.k", r.k),
+            ("rotor.c", r.c),
+            ("rotor.ir", r.ir),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError { field });
+            }
+        }
+        if !(cfg.ki.is_finite() && cfg.ki >= 0.0) {
+            return Err(ConfigError { field: "ki" });
+        }
+        if cfg.pose_delay_ticks >= D {
+            return Err(ConfigError {
+                field: "pose_delay_ticks",
+            });
+        }
+        let rate = 1.0 / cfg.dt_s;
+        let lp3 = |hz: f32, field, x| LowPass::new(rate, hz, x).ok_or(ConfigError { field });
+        let g = [0.0, 0.0, cfg.gravity];
+        let gyro_lp = lp3(cfg.gyro_cutoff_hz, "gyro_cutoff_hz", [0.0; 3])?;
+        let accel_lp = lp3(cfg.accel_cutoff_hz, "accel_cutoff_hz", g)?;
+        let motor_lp =
+            LowPass::new(rate, cfg.telemetry_cutoff_hz, start.motor).ok_or(ConfigError {
+                field: "telemetry_cutoff_hz",
+            })?;
+        let q = quaternion(&start.euler);
+        let mut e = Self {
+            cfg,
+            gyro_lp,
+            accel_lp,
+            motor_lp,
+            att: Attitude::new(q),
+            pos: Position::new(
+                start.position.into(),
+                cfg.position_noise,
+                cfg.accel_noise,
+                cfg.dt_s,
+            ),
+            prop: start.motor.map(|we| cfg.rotor.steady(we)),
+            since_fix: 0,
+            last: Estimate::default(),
+        };
+        e.last = e.estimate(&V3::zeros(), start.motor, g);
+        Ok(e)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The last estimate.
+    pub fn last(&self) -> &Estimate {
+        &self.last
+    }
+
+    fn estimate(&self, rates: &V3, motor: [f32; 4], specific_force: [f32; 3]) -> Estimate {
+        let (p, v) = self.pos.now();
+        let (roll, pitch, yaw) = self.att.q.euler_angles();
+        Estimate {
+            position: p.into(),
+            velocity: v.into(),
+            euler: [roll, pitch, yaw],
+            rates: (*rates).into(),
+            prop: self.prop,
+            motor,
+            specific_force,
+            gyro_bias: self.att.bias.into(),
+        }
+    }
+
+    /// One tick: an IMU sample, a pose fix when one arrived, and the motor-speed telemetry
+    /// (rad/s). A refused input changes nothing.
+    pub fn step(
+        &mut self,
+        imu: &ImuSample,
+        pose: Option<&PoseFix>,
+        telemetry: &[f32; 4],
+    ) -> Result<Estimate, EstimateError> {
+        check(&imu.gyro, GYRO_FULL_SCALE, Input::Gyro)?;
+        check(&imu.accel, ACCEL_FULL_SCALE, Input::Accel)?;
+        check(telemetry, TELEMETRY_FULL_SCALE, Input::Telemetry)?;
+        if let Some(p) = pose {
+            check(&p.position, POSE_FULL_SCALE, Input::Pose)?;
+            check(&p.euler, 4.0 * core::f32::consts::PI, Input::Pose)?;
+        }
+        let c = self.cfg;
+        let gyro = V3::from(imu.gyro);
+        let rates = V3::from(self.gyro_lp.run(imu.gyro)) - self.att.bias;
+        let specific_force = self.accel_lp.run(imu.accel);
+        let motor = self.motor_lp.run(*telemetry);
+        self.att.propagate(&gyro, c.dt_s);
+        let a = self.att.q * V3::from(imu.accel) - V3::new(0.0, 0.0, c.gravity);
+        self.pos.propagate(a);
+        self.since_fix += 1;
+        if let Some(p) = pose {
+            let interval = self.since_fix as f32 * c.dt_s;
+            let ago = c.pose_delay_ticks;
+            self.att
+                .correct(&quaternion(&p.euler), ago, c.kp, c.ki, interval);
+            self.pos.correct(&p.position.into(), ago, c.position_noise);
+            self.since_fix = 0;
+        }
+        for (w, we) in self.prop.iter_mut().zip(motor) {
+            *w = c.rotor.step(*w, we, c.dt_s);
+        }
+        self.last = self.estimate(&rates, motor, specific_force);
+        Ok(self.last)
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,226 @@
+//! The estimator against the plant's own ideal sensor readings (`plant::sensors`), with the
+//! consistent parameters.
+
+use super::*;
+use plant::nalgebra::{Vector3 as P3, Vector4 as P4};
+use plant::{NoDisturbance, Params, Plant, State};
+
+const DT: f32 = 1e-3;
+const D: usize = 12;
+
+fn rotor(p: &Params) -> RotorModel {
+    let f = |x: f64| x as f32;
+    RotorModel {
+        n: f(p.n),
+        r: f(p.r),
+        eta: f(p.eta),
+        k: f(p.k),
+        c: f(p.c),
+        ir: f(p.ir),
+    }
+}
+
+fn f3(v: &P3<f64>) -> [f32; 3] {
+    [v[0] as f32, v[1] as f32, v[2] as f32]
+}
+
+/// Ideal samples of state `x` under voltages `u`.
+fn samples(
+    plant: &Plant<NoDisturbance>,
+    p: &Params,
+    x: &State,
+    u: &P4<f64>,
+) -> (ImuSample, PoseFix, [f32; 4]) {
+    let r = plant::sensors::read(x, &plant.derivative(0.0, x, u), p.g);
+    let imu = ImuSample {
+        gyro: f3(&r.rates),
+        accel: f3(&r.specific_force),
+    };
+    let pose = PoseFix {
+        position: f3(&r.position),
+        euler: f3(&r.euler),
+    };
+    let m = r.motor;
+    (
+        imu,
+        pose,
+        [m[0] as f32, m[1] as f32, m[2] as f32, m[3] as f32],
+    )
+}
+
+fn hover() -> (Params, Plant<NoDisturbance>, State, P4<f64>, Estimator<D>) {
+    let p = Params::consistent();
+    let d = p.derived();
+    let plant = Plant::new(p, NoDisturbance);
+    let x = State::at_rest(P3::new(0.5, -0.3, 1.0), d.hover_w, d.hover_we);
+    let u = P4::repeat(d.hover_voltage);
+    let cfg = Config::mocap(DT, p.g as f32, rotor(&p));
+    let start = Start {
+        position: f3(&x.position),
+        euler: [0.0; 3],
+        motor: [d.hover_we as f32; 4],
+    };
+    let e = Estimator::new(cfg, &start).unwrap();
+    (p, plant, x, u, e)
+}
+
+#[test]
+fn hover_on_ideal_samples_stays_on_the_truth() {
+    let (p, plant, x, u, mut e) = hover();
+    let (imu, pose, tel) = samples(&plant, &p, &x, &u);
+    let mut last = e.last;
+    for k in 0..5000 {
+        last = e.step(&imu, (k % 10 == 0).then_some(&pose), &tel).unwrap();
+    }
+    for i in 0..3 {
+        assert!(
+            (last.position[i] - pose.position[i]).abs() < 1e-5,
+            "{last:?}"
+        );
+        assert!(
+            last.velocity[i].abs() < 1e-5 && last.euler[i].abs() < 1e-6,
+            "{last:?}"
+        );
+    }
+    // The propeller speed the motor holds: the hover propeller speed of the plant, to f32.
+    let w = p.derived().hover_w as f32;
+    assert!(
+        last.prop.iter().all(|v| (v - w).abs() < 1e-3 * w),
+        "{last:?} vs {w}"
+    );
+    assert!(
+        (last.specific_force[2] - p.g as f32).abs() < 1e-4,
+        "{last:?}"
+    );
+}
+
+#[test]
+fn a_gyro_bias_is_learned_and_the_attitude_held() {
+    let (p, plant, x, u, mut e) = hover();
+    let (mut imu, pose, tel) = samples(&plant, &p, &x, &u);
+    let bias = [0.01, -0.007, 0.005];
+    for (g, b) in imu.gyro.iter_mut().zip(bias) {
+        *g += b;
+    }
+    let mut last = e.last;
+    for k in 0..120_000 {
+        last = e.step(&imu, (k % 10 == 0).then_some(&pose), &tel).unwrap();
+    }
+    // After 120 s at ki = 0.05 1/s^2 with kp = 1 1/s (a loop of about 20 s): the bias to 2 %,
+    // the attitude to 0.1 mrad.
+    for (i, b) in bias.iter().enumerate() {
+        assert!((last.gyro_bias[i] - b).abs() < 0.02 * 0.01, "{last:?}");
+        assert!(last.euler[i].abs() < 1e-4, "{last:?}");
+        assert!(last.rates[i].abs() < 2e-4, "{last:?}");
+    }
+}
+
+#[test]
+fn a_delayed_fix_of_a_moving_vehicle_gives_the_present_position() {
+    // At 1 m/s along x with no acceleration; the fix is 10 ticks (10 ms) old, 1 cm behind.
+    let (p, plant, x0, u, _) = hover();
+    let cfg = Config::mocap(DT, p.g as f32, rotor(&p));
+    let d = p.derived();
+    let mut x = x0;
+    x.velocity = P3::new(1.0, 0.0, 0.0);
+    let start = Start {
+        position: f3(&x.position),
+        euler: [0.0; 3],
+        motor: [d.hover_we as f32; 4],
+    };
+    let mut e: Estimator<D> = Estimator::new(cfg, &start).unwrap();
+    let (imu, _, tel) = samples(&plant, &p, &x0, &u);
+    for k in 0..3000u32 {
+        let t = f64::from(k + 1) * 1e-3;
+        let seen = t - 0.01;
+        let fix = PoseFix {
+            position: [
+                (x0.position[0] + seen) as f32,
+                x0.position[1] as f32,
+                x0.position[2] as f32,
+            ],
+            euler: [0.0; 3],
+        };
+        let last = e.step(&imu, (k % 10 == 9).then_some(&fix), &tel).unwrap();
+        if k == 2999 {
+            let now = (x0.position[0] + t) as f32;
+            // The present, not the fix: within 1 mm (the fix itself is 10 mm behind).
+            assert!(
+                (last.position[0] - now).abs() < 1e-3,
+                "{} vs {now}",
+                last.position[0]
+            );
+            assert!((last.velocity[0] - 1.0).abs() < 0.01, "{last:?}");
+        }
+    }
+}
+
+#[test]
+fn bad_samples_are_refused_and_change_nothing() {
+    let (p, plant, x, u, mut e) = hover();
+    let (imu, pose, tel) = samples(&plant, &p, &x, &u);
+    e.step(&imu, Some(&pose), &tel).unwrap();
+    let before = *e.last();
+    let mut bad = imu;
+    bad.gyro[1] = f32::NAN;
+    assert_eq!(
+        e.step(&bad, None, &tel),
+        Err(EstimateError::NonFinite(Input::Gyro))
+    );
+    bad = imu;
+    bad.accel[0] = 200.0;
+    assert_eq!(
+        e.step(&bad, None, &tel),
+        Err(EstimateError::OutOfRange(Input::Accel))
+    );
+    let mut far = pose;
+    far.position[2] = f32::INFINITY;
+    assert_eq!(
+        e.step(&imu, Some(&far), &tel),
+        Err(EstimateError::NonFinite(Input::Pose))
+    );
+    assert_eq!(
+        e.step(&imu, None, &[0.0, -2e4, 0.0, 0.0]),
+        Err(EstimateError::OutOfRange(Input::Telemetry))
+    );
+    assert_eq!(*e.last(), before);
+    // And the next good step is the one that would have come.
+    let mut twin = e;
+    assert_eq!(e.step(&imu, None, &tel), twin.step(&imu, None, &tel));
+}
+
+#[test]
+fn configurations_out_of_range_are_refused() {
+    let p = Params::consistent();
+    let good = Config::mocap(DT, p.g as f32, rotor(&p));
+    let s = Start::default();
+    assert!(Estimator::<D>::new(good, &s).is_ok());
+    let delay = Config {
+        pose_delay_ticks: D,
+        ..good
+    };
+    assert_eq!(
+        Estimator::<D>::new(delay, &s).unwrap_err().field,
+        "pose_delay_ticks"
+    );
+    let nyquist = Config {
+        gyro_cutoff_hz: 600.0,
+        ..good
+    };
+    assert_eq!(
+        Estimator::<D>::new(nyquist, &s).unwrap_err().field,
+        "gyro_cutoff_hz"
+    );
+    let kp = Config {
+        kp: f32::NAN,
+        ..good
+    };
+    assert_eq!(Estimator::<D>::new(kp, &s).unwrap_err().field, "kp");
+}
+
+#[test]
+fn size_of_the_estimator() {
+    let n = core::mem::size_of::<Estimator<D>>();
+    std::println!("size_of::<Estimator<{D}>>() = {n} bytes");
+    assert!(n <= 2048, "{n}");
+}
