@@ -87,7 +87,15 @@ pub extern "C" fn main(_argc: i32, _argv: *const *const u8) -> i32 {
     let x = plant::State::at_rest(plant::nalgebra::Vector3::new(1.0, 0.0, 0.0), d.hover_w, d.hover_we);
     let u = [f64::from(pd_cmd.voltages[0]); 4];
     let next = sim.step(0.0, &x, &u.into(), 1e-3, 2);
-    let ok = ok_loop && pd_cmd.voltages.iter().all(|v| *v >= 0.0 && *v <= 14.0) && next.is_finite();
+    let rotor = estimator::RotorModel { n: model.n, r: model.r, eta: model.eta, k: model.k, c: model.c, ir: model.ir };
+    let start = estimator::Start { position: [1.0, 0.0, 0.0], euler: [0.0; 3], motor: [hover.we; 4] };
+    let Ok(mut est) = estimator::Estimator::<12>::new(estimator::Config::mocap(1e-3, model.g, rotor), &start) else {
+        return 6;
+    };
+    let imu = estimator::ImuSample { gyro: [0.0; 3], accel: [0.0, 0.0, black_box(model.g)] };
+    let pose = estimator::PoseFix { position: [1.0, 0.0, 0.0], euler: [0.0; 3] };
+    let ok_est = est.step(&imu, Some(&pose), &[hover.we; 4]).is_ok_and(|e| e.position[0] > 0.99);
+    let ok = ok_loop && ok_est && pd_cmd.voltages.iter().all(|v| *v >= 0.0 && *v <= 14.0) && next.is_finite();
     if black_box(ok) {
         0
     } else {
