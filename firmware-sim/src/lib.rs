@@ -23,6 +23,7 @@ pub mod report;
 pub mod review;
 pub mod rng;
 pub mod scenario;
+pub mod sensors;
 pub mod setpoints;
 pub mod sim;
 pub mod spec;

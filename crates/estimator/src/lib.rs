@@ -155,9 +155,10 @@ pub struct Config {
 
 impl Config {
     /// Filters and gains for a motion-capture pose fix and a flight-controller IMU: gyro 80 Hz
-    /// and accelerometer 30 Hz low-passes (Crazyflie's), telemetry 50 Hz, Mahony `kp` 1 1/s and
-    /// `ki` 0.05 1/s^2, process noise 0.5 m/s^2 (Crazyflie's), position noise 0.01 m, a pose
-    /// latency of 10 ms.
+    /// and accelerometer 30 Hz low-passes (Crazyflie's), telemetry 50 Hz, Mahony `kp` 3 1/s and
+    /// `ki` 1 1/s^2 (the pair with the smallest worst attitude error over ten seeds of the
+    /// harness's `mocap` sensor model, 1.3 mrad RMS, among 1/0.05 .. 5/2), process noise
+    /// 0.5 m/s^2 (Crazyflie's), position noise 0.01 m, a pose latency of 10 ms.
     pub fn mocap(dt_s: f32, gravity: f32, rotor: RotorModel) -> Self {
         Self {
             dt_s,
@@ -165,8 +166,8 @@ impl Config {
             gyro_cutoff_hz: 80.0,
             accel_cutoff_hz: 30.0,
             telemetry_cutoff_hz: 50.0,
-            kp: 1.0,
-            ki: 0.05,
+            kp: 3.0,
+            ki: 1.0,
             accel_noise: 0.5,
             position_noise: 0.01,
             pose_delay_ticks: libm::roundf(0.01 / dt_s) as usize,

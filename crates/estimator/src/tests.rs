@@ -106,8 +106,8 @@ fn a_gyro_bias_is_learned_and_the_attitude_held() {
     for k in 0..120_000 {
         last = e.step(&imu, (k % 10 == 0).then_some(&pose), &tel).unwrap();
     }
-    // After 120 s at ki = 0.05 1/s^2 with kp = 1 1/s (a loop of about 20 s): the bias to 2 %,
-    // the attitude to 0.1 mrad.
+    // After 120 s at ki = 1 1/s^2 with kp = 3 1/s (a bias loop of about 3 s, run forty times
+    // over): the bias to 2 %, the attitude to 0.1 mrad.
     for (i, b) in bias.iter().enumerate() {
         assert!((last.gyro_bias[i] - b).abs() < 0.02 * 0.01, "{last:?}");
         assert!(last.euler[i].abs() < 1e-4, "{last:?}");
