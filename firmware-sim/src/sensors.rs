@@ -8,8 +8,21 @@
 //! tick quantized to 1.5 rad/s (bidirectional DShot, 100 eRPM, 14 poles) plus 1 rad/s of noise.
 
 use crate::rng::Rng;
-use estimator::{ImuSample, PoseFix};
+use bctt_core::NominalModel;
+use estimator::{ImuSample, PoseFix, RotorModel};
 use plant::State;
+
+/// The rotor constants of (14)-(16) an estimator needs, from the controller's nominal model.
+pub fn rotor_model(m: &NominalModel) -> RotorModel {
+    RotorModel {
+        n: m.n,
+        r: m.r,
+        eta: m.eta,
+        k: m.k,
+        c: m.c,
+        ir: m.ir,
+    }
+}
 
 /// The figures of a sensor set (standard deviations and bias bounds; zero turns one off).
 #[derive(Clone, Copy, Debug, PartialEq)]

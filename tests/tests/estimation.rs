@@ -2,7 +2,7 @@
 //! disturbances) seen through the `mocap` sensor model, and the estimate against the truth.
 //! These are the figures the closed loop on sensors will start from.
 
-use estimator::{Config, Estimator, RotorModel, Start};
+use estimator::{Config, Estimator, Start};
 use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
 use firmware_sim::observe::{Observer, Row};
 use firmware_sim::sensors::{SensorModel, SensorProfile};
@@ -35,14 +35,7 @@ fn open_loop(profile: SensorProfile, seed: u64) -> [f64; 5] {
     let p = spec.params;
     let plant = Plant::new(p, NoDisturbance);
     let n = &spec.nominal;
-    let rotor = RotorModel {
-        n: n.n,
-        r: n.r,
-        eta: n.eta,
-        k: n.k,
-        c: n.c,
-        ir: n.ir,
-    };
+    let rotor = firmware_sim::sensors::rotor_model(n);
     let x0 = &keep.0[0].1;
     let f3 = |v: &nalgebra::Vector3<f64>| [v[0] as f32, v[1] as f32, v[2] as f32];
     let start = Start {

@@ -139,14 +139,7 @@ fn main() {
         "estimator" => {
             let s = samples(&spec, &rows[..WARMUP + N]);
             let n = &spec.nominal;
-            let rotor = estimator::RotorModel {
-                n: n.n,
-                r: n.r,
-                eta: n.eta,
-                k: n.k,
-                c: n.c,
-                ir: n.ir,
-            };
+            let rotor = firmware_sim::sensors::rotor_model(n);
             let cfg = estimator::Config::mocap(dt as f32, n.g, rotor);
             let m = &rows[0].0;
             let start = estimator::Start {
