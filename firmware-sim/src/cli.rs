@@ -129,14 +129,22 @@ pub struct FlightArgs {
     /// Turn d1..d5 off.
     #[arg(long)]
     pub no_disturbances: bool,
-    /// Inject faults: a comma-separated list of motor, noise, stale, jitter, battery, gust, or
-    /// `all`.
+    /// Inject faults: a comma-separated list of motor, stale, jitter, battery, gust, or `all`.
     #[arg(long)]
     pub faults: Option<String>,
     /// Let the controller's nominal model differ from the plant: mass, inertia, thrust and drag
     /// factors and motor constants each off by up to this fraction [default: the scenario's, 0].
     #[arg(long)]
     pub mismatch: Option<f64>,
+    /// What the firmware measures: `ideal` (the true state, the paper's assumption), `mocap` (an
+    /// IMU every tick, a 100 Hz pose fix 10 ms late, motor-speed telemetry, through the
+    /// firmware's estimator), or a TOML file of sensor figures on top of `mocap` [default:
+    /// ideal].
+    #[arg(long)]
+    pub sensors: Option<String>,
+    /// Multiply every noise and bias figure of the sensor profile by this factor [default: 1].
+    #[arg(long)]
+    pub sensor_noise_scale: Option<f64>,
     /// Low-pass the measured position and velocity in the firmware with this time constant, s.
     #[arg(long)]
     pub position_filter: Option<f32>,
@@ -317,6 +325,11 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         fault_names,
         mismatch,
         position_filter_s: a.position_filter,
+        sensors: crate::sensors::resolve(
+            a.sensors.as_deref().unwrap_or("ideal"),
+            a.sensor_noise_scale.unwrap_or(1.0),
+        )
+        .map_err(CliError::Input)?,
     })
 }
 

@@ -1,21 +1,25 @@
-//! Faults the harness injects, each seeded: a weak motor, sensor noise, stale samples, skipped
-//! ticks, battery sag, wind gusts; and a nominal model that differs from the plant.
+//! Faults the harness injects, each seeded: a weak motor, stale samples, skipped ticks, battery
+//! sag, wind gusts; and a nominal model that differs from the plant. Sensor noise is not a
+//! fault: it is the sensor profile's (`--sensors`, [`crate::sensors`]).
 
 use crate::rng::Rng;
-use bctt_core::{Measurement, NominalModel};
+use bctt_core::NominalModel;
 use plant::{Disturbance, DisturbanceValue, PaperDisturbances, State};
 
 /// Every fault name `--faults` accepts, in the order of the batch summary.
-pub const ALL: [&str; 6] = ["motor", "noise", "stale", "jitter", "battery", "gust"];
+pub const ALL: [&str; 5] = ["motor", "stale", "jitter", "battery", "gust"];
+
+/// What `--faults noise` says: the fault of that name was white noise on the true state, and
+/// it is gone rather than silently redefined.
+pub const NOISE_GONE: &str = "the `noise` fault (white noise on the true state) is gone: fly \
+    `--sensors mocap` for an IMU, a late pose fix and telemetry through the estimator, and \
+    `--sensor-noise-scale K` to scale their noise";
 
 /// The faults of one flight.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FaultSpec {
     /// A motor with its torque constant scaled: `(index, factor)`, e.g. `(0, 0.7)`.
     pub motor: Option<(usize, f64)>,
-    /// White sensor noise: standard deviations of position (m), velocity (m/s), angles (rad),
-    /// body rates (rad/s), propeller and motor speeds (rad/s).
-    pub noise: Option<[f64; 6]>,
     /// Stale samples: every `period_s` the sensors repeat one reading for `ticks` ticks.
     pub stale: Option<(f64, u32)>,
     /// Loop jitter: the probability that a tick is skipped (the ESCs keep the last duty).
@@ -26,7 +30,7 @@ pub struct FaultSpec {
     /// Wind gusts: acceleration amplitude (m/s^2) and mean interval (s); each gust blows for
     /// 1 s in a random horizontal direction.
     pub gust: Option<(f64, f64)>,
-    /// Seed of the noise, stale, jitter and gust draws.
+    /// Seed of the stale, jitter and gust draws, and of the sensor model.
     pub seed: u64,
 }
 
@@ -34,7 +38,6 @@ impl FaultSpec {
     /// No faults.
     pub const NONE: Self = Self {
         motor: None,
-        noise: None,
         stale: None,
         jitter: None,
         battery: None,
@@ -42,15 +45,14 @@ impl FaultSpec {
         seed: 0,
     };
 
-    /// The named faults at their default sizes: one rotor at 70 %, noise (1 cm, 2 cm/s,
-    /// 2 mrad, 10 mrad/s, 1 rad/s), 5 stale ticks every 0.5 s, 2 % of ticks skipped, 14.8 V
-    /// falling to 11.5 V, 2 m/s^2 gusts every 10 s on average.
+    /// The named faults at their default sizes: one rotor at 70 %, 5 stale ticks every 0.5 s,
+    /// 2 % of ticks skipped, 14.8 V falling to 11.5 V, 2 m/s^2 gusts every 10 s on average.
     pub fn named(names: &[&str], seed: u64) -> Result<Self, String> {
         let mut f = Self { seed, ..Self::NONE };
         for n in names {
             match *n {
                 "motor" => f.motor = Some((0, 0.7)),
-                "noise" => f.noise = Some([0.01, 0.02, 0.002, 0.01, 1.0, 1.0]),
+                "noise" => return Err(NOISE_GONE.into()),
                 "stale" => f.stale = Some((0.5, 5)),
                 "jitter" => f.jitter = Some(0.02),
                 "battery" => f.battery = Some((14.8, 11.5)),
@@ -85,6 +87,7 @@ pub fn parse_list(list: &str) -> Result<Vec<&'static str>, String> {
         }
         match ALL.iter().find(|n| **n == part) {
             Some(n) => out.push(*n),
+            None if part == "noise" => return Err(NOISE_GONE.into()),
             None => {
                 return Err(format!(
                     "unknown fault `{part}` (expected one of {}, or all)",
@@ -97,14 +100,15 @@ pub fn parse_list(list: &str) -> Result<Vec<&'static str>, String> {
     Ok(out)
 }
 
-/// The sensors' view of the plant, with noise and stale samples.
-pub struct SensorFaults {
+/// Stale samples and skipped ticks. `T` is what the sensors deliver in a tick: the state
+/// (`ideal`) or the IMU and telemetry samples.
+pub struct SensorFaults<T> {
     rng: Rng,
-    held: Option<(Measurement, u32)>,
+    held: Option<(T, u32)>,
     next_stale_s: f64,
 }
 
-impl SensorFaults {
+impl<T: Copy> SensorFaults<T> {
     /// Draws from `seed`.
     pub fn new(seed: u64) -> Self {
         Self {
@@ -114,38 +118,25 @@ impl SensorFaults {
         }
     }
 
-    /// What the sensors report at `t_s` for the true measurement `m`.
-    pub fn apply(&mut self, f: &FaultSpec, t_s: f64, m: Measurement) -> Measurement {
-        if let Some((_, left)) = &mut self.held {
+    /// What the sensors deliver at `t_s` when they would deliver `m`, and whether it is a
+    /// repeated (stale) sample.
+    pub fn apply(&mut self, f: &FaultSpec, t_s: f64, m: T) -> (T, bool) {
+        if let Some((held, left)) = &mut self.held {
             if *left > 0 {
                 *left -= 1;
-                return self.held.map(|h| h.0).unwrap_or(m);
+                return (*held, true);
             }
             self.held = None;
-        }
-        let mut out = m;
-        if let Some(s) = f.noise {
-            let add = |v: &mut [f32], sd: f64, this: &mut Self| {
-                for x in v.iter_mut() {
-                    *x += (sd * this.rng.gauss()) as f32;
-                }
-            };
-            add(&mut out.position, s[0], self);
-            add(&mut out.velocity, s[1], self);
-            add(&mut out.euler, s[2], self);
-            add(&mut out.rates, s[3], self);
-            add(&mut out.prop, s[4], self);
-            add(&mut out.motor, s[5], self);
         }
         if let Some((period, ticks)) = f.stale {
             if t_s >= self.next_stale_s {
                 self.next_stale_s = t_s + period;
                 if t_s > 0.0 {
-                    self.held = Some((out, ticks));
+                    self.held = Some((m, ticks));
                 }
             }
         }
-        out
+        (m, false)
     }
 
     /// Whether this tick is skipped (loop jitter).

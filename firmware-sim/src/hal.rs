@@ -1,8 +1,10 @@
-//! embedded-hal implementations on top of the simulation: ESC channels, sensors, battery and
-//! a clock that advances simulated time instead of sleeping.
+//! embedded-hal implementations on top of the simulation: ESC channels, the state or the
+//! IMU, pose and telemetry sensors, battery and a clock that advances simulated time instead of sleeping.
 
 use bctt_core::Measurement;
 use core::convert::Infallible;
+use firmware::estimator::{ImuSample, PoseFix};
+use firmware::{Estimated, SensingError, StateSource};
 use embedded_hal::delay::DelayNs;
 use embedded_hal::pwm::{ErrorType, SetDutyCycle};
 
@@ -46,7 +48,7 @@ pub struct SimSensors {
     pub measurement: Measurement,
 }
 
-impl firmware::StateSource for SimSensors {
+impl StateSource for SimSensors {
     type Error = Infallible;
     fn read(&mut self) -> Result<Measurement, Infallible> {
         Ok(self.measurement)
@@ -77,5 +79,74 @@ pub struct SimClock {
 impl DelayNs for SimClock {
     fn delay_ns(&mut self, ns: u32) {
         self.now_ns += u64::from(ns);
+    }
+}
+
+/// Ticks of delayed horizon the simulated firmware's estimator keeps: a pose latency of up to
+/// 11 ticks (11 ms at 1 kHz).
+pub const ESTIMATOR_HORIZON: usize = 12;
+
+/// The simulated IMU: the harness stores this tick's sample here.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SimImu {
+    /// What the next read returns.
+    pub sample: ImuSample,
+}
+
+impl firmware::Imu for SimImu {
+    type Error = Infallible;
+    fn read(&mut self) -> Result<ImuSample, Infallible> {
+        Ok(self.sample)
+    }
+}
+
+/// The simulated pose source: a fix the harness stores is read once.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SimPose {
+    /// The fix the next read returns, if any.
+    pub fix: Option<PoseFix>,
+}
+
+impl firmware::PoseSource for SimPose {
+    type Error = Infallible;
+    fn read(&mut self) -> Result<Option<PoseFix>, Infallible> {
+        Ok(self.fix.take())
+    }
+}
+
+/// The simulated ESC telemetry.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SimTelemetry {
+    /// What the next read returns, rad/s.
+    pub speeds: [f32; 4],
+}
+
+impl firmware::MotorTelemetry for SimTelemetry {
+    type Error = Infallible;
+    fn read(&mut self) -> Result<[f32; 4], Infallible> {
+        Ok(self.speeds)
+    }
+}
+
+/// The simulated firmware's sensors through its estimator.
+pub type SimEstimated = Estimated<SimImu, SimPose, SimTelemetry, ESTIMATOR_HORIZON>;
+
+/// What the simulated firmware reads its state from: the truth (`--sensors ideal`) or its
+/// sensors through the estimator. One type, so both fly the same loop.
+#[derive(Clone, Debug)]
+pub enum SimSource {
+    /// The true state, as the paper assumes.
+    Truth(SimSensors),
+    /// An IMU, a pose fix and telemetry through the estimator.
+    Estimated(Box<SimEstimated>),
+}
+
+impl StateSource for SimSource {
+    type Error = SensingError;
+    fn read(&mut self) -> Result<Measurement, SensingError> {
+        match self {
+            Self::Truth(s) => Ok(s.measurement),
+            Self::Estimated(e) => e.read(),
+        }
     }
 }

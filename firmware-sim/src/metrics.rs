@@ -37,6 +37,79 @@ impl Violations {
     }
 }
 
+/// After this time the voltage chatter and the estimation error are recorded, s (the start's
+/// transients are not what they measure).
+pub const QUIET_AFTER_S: f64 = 2.0;
+
+/// The RMS after [`QUIET_AFTER_S`] of estimate minus truth, vector norms per group.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct EstimationRms {
+    /// Position, m.
+    pub position_m: f64,
+    /// Velocity, m/s.
+    pub velocity_mps: f64,
+    /// Roll, pitch, yaw (each wrapped into [-pi, pi]), rad.
+    pub attitude_rad: f64,
+    /// Body rates, rad/s.
+    pub rates_radps: f64,
+    /// Propeller speeds, rad/s.
+    pub prop_speed_radps: f64,
+}
+
+/// Sums behind the voltage chatter and [`EstimationRms`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Quiet {
+    last_u: Option<[f64; 4]>,
+    du_sq: f64,
+    du_n: u64,
+    est_sq: [f64; 5],
+    est_n: u64,
+}
+
+fn wrap(a: f64) -> f64 {
+    let pi = core::f64::consts::PI;
+    a - 2.0 * pi * ((a + pi) / (2.0 * pi)).floor()
+}
+
+impl Quiet {
+    fn record(&mut self, row: &Row) {
+        if row.t < QUIET_AFTER_S {
+            self.last_u = Some(row.u);
+            return;
+        }
+        if let Some(last) = self.last_u {
+            for (a, b) in row.u.iter().zip(last) {
+                self.du_sq += (a - b) * (a - b);
+            }
+            self.du_n += 4;
+        }
+        self.last_u = Some(row.u);
+        let Some(m) = &row.estimate else { return };
+        let x = &row.x;
+        let sq = |e: &[f32], t: &[f64], wrapped: bool| -> f64 {
+            e.iter()
+                .zip(t)
+                .map(|(e, t)| {
+                    let d = f64::from(*e) - t;
+                    let d = if wrapped { wrap(d) } else { d };
+                    d * d
+                })
+                .sum()
+        };
+        let groups = [
+            sq(&m.position, x.position.as_slice(), false),
+            sq(&m.velocity, x.velocity.as_slice(), false),
+            sq(&m.euler, x.euler.as_slice(), true),
+            sq(&m.rates, x.rates.as_slice(), false),
+            sq(&m.prop, x.prop.as_slice(), false),
+        ];
+        for (acc, g) in self.est_sq.iter_mut().zip(groups) {
+            *acc += g;
+        }
+        self.est_n += 1;
+    }
+}
+
 /// Metrics of one flight.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Metrics {
@@ -66,6 +139,7 @@ pub struct Metrics {
     pub max_motor: f64,
     /// Largest propeller speed seen, rad/s.
     pub max_prop: f64,
+    quiet: Quiet,
 }
 
 impl Metrics {
@@ -86,6 +160,37 @@ impl Metrics {
             max_tilt: 0.0,
             max_motor: 0.0,
             max_prop: 0.0,
+            quiet: Quiet::default(),
+        }
+    }
+
+    /// The RMS over ticks after [`QUIET_AFTER_S`] of the tick-to-tick change of the applied
+    /// voltages, all four motors, V (zero before then).
+    pub fn voltage_chatter_v(&self) -> f64 {
+        let q = &self.quiet;
+        if q.du_n == 0 {
+            0.0
+        } else {
+            (q.du_sq / q.du_n as f64).sqrt()
+        }
+    }
+
+    /// Estimate against truth after [`QUIET_AFTER_S`] (zeros before then).
+    pub fn estimation_rms(&self) -> EstimationRms {
+        let q = &self.quiet;
+        let r = |i: usize| {
+            if q.est_n == 0 {
+                0.0
+            } else {
+                (q.est_sq[i] / q.est_n as f64).sqrt()
+            }
+        };
+        EstimationRms {
+            position_m: r(0),
+            velocity_mps: r(1),
+            attitude_rad: r(2),
+            rates_radps: r(3),
+            prop_speed_radps: r(4),
         }
     }
 
@@ -119,6 +224,7 @@ impl Metrics {
             }
         }
         self.ticks += 1;
+        self.quiet.record(row);
         if row.t >= SETTLE_S {
             self.settled_ticks += 1;
         }

@@ -22,6 +22,8 @@ pub struct Row {
     pub reference: Reference,
     /// The controller output, when it ran.
     pub output: Option<ControlOutput>,
+    /// The state the controller was fed (the firmware's estimate), when it ran.
+    pub estimate: Option<bctt_core::Measurement>,
 }
 
 /// What receives each row (the CSV log, the plot traces).

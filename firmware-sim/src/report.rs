@@ -55,6 +55,9 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
         "faults": spec.fault_names,
         "mismatch": spec.mismatch,
         "wall_s": wall_s,
+        "sensors": spec.sensors.name(),
+        "voltage_chatter_v": m.voltage_chatter_v(),
+        "estimation_rms": m.estimation_rms(),
     })
 }
 
@@ -117,6 +120,18 @@ pub fn to_table(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> String {
         s,
         "max tilt {:.3} rad, max motor speed {:.2} rad/s, max propeller speed {:.2} rad/s, final yaw {:.3} rad",
         m.max_tilt, m.max_motor, m.max_prop, r.final_state.euler[2]
+    );
+    let e = m.estimation_rms();
+    let _ = writeln!(
+        s,
+        "sensors {}: voltage chatter {:.3} V; estimate RMS after 2 s: position {:.4} m, velocity {:.4} m/s, attitude {:.4} rad, rates {:.4} rad/s, propeller {:.2} rad/s",
+        spec.sensors.name(),
+        m.voltage_chatter_v(),
+        e.position_m,
+        e.velocity_mps,
+        e.attitude_rad,
+        e.rates_radps,
+        e.prop_speed_radps
     );
     let _ = writeln!(
         s,

@@ -7,6 +7,7 @@
 //! vehicle 10 ms earlier (position 0.01 m, attitude 0.005 rad), and motor-speed telemetry every
 //! tick quantized to 1.5 rad/s (bidirectional DShot, 100 eRPM, 14 poles) plus 1 rad/s of noise.
 
+use crate::fileerr::FileError;
 use crate::rng::Rng;
 use bctt_core::NominalModel;
 use estimator::{ImuSample, PoseFix, RotorModel};
@@ -25,7 +26,7 @@ pub fn rotor_model(m: &NominalModel) -> RotorModel {
 }
 
 /// The figures of a sensor set (standard deviations and bias bounds; zero turns one off).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct SensorProfile {
     /// Gyro white noise per sample, rad/s.
     pub gyro_noise: f64,
@@ -35,10 +36,10 @@ pub struct SensorProfile {
     pub accel_noise: f64,
     /// Largest constant accelerometer bias per axis, m/s^2.
     pub accel_bias: f64,
-    /// A pose fix every this many ticks.
-    pub pose_every_ticks: usize,
-    /// How many ticks old a pose fix is.
-    pub pose_delay_ticks: usize,
+    /// Time between pose fixes, s (rounded to whole ticks, at least one).
+    pub pose_period_s: f64,
+    /// How old a pose fix is when it arrives, s (rounded to whole ticks).
+    pub pose_delay_s: f64,
     /// Pose position noise, m.
     pub pose_position_noise: f64,
     /// Pose attitude noise, rad.
@@ -50,33 +51,185 @@ pub struct SensorProfile {
 }
 
 impl SensorProfile {
-    /// The true state, every tick (the paper's assumption).
-    pub const IDEAL: Self = Self {
+    /// No noise, no bias, a pose fix every tick without delay: the sensors read the truth
+    /// (the flight then still goes through the estimator; `--sensors ideal` bypasses it).
+    pub const EXACT: Self = Self {
         gyro_noise: 0.0,
         gyro_bias: 0.0,
         accel_noise: 0.0,
         accel_bias: 0.0,
-        pose_every_ticks: 1,
-        pose_delay_ticks: 0,
+        pose_period_s: 0.0,
+        pose_delay_s: 0.0,
         pose_position_noise: 0.0,
         pose_attitude_noise: 0.0,
         telemetry_step: 0.0,
         telemetry_noise: 0.0,
     };
 
-    /// A motion-capture flight at 1 kHz (the figures of the module's doc).
+    /// A motion-capture flight (the figures of the module's doc).
     pub const MOCAP: Self = Self {
         gyro_noise: 0.01,
         gyro_bias: 0.01,
         accel_noise: 0.15,
         accel_bias: 0.1,
-        pose_every_ticks: 10,
-        pose_delay_ticks: 10,
+        pose_period_s: 0.01,
+        pose_delay_s: 0.01,
         pose_position_noise: 0.01,
         pose_attitude_noise: 0.005,
         telemetry_step: 1.5,
         telemetry_noise: 1.0,
     };
+
+    /// Every noise and bias figure times `k` (the quantization and the timing stay).
+    pub fn scaled(&self, k: f64) -> Self {
+        Self {
+            gyro_noise: self.gyro_noise * k,
+            gyro_bias: self.gyro_bias * k,
+            accel_noise: self.accel_noise * k,
+            accel_bias: self.accel_bias * k,
+            pose_position_noise: self.pose_position_noise * k,
+            pose_attitude_noise: self.pose_attitude_noise * k,
+            telemetry_noise: self.telemetry_noise * k,
+            ..*self
+        }
+    }
+
+    /// Pose period and delay in ticks of `dt_s`.
+    pub fn pose_ticks(&self, dt_s: f64) -> (usize, usize) {
+        let ticks = |s: f64| (s / dt_s).round() as usize;
+        (ticks(self.pose_period_s).max(1), ticks(self.pose_delay_s))
+    }
+
+    /// Every figure finite and non-negative, or the first that is not.
+    pub fn check(&self) -> Result<(), &'static str> {
+        for (name, v) in self.fields() {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(name);
+            }
+        }
+        if self.pose_period_s > 1.0 || self.pose_delay_s > 1.0 {
+            return Err(if self.pose_period_s > 1.0 {
+                "pose_period_s"
+            } else {
+                "pose_delay_s"
+            });
+        }
+        Ok(())
+    }
+
+    /// The figures with their names, in the order of the file format.
+    pub fn fields(&self) -> [(&'static str, f64); 10] {
+        [
+            ("gyro_noise", self.gyro_noise),
+            ("gyro_bias", self.gyro_bias),
+            ("accel_noise", self.accel_noise),
+            ("accel_bias", self.accel_bias),
+            ("pose_period_s", self.pose_period_s),
+            ("pose_delay_s", self.pose_delay_s),
+            ("pose_position_noise", self.pose_position_noise),
+            ("pose_attitude_noise", self.pose_attitude_noise),
+            ("telemetry_step", self.telemetry_step),
+            ("telemetry_noise", self.telemetry_noise),
+        ]
+    }
+
+    fn field_mut(&mut self, name: &str) -> Option<&mut f64> {
+        Some(match name {
+            "gyro_noise" => &mut self.gyro_noise,
+            "gyro_bias" => &mut self.gyro_bias,
+            "accel_noise" => &mut self.accel_noise,
+            "accel_bias" => &mut self.accel_bias,
+            "pose_period_s" => &mut self.pose_period_s,
+            "pose_delay_s" => &mut self.pose_delay_s,
+            "pose_position_noise" => &mut self.pose_position_noise,
+            "pose_attitude_noise" => &mut self.pose_attitude_noise,
+            "telemetry_step" => &mut self.telemetry_step,
+            "telemetry_noise" => &mut self.telemetry_noise,
+            _ => return None,
+        })
+    }
+}
+
+/// What the firmware measures.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Sensing {
+    /// The true state, handed to the controller as it is (the paper's assumption).
+    Ideal,
+    /// Modelled sensors through the firmware's estimator.
+    Modelled {
+        /// `mocap` or the file's path.
+        name: String,
+        /// The figures, already scaled.
+        profile: SensorProfile,
+    },
+}
+
+impl Sensing {
+    /// The name for reports: `ideal`, `mocap` or the file.
+    pub fn name(&self) -> &str {
+        match self {
+            Self::Ideal => "ideal",
+            Self::Modelled { name, .. } => name,
+        }
+    }
+}
+
+/// `--sensors ideal|mocap|FILE.toml` scaled by `--sensor-noise-scale k`. A file starts from
+/// `mocap` and sets any of [`SensorProfile::fields`] (unknown keys are refused). `ideal` is
+/// the truth and has no noise to scale.
+pub fn resolve(spec: &str, k: f64) -> Result<Sensing, FileError> {
+    let flag = |message: String| FileError {
+        path: "<command line>".into(),
+        line: None,
+        field: Some("--sensor-noise-scale".into()),
+        message,
+    };
+    if !(k.is_finite() && k >= 0.0) {
+        return Err(flag(format!("{k} is not a finite, non-negative factor")));
+    }
+    let profile = match spec {
+        "ideal" if k == 1.0 => return Ok(Sensing::Ideal),
+        "ideal" => {
+            return Err(flag(
+                "`ideal` sensors read the truth and have no noise to scale (use `mocap` or a file)"
+                    .into(),
+            ))
+        }
+        "mocap" => SensorProfile::MOCAP,
+        _ => {
+            let (path, src) =
+                crate::fileerr::read_toml_spec("--sensors", spec, "`ideal`, `mocap`")?;
+            parse(&path, &src)?
+        }
+    };
+    Ok(Sensing::Modelled {
+        name: spec.to_owned(),
+        profile: profile.scaled(k),
+    })
+}
+
+/// A sensor file's text (`path` names it in messages): `key = number` lines on top of `mocap`.
+pub fn parse(path: &std::path::Path, src: &str) -> Result<SensorProfile, FileError> {
+    let table: toml::Table = src
+        .parse()
+        .map_err(|e| FileError::from_toml(path, src, &e))?;
+    let mut p = SensorProfile::MOCAP;
+    let at = |key: &str| src.find(key);
+    for (key, value) in &table {
+        let bad = |m: String| FileError::at(path, src, at(key), Some(key), m);
+        let slot = p.field_mut(key).ok_or_else(|| {
+            let names: Vec<_> = SensorProfile::MOCAP.fields().map(|f| f.0).to_vec();
+            bad(format!("unknown field (expected one of {})", names.join(", ")))
+        })?;
+        *slot = match value {
+            toml::Value::Float(f) => *f,
+            toml::Value::Integer(i) => *i as f64,
+            other => return Err(bad(format!("expected a number, found {}", other.type_str()))),
+        };
+    }
+    p.check()
+        .map_err(|f| FileError::at(path, src, at(f), Some(f), "must be finite, non-negative (and at most 1 s for a time)"))?;
+    Ok(p)
 }
 
 /// Longest pose latency the model keeps, ticks.
@@ -90,12 +243,14 @@ pub struct SensorModel {
     gyro_bias: [f64; 3],
     accel_bias: [f64; 3],
     poses: [([f64; 3], [f64; 3]); MAX_POSE_DELAY],
+    pose_every: usize,
+    pose_delay: usize,
     tick: usize,
 }
 
 impl SensorModel {
-    /// The model of `profile`, its biases and noise drawn from `seed`.
-    pub fn new(profile: SensorProfile, seed: u64) -> Self {
+    /// The model of `profile` at ticks of `dt_s`, its biases and noise drawn from `seed`.
+    pub fn new(profile: SensorProfile, dt_s: f64, seed: u64) -> Self {
         let mut rng = Rng::for_flight(seed, 0x5e45);
         let bias = |b: f64, rng: &mut Rng| [0; 3].map(|_| rng.range(-b, b));
         let gyro_bias = bias(profile.gyro_bias, &mut rng);
@@ -106,6 +261,8 @@ impl SensorModel {
             gyro_bias,
             accel_bias,
             poses: [([0.0; 3], [0.0; 3]); MAX_POSE_DELAY],
+            pose_every: profile.pose_ticks(dt_s).0,
+            pose_delay: profile.pose_ticks(dt_s).1.min(MAX_POSE_DELAY - 1),
             tick: 0,
         }
     }
@@ -129,9 +286,9 @@ impl SensorModel {
             imu.gyro[i] = self.noisy(r.rates[i] + self.gyro_bias[i], p.gyro_noise);
             imu.accel[i] = self.noisy(r.specific_force[i] + self.accel_bias[i], p.accel_noise);
         }
-        let d = p.pose_delay_ticks.min(MAX_POSE_DELAY - 1);
+        let d = self.pose_delay;
         self.poses[self.tick % MAX_POSE_DELAY] = (r.position.into(), r.euler.into());
-        let pose = (self.tick % p.pose_every_ticks.max(1) == 0 && self.tick >= d).then(|| {
+        let pose = (self.tick % self.pose_every == 0 && self.tick >= d).then(|| {
             let (pos, eul) = self.poses[(self.tick - d) % MAX_POSE_DELAY];
             let mut fix = PoseFix::default();
             for i in 0..3 {

@@ -2,7 +2,8 @@
 //! against simulated ESCs, sensors and battery, and the plant integrates between ticks.
 
 use crate::faults::{SensorFaults, WithGusts};
-use crate::hal::{SimBattery, SimClock, SimEsc, SimSensors};
+use crate::hal::{SimBattery, SimClock, SimEsc, SimImu, SimPose, SimSensors, SimSource, SimTelemetry};
+use crate::sensors::{SensorModel, Sensing};
 use crate::metrics::Metrics;
 use crate::observe::{Observer, Row};
 use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
@@ -72,7 +73,7 @@ impl FlightController for AnyController {
 
 /// The simulated flight controller.
 pub type SimFlightLoop =
-    FlightLoop<AnyController, SimEsc, SimSensors, SimBattery, Traj, TELEMETRY_FRAMES>;
+    FlightLoop<AnyController, SimEsc, SimSource, SimBattery, Traj, TELEMETRY_FRAMES>;
 
 /// Why a flight did not complete.
 #[derive(Clone, Debug, PartialEq)]
@@ -114,6 +115,98 @@ pub struct FlightResult {
     pub final_state: State,
 }
 
+/// The firmware's state source for `spec`: the truth, or the sensors through an estimator started
+/// where the vehicle stands.
+pub fn build_source(spec: &FlightSpec, dt: f64) -> Result<SimSource, SimError> {
+    let profile = match &spec.sensors {
+        Sensing::Ideal => {
+            return Ok(SimSource::Truth(SimSensors {
+                measurement: measure(&spec.initial),
+            }))
+        }
+        Sensing::Modelled { profile, .. } => profile,
+    };
+    let mut cfg = estimator::Config::mocap(
+        dt as f32,
+        spec.nominal.g,
+        crate::sensors::rotor_model(&spec.nominal),
+    );
+    cfg.pose_delay_ticks = profile.pose_ticks(dt).1;
+    cfg.position_noise = (profile.pose_position_noise as f32).max(1e-4);
+    let m = measure(&spec.initial);
+    let start = estimator::Start {
+        position: m.position,
+        euler: m.euler,
+        motor: m.motor,
+    };
+    let est = estimator::Estimator::new(cfg, &start)
+        .map_err(|e| SimError::Spec(format!("sensors: {e}")))?;
+    Ok(SimSource::Estimated(Box::new(firmware::Estimated::new(
+        SimImu::default(),
+        SimPose::default(),
+        SimTelemetry::default(),
+        est,
+    ))))
+}
+
+/// The harness's side of the sensors: the model that draws the samples and the stale-sample
+/// faults on top.
+struct Feed {
+    model: Option<SensorModel>,
+    truth: SensorFaults<Measurement>,
+    samples: SensorFaults<(estimator::ImuSample, [f32; 4])>,
+}
+
+impl Feed {
+    fn new(spec: &FlightSpec, dt: f64) -> Self {
+        let seed = spec.faults.seed;
+        Self {
+            model: match &spec.sensors {
+                Sensing::Ideal => None,
+                Sensing::Modelled { profile, .. } => Some(SensorModel::new(*profile, dt, seed)),
+            },
+            truth: SensorFaults::new(seed),
+            samples: SensorFaults::new(seed),
+        }
+    }
+
+    /// Hand the firmware this tick's readings of state `x`, whose derivative `dx` gives the
+    /// specific force.
+    fn deliver<P: plant::Disturbance>(
+        &mut self,
+        spec: &FlightSpec,
+        t: f64,
+        x: &State,
+        plant: &Plant<P>,
+        u: &Vector4<f64>,
+        source: &mut SimSource,
+    ) {
+        let f = &spec.faults;
+        match source {
+            SimSource::Truth(s) => s.measurement = self.truth.apply(f, t, measure(x)).0,
+            SimSource::Estimated(e) => {
+                if let Some(m) = &mut self.model {
+                    let dx = plant.derivative(t, x, u);
+                    let (imu, pose, tel) = m.sample(x, &dx, spec.params.g);
+                    let ((imu, tel), stale) = self.samples.apply(f, t, (imu, tel));
+                    e.imu_mut().sample = imu;
+                    // A stale bus delivers no new fix.
+                    e.pose_mut().fix = if stale { None } else { pose };
+                    e.telemetry_mut().speeds = tel;
+                }
+            }
+        }
+    }
+
+    /// Whether this tick is skipped (loop jitter).
+    fn skip(&mut self, f: &crate::faults::FaultSpec) -> bool {
+        match self.model {
+            None => self.truth.skip(f),
+            Some(_) => self.samples.skip(f),
+        }
+    }
+}
+
 /// Fly `spec`, handing every tick to `obs`, calling `progress(done, total)` every 1 % of the
 /// ticks.
 pub fn fly(
@@ -136,7 +229,7 @@ pub fn fly(
     if let Some((i, factor)) = f.motor {
         plant.set_motor_factor(i, factor);
     }
-    let mut sensors = SensorFaults::new(f.seed);
+    let mut feed = Feed::new(spec, dt);
     let controller = build_controller(spec, dt as f32)?;
     let battery = SimBattery {
         volts: spec.battery_v as f32,
@@ -144,9 +237,7 @@ pub fn fly(
     let mut fw: SimFlightLoop = FlightLoop::new(
         controller,
         [SimEsc::default(); 4],
-        SimSensors {
-            measurement: measure(&spec.initial),
-        },
+        build_source(spec, dt)?,
         battery,
         spec.trajectory.clone(),
         dt as f32,
@@ -164,18 +255,20 @@ pub fn fly(
     let mut outcome = Outcome::Completed;
     let step_report = (n / 100).max(1);
     let mut ticks = 0;
+    let mut u_prev = Vector4::zeros();
     for k in 0..n {
         let t = k as f64 * dt;
         let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
-        fw.sensors_mut().measurement = sensors.apply(f, t, measure(&x));
+        feed.deliver(spec, t, &x, &plant, &u_prev, fw.sensors_mut());
         fw.battery_mut().volts = supply as f32;
-        let rep = if sensors.skip(f) {
+        let rep = if feed.skip(f) {
             // A missed period: the firmware does not run, the ESCs keep their duty.
             fw.miss();
             TickReport {
                 t_s: t as f32,
                 reference: spec.trajectory.sample(t as f32),
                 output: None,
+                measurement: None,
                 duties: core::array::from_fn(|i| fw.escs()[i].duty),
                 fault: fw.fault(),
             }
@@ -191,6 +284,7 @@ pub fn fly(
             v,
             reference: rep.reference,
             output: rep.output,
+            estimate: rep.measurement,
         };
         obs.row(&row).map_err(SimError::Io)?;
         // Commands are judged against the supply the firmware measured (its f32 reading).
@@ -203,7 +297,8 @@ pub fn fly(
             };
             break;
         }
-        x = plant.step(t, &x, &Vector4::from(u), dt, spec.substeps);
+        u_prev = Vector4::from(u);
+        x = plant.step(t, &x, &u_prev, dt, spec.substeps);
         if let Some(reason) = lost(&x, &rep.reference) {
             outcome = Outcome::Diverged {
                 t_s: t + dt,

@@ -168,6 +168,8 @@ pub struct FlightSpec {
     pub mismatch: f64,
     /// Time constant of the firmware's position and velocity low-pass, s (none: raw readings).
     pub position_filter_s: Option<f32>,
+    /// What the firmware measures.
+    pub sensors: crate::sensors::Sensing,
 }
 
 impl FlightSpec {
@@ -178,6 +180,17 @@ impl FlightSpec {
             r.map_err(|m| SimError::Spec(format!("{what} {m}")))
         };
         named("rate", check_rate(self.rate_hz).map(drop))?;
+        if let crate::sensors::Sensing::Modelled { profile, .. } = &self.sensors {
+            let (_, delay) = profile.pose_ticks(1.0 / self.rate_hz);
+            let most = crate::hal::ESTIMATOR_HORIZON - 1;
+            if delay > most {
+                return Err(SimError::Spec(format!(
+                    "sensors: a pose delay of {} s is {delay} ticks at {} Hz; the firmware's \
+                     estimator keeps {most}",
+                    profile.pose_delay_s, self.rate_hz
+                )));
+            }
+        }
         named("duration", check_duration(self.duration_s).map(drop))?;
         named(
             "substeps",

@@ -7,7 +7,7 @@
 //!
 //! What it does not do yet: there is no IMU, pose or ESC-telemetry driver. The state source is a
 //! mailbox (`BCTT_STATE_MAILBOX`) that no driver fills yet: while it is empty the loop latches
-//! `Fault::Sensor(NotReady)` on its first tick and holds zero throttle, the intended behaviour
+//! `Fault::Sensor` (`NotReady`) on its first tick and holds zero throttle, the intended behaviour
 //! of an image without sensors.
 //!
 //! With the `qemu` feature (the one switch) the same loop replays a recorded SIL flight on

@@ -94,6 +94,15 @@ pub enum EstimateError {
     OutOfRange(Input),
 }
 
+impl EstimateError {
+    /// The input that was refused.
+    pub fn input(&self) -> Input {
+        match self {
+            Self::NonFinite(i) | Self::OutOfRange(i) => *i,
+        }
+    }
+}
+
 impl fmt::Display for EstimateError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

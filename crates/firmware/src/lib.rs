@@ -3,9 +3,11 @@
 //!
 //! One [`FlightLoop::tick`], called every `dt` by a timer interrupt (or by the simulator):
 //!
-//! 1. read the full state from a [`StateSource`] and the supply voltage from a
-//!    [`BatterySensor`] (their errors are bounded kinds, [`sensor::ErrorKind`], kept in the
-//!    latched fault), and sample the [`Trajectory`] at `t = ticks * dt`;
+//! 1. read the full state from a [`StateSource`] (on a flight controller, [`Estimated`]: an
+//!    IMU, a late pose fix and ESC telemetry through the state estimator) and the supply voltage
+//!    from a [`BatterySensor`] (their errors are bounded kinds, [`sensor::ErrorKind`], kept in
+//!    the latched fault with the sensor's name), and sample the [`Trajectory`] at
+//!    `t = ticks * dt`;
 //! 2. step the controller ([`FlightController`]), which returns four armature voltages already
 //!    inside the ESC input range;
 //! 3. convert volts to duty cycles with the measured supply voltage and write them through
@@ -19,6 +21,7 @@
 //! Nothing here knows the plant.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
+pub mod estimated;
 mod fmt;
 pub mod replay;
 pub mod sensor;
@@ -30,8 +33,10 @@ use heapless::HistoryBuf;
 
 pub use bctt_core;
 pub use embedded_hal;
+pub use estimated::{Estimated, SensingError};
+pub use estimator;
 pub use heapless;
-pub use sensor::{BatterySensor, StateSource};
+pub use sensor::{BatterySensor, Imu, MotorTelemetry, PoseSource, SensorFault, StateSource};
 
 /// What a controller hands the loop each tick.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -124,8 +129,8 @@ impl FlightController for Pd {
 pub enum Fault {
     /// The controller refused its input (non-finite or out-of-domain measurement or reference).
     Controller(StepError),
-    /// The state source failed, with the kind of failure its driver reported.
-    Sensor(sensor::ErrorKind),
+    /// A sensor failed, stopped delivering, or was refused: which one, and the kind of failure.
+    Sensor(SensorFault),
     /// The battery reading failed, was not a usable voltage, or was refused by the controller.
     Battery(BatteryFault),
     /// Writing a duty cycle failed; the index of the ESC.
@@ -173,6 +178,8 @@ pub struct TickReport {
     pub reference: Reference,
     /// The controller output, when it ran.
     pub output: Option<ControlOutput>,
+    /// The state the controller was fed (the estimate), when it ran.
+    pub measurement: Option<Measurement>,
     /// Duty cycles written.
     pub duties: [u16; 4],
     /// The latched fault, if any.
@@ -289,6 +296,7 @@ where
             t_s,
             reference,
             output: None,
+            measurement: None,
             duties: [0; 4],
             fault: self.fault,
         };
@@ -299,8 +307,9 @@ where
             return report;
         }
         match self.run(&reference) {
-            Ok((out, duties, battery_v)) => {
+            Ok((out, meas, duties, battery_v)) => {
                 report.output = Some(out);
+                report.measurement = Some(meas);
                 report.duties = duties;
                 self.telemetry.write(Frame {
                     tick: self.ticks,
@@ -322,11 +331,19 @@ where
         report
     }
 
-    fn run(&mut self, reference: &Reference) -> Result<(ControlOutput, [u16; 4], f32), Fault> {
+    fn run(
+        &mut self,
+        reference: &Reference,
+    ) -> Result<(ControlOutput, Measurement, [u16; 4], f32), Fault> {
         let mut meas = self
             .sensors
             .read()
-            .map_err(|e| Fault::Sensor(sensor::Error::kind(&e)))?;
+            .map_err(|e| {
+                Fault::Sensor(SensorFault {
+                    sensor: sensor::Error::sensor(&e),
+                    kind: sensor::Error::kind(&e),
+                })
+            })?;
         if let Some((a, f)) = &mut self.pv_filter {
             meas = low_pass(*a, f, meas);
         }
@@ -350,7 +367,7 @@ where
             esc.set_duty_cycle(duties[i])
                 .map_err(|_| Fault::Esc(i as u8))?;
         }
-        Ok((out, duties, vb))
+        Ok((out, meas, duties, vb))
     }
 
     fn write_zero(&mut self) -> Result<(), Fault> {

@@ -184,7 +184,13 @@ fn a_failing_driver_latches_its_error_kind_and_zero_throttle() {
     assert!(fl.tick().fault.is_none());
     fl.sensors_mut().1 = true;
     let rep = fl.tick();
-    assert_eq!(rep.fault, Some(Fault::Sensor(SensorErrorKind::Bus)));
+    assert_eq!(
+        rep.fault,
+        Some(Fault::Sensor(firmware::SensorFault {
+            sensor: firmware::sensor::Sensor::State,
+            kind: SensorErrorKind::Bus
+        }))
+    );
     assert!(rep.output.is_none() && fl.escs().iter().all(|e| e.duty == 0));
     // The battery's own error kind is kept the same way.
     let mut fl = flight_loop();

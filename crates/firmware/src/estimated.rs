@@ -1,0 +1,145 @@
+//! The state from a flight controller's own sensors: an [`Imu`] every tick, a late
+//! [`PoseSource`] now and then, [`MotorTelemetry`] every tick, through the
+//! [`estimator::Estimator`]. It is a [`StateSource`] like any other, so the loop and the
+//! controller do not change: the controller is fed the estimate instead of the truth.
+//!
+//! A read that fails, a sample the estimator refuses (non-finite, beyond full scale) and a pose
+//! fix that has not come for [`POSE_TIMEOUT_S`] are [`SensingError`]s: the loop latches them as
+//! [`crate::Fault::Sensor`] and commands zero throttle. The gyro and the accelerometer
+//! integrate only for so long before position and heading drift (about 0.5 m after 0.5 s with
+//! an accelerometer bias of 0.1 m/s^2 and a tilt error of 5 mrad), which sets the timeout.
+
+use crate::sensor::{Error, ErrorKind, Imu, MotorTelemetry, PoseSource, Sensor, StateSource};
+use bctt_core::Measurement;
+use estimator::{Estimate, EstimateError, Estimator, Input};
+
+/// The longest the estimate may run without a pose fix, s.
+pub const POSE_TIMEOUT_S: f32 = 0.5;
+
+/// Why the estimated state could not be produced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum SensingError {
+    /// A driver failed.
+    Read {
+        /// Which one.
+        sensor: Sensor,
+        /// How.
+        kind: ErrorKind,
+    },
+    /// No pose fix for [`POSE_TIMEOUT_S`].
+    PoseLost,
+    /// The estimator refused a sample; its state is unchanged.
+    Refused(EstimateError),
+}
+
+impl Error for SensingError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Read { kind, .. } => *kind,
+            Self::PoseLost => ErrorKind::Timeout,
+            Self::Refused(_) => ErrorKind::Invalid,
+        }
+    }
+
+    fn sensor(&self) -> Sensor {
+        match self {
+            Self::Read { sensor, .. } => *sensor,
+            Self::PoseLost => Sensor::Pose,
+            Self::Refused(e) => match e.input() {
+                Input::Gyro | Input::Accel => Sensor::Imu,
+                Input::Pose => Sensor::Pose,
+                _ => Sensor::Telemetry,
+            },
+        }
+    }
+}
+
+fn failed<E: Error>(sensor: Sensor) -> impl Fn(E) -> SensingError {
+    move |e| SensingError::Read {
+        sensor,
+        kind: e.kind(),
+    }
+}
+
+/// The estimate as the controller's measurement.
+pub fn measurement(e: &Estimate) -> Measurement {
+    Measurement {
+        position: e.position,
+        velocity: e.velocity,
+        euler: e.euler,
+        rates: e.rates,
+        prop: e.prop,
+        motor: e.motor,
+    }
+}
+
+/// An IMU, a pose source and telemetry, estimated into a state (`D` ticks of delayed horizon).
+#[derive(Clone, Debug)]
+pub struct Estimated<I, P, M, const D: usize> {
+    imu: I,
+    pose: P,
+    telemetry: M,
+    estimator: Estimator<D>,
+    /// Ticks since the last pose fix, and the most allowed.
+    since_fix: u32,
+    timeout_ticks: u32,
+}
+
+impl<I, P, M, const D: usize> Estimated<I, P, M, D> {
+    /// The sensors and a started estimator.
+    pub fn new(imu: I, pose: P, telemetry: M, estimator: Estimator<D>) -> Self {
+        let dt = estimator.config().dt_s;
+        Self {
+            imu,
+            pose,
+            telemetry,
+            estimator,
+            since_fix: 0,
+            // dt is positive and finite (the estimator checked it); the cast saturates.
+            timeout_ticks: libm::roundf(POSE_TIMEOUT_S / dt) as u32,
+        }
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &Estimator<D> {
+        &self.estimator
+    }
+
+    /// The IMU (a simulator feeds it between ticks).
+    pub fn imu_mut(&mut self) -> &mut I {
+        &mut self.imu
+    }
+
+    /// The pose source.
+    pub fn pose_mut(&mut self) -> &mut P {
+        &mut self.pose
+    }
+
+    /// The telemetry.
+    pub fn telemetry_mut(&mut self) -> &mut M {
+        &mut self.telemetry
+    }
+}
+
+impl<I: Imu, P: PoseSource, M: MotorTelemetry, const D: usize> StateSource
+    for Estimated<I, P, M, D>
+{
+    type Error = SensingError;
+
+    fn read(&mut self) -> Result<Measurement, SensingError> {
+        let imu = self.imu.read().map_err(failed(Sensor::Imu))?;
+        let fix = self.pose.read().map_err(failed(Sensor::Pose))?;
+        let tel = self.telemetry.read().map_err(failed(Sensor::Telemetry))?;
+        let since = if fix.is_some() { 0 } else { self.since_fix + 1 };
+        if since > self.timeout_ticks {
+            return Err(SensingError::PoseLost);
+        }
+        let e = self
+            .estimator
+            .step(&imu, fix.as_ref(), &tel)
+            .map_err(SensingError::Refused)?;
+        self.since_fix = since;
+        Ok(measurement(&e))
+    }
+}
