@@ -191,6 +191,10 @@ pub struct Summary {
     pub faults: Vec<String>,
     /// The mismatch fraction each flight's nominal model is drawn with.
     pub mismatch: f64,
+    /// What the firmware measures (`ideal`, `mocap` or a file).
+    pub sensors: String,
+    /// The largest voltage chatter of a completed flight, V (as in the run JSON).
+    pub max_voltage_chatter_v: f64,
     /// Flights that flew the whole duration.
     pub completed_fraction: f64,
     /// Flights that completed with every position error below [`TRACK_LIMIT_M`] after 20 s.
@@ -264,6 +268,9 @@ impl Summary {
             for (a, list) in iae.iter_mut().enumerate() {
                 list.push(r.metrics.iae[a]);
             }
+            self.max_voltage_chatter_v = self
+                .max_voltage_chatter_v
+                .max(r.metrics.voltage_chatter_v());
         }
         if tracked(r, TRACK_LIMIT_M) {
             self.tracked_fraction += 1.0;
@@ -311,6 +318,8 @@ pub fn summary(
         seed,
         faults: faults.to_vec(),
         mismatch,
+        sensors: "ideal".to_owned(),
+        max_voltage_chatter_v: 0.0,
         completed_fraction: 0.0,
         tracked_fraction: 0.0,
         panics: 0,
@@ -452,7 +461,7 @@ pub fn run_with_progress(
     bar.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
     let ticks_per_flight = (base.duration_s * base.rate_hz).round() as u64;
-    summary(
+    let mut s = summary(
         &outcomes,
         runs,
         seed,
@@ -460,5 +469,7 @@ pub fn run_with_progress(
         mismatch,
         wall,
         ticks_per_flight,
-    )
+    );
+    s.sensors = base.sensors.name().to_owned();
+    s
 }

@@ -247,6 +247,12 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         .unwrap_or_else(|| "consistent".into());
     let np = params_file::resolve(&params_spec).map_err(CliError::Input)?;
     let nominal = nominal_from(&np.params);
+    let sensors = crate::sensors::resolve(
+        a.sensors.as_deref().unwrap_or("ideal"),
+        a.sensor_noise_scale.unwrap_or(1.0),
+    )
+    .map_err(CliError::Input)?;
+    let estimated = sensors != crate::sensors::Sensing::Ideal;
     let controller = match controller {
         ControllerKind::Bcttc => {
             let g = a
@@ -254,7 +260,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
                 .clone()
                 .or(sc.gains.clone())
                 .unwrap_or_else(|| DEFAULT_GAINS.into());
-            let ng = gains_file::resolve(&g, &nominal).map_err(CliError::Input)?;
+            let ng = gains_file::resolve_for(&g, &nominal, estimated).map_err(CliError::Input)?;
             ControllerSpec::Bcttc {
                 name: ng.name,
                 gains: Box::new(ng.gains),
@@ -325,11 +331,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         fault_names,
         mismatch,
         position_filter_s: a.position_filter,
-        sensors: crate::sensors::resolve(
-            a.sensors.as_deref().unwrap_or("ideal"),
-            a.sensor_noise_scale.unwrap_or(1.0),
-        )
-        .map_err(CliError::Input)?,
+        sensors,
     })
 }
 

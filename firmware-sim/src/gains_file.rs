@@ -57,19 +57,33 @@ const PRESETS: &str = "`paper`, `baseline`, `yaw-last`, `tuned`";
 
 /// A preset for `model`: `tuned` is designed for it by [`bctt_core::design()`] with
 /// [`DesignSpec::tuned`], the others are fixed gain sets.
-fn preset(name: &str, model: &NominalModel) -> Option<Result<Preset, DesignError>> {
+fn preset(
+    name: &str,
+    model: &NominalModel,
+    estimated: bool,
+) -> Option<Result<Preset, DesignError>> {
     match name {
         "paper" => Some(Ok((Gains::paper(), Options::paper(), None))),
         "baseline" => Some(Ok((Gains::baseline(), Options::baseline(), None))),
         "yaw-last" => Some(Ok((Gains::yaw_last(), Options::yaw_last(), None))),
         "tuned" => {
-            Some(design(model, &DesignSpec::tuned()).map(|d| (d.gains, d.options, Some(d.report))))
+            let spec = fed(DesignSpec::tuned(), estimated);
+            Some(design(model, &spec).map(|d| (d.gains, d.options, Some(d.report))))
         }
         _ => None,
     }
 }
 
 type Preset = (Gains, Options, Option<DesignReport>);
+
+/// A design spec for a controller fed the truth, or an estimate ([`DesignSpec::for_estimate`]).
+fn fed(spec: DesignSpec, estimated: bool) -> DesignSpec {
+    if estimated {
+        spec.for_estimate()
+    } else {
+        spec
+    }
+}
 
 /// PD gains by preset: `flying` (the default, flies behind the open-loop ESC) or `paper`.
 pub fn pd_preset(name: &str) -> Result<PdGains, FileError> {
@@ -87,7 +101,17 @@ pub fn pd_preset(name: &str) -> Result<PdGains, FileError> {
 
 /// A preset name or a TOML file; `model` is used to validate the result.
 pub fn resolve(spec: &str, model: &NominalModel) -> Result<NamedGains, FileError> {
-    if let Some(p) = preset(spec, model) {
+    resolve_for(spec, model, false)
+}
+
+/// [`resolve`] for a controller fed a state estimate (`estimated`) or the truth: designed gains
+/// (`tuned`, a `[design]` table) are designed for it; fixed gain sets do not change.
+pub fn resolve_for(
+    spec: &str,
+    model: &NominalModel,
+    estimated: bool,
+) -> Result<NamedGains, FileError> {
+    if let Some(p) = preset(spec, model, estimated) {
         let (gains, options, design) = p.map_err(|e| FileError {
             path: "<command line>".into(),
             line: None,
@@ -102,7 +126,7 @@ pub fn resolve(spec: &str, model: &NominalModel) -> Result<NamedGains, FileError
         });
     }
     let (path, src) = crate::fileerr::read_toml_spec("--gains", spec, PRESETS)?;
-    let (gains, options, design) = parse_full(&path, &src, model)?;
+    let (gains, options, design) = parse_full(&path, &src, model, estimated)?;
     Ok(NamedGains {
         name: spec.to_owned(),
         gains,
@@ -150,6 +174,7 @@ struct DesignFile {
     position_adaptation: Option<f32>,
     inner_integral: Option<[f32; 2]>,
     inner_filter_s: Option<f32>,
+    estimated_inner_filter_s: Option<f32>,
 }
 
 impl DesignFile {
@@ -173,7 +198,8 @@ impl DesignFile {
             position_integral,
             position_adaptation,
             inner_integral,
-            inner_filter_s
+            inner_filter_s,
+            estimated_inner_filter_s
         );
         s
     }
@@ -224,10 +250,15 @@ gains_file! {
 
 /// Parse a gains file's text.
 pub fn parse(path: &Path, src: &str, model: &NominalModel) -> Result<(Gains, Options), FileError> {
-    parse_full(path, src, model).map(|(g, o, _)| (g, o))
+    parse_full(path, src, model, false).map(|(g, o, _)| (g, o))
 }
 
-fn parse_full(path: &Path, src: &str, model: &NominalModel) -> Result<Preset, FileError> {
+fn parse_full(
+    path: &Path,
+    src: &str,
+    model: &NominalModel,
+    estimated: bool,
+) -> Result<Preset, FileError> {
     let file: File = toml::from_str(src).map_err(|e| FileError::from_toml(path, src, &e))?;
     // A file without `base` starts from the default preset, like the command line.
     let base = file
@@ -245,12 +276,12 @@ fn parse_full(path: &Path, src: &str, model: &NominalModel) -> Result<Preset, Fi
                 "a [design] table designs the gains; it cannot start from `{base}` (use `tuned` or leave `base` out)"
             )));
         }
-        let out = design(model, &d.spec()).map_err(|e| {
+        let out = design(model, &fed(d.spec(), estimated)).map_err(|e| {
             FileError::at(path, src, src.find("[design]"), Some("design"), cannot(e))
         })?;
         (out.gains, out.options, Some(out.report))
     } else {
-        preset(base, model)
+        preset(base, model, estimated)
             .ok_or_else(|| base_error(format!("unknown base `{base}` (expected {PRESETS})")))?
             .map_err(|e| base_error(cannot(e)))?
     };

@@ -3,10 +3,10 @@
 
 use bctt_core::Measurement;
 use core::convert::Infallible;
-use firmware::estimator::{ImuSample, PoseFix};
-use firmware::{Estimated, SensingError, StateSource};
 use embedded_hal::delay::DelayNs;
 use embedded_hal::pwm::{ErrorType, SetDutyCycle};
+use firmware::estimator::{ImuSample, PoseFix};
+use firmware::{Estimated, SensingError, StateSource};
 
 /// Full duty of a simulated ESC channel (16-bit timer).
 pub const ESC_MAX_DUTY: u16 = u16::MAX;

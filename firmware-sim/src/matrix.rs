@@ -34,7 +34,7 @@ pub struct Matrix {
     /// The gains flown.
     pub gains: String,
     /// What the firmware measures.
-    pub sensors: &'static str,
+    pub sensors: String,
     /// Over every flight of every subset.
     pub completed_fraction: f64,
     /// Over every flight of every subset.
@@ -100,7 +100,7 @@ pub fn matrix(
         runs_per_subset: runs,
         seed,
         gains: base.controller.gains_name().to_owned(),
-        sensors: "ideal",
+        sensors: base.sensors.name().to_owned(),
         completed_fraction: outcomes.iter().filter(|o| o.1).count() as f64 / all,
         tracked_fraction: outcomes.iter().filter(|o| o.2).count() as f64 / all,
         subsets,

@@ -64,7 +64,9 @@ impl<O: Observer + ?Sized> Observer for &mut O {
 /// `v1..v4` (nominal ESC input, V), `td` (desired thrust, N), `phid, thetad` (rad),
 /// `w1d..w4d` (desired propeller speeds, rad/s), `negsq` (negative rotor squares demanded),
 /// `yawyield` (1 while yaw has yielded), `sat` (saturation flags: 1 position, 2 thrust, 4/8/16
-/// roll/pitch/yaw torque, 32 propeller, 64 voltage).
+/// roll/pitch/yaw torque, 32 propeller, 64 voltage); then the state the controller was fed,
+/// `est_x .. est_we4` in the order and units of the state columns (equal to the truth with
+/// `ideal` sensors; empty on a tick the firmware did not run).
 pub struct CsvLog<W: Write> {
     out: csv::Writer<W>,
     record: csv::ByteRecord,
@@ -72,7 +74,7 @@ pub struct CsvLog<W: Write> {
 }
 
 /// The CSV header.
-pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat";
+pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4";
 
 impl<W: Write> CsvLog<W> {
     /// Write the header and return the log.
@@ -141,6 +143,26 @@ impl<W: Write> Observer for CsvLog<W> {
             }
             None => {
                 for _ in 0..10 {
+                    self.record.push_field(b"");
+                }
+            }
+        }
+        match &r.estimate {
+            Some(m) => {
+                let groups: [&[f32]; 6] = [
+                    &m.position,
+                    &m.velocity,
+                    &m.euler,
+                    &m.rates,
+                    &m.prop,
+                    &m.motor,
+                ];
+                for v in groups.into_iter().flatten() {
+                    self.push(f64::from(*v));
+                }
+            }
+            None => {
+                for _ in 0..20 {
                     self.record.push_field(b"");
                 }
             }

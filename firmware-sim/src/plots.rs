@@ -227,6 +227,74 @@ fn out_pts(rows: &[Row], f: impl Fn(&firmware::ControlOutput) -> f32) -> Vec<(f6
         .collect()
 }
 
+/// Estimate minus truth of one state component, on the ticks the firmware ran.
+fn est_pts(
+    rows: &[Row],
+    f: impl Fn(&bctt_core::Measurement, &plant::State) -> f64,
+) -> Vec<(f64, f64)> {
+    rows.iter()
+        .filter_map(|r| r.estimate.as_ref().map(|m| (r.t, f(m, &r.x))))
+        .collect()
+}
+
+/// The firmware's estimate against the truth: position, velocity, attitude and propeller-speed
+/// errors (estimate minus truth). `None` when the estimate is the truth (`ideal` sensors).
+fn estimate_figure(
+    name: String,
+    rows: &[Row],
+) -> Result<Option<Figure>, Box<dyn std::error::Error>> {
+    let exact = rows.iter().all(|r| {
+        r.estimate
+            .as_ref()
+            .is_none_or(|m| *m == crate::sim::measure(&r.x))
+    });
+    if exact {
+        return Ok(None);
+    }
+    let axes = ["x", "y", "z"];
+    let group =
+        |title: &str,
+         unit: &str,
+         names: [&str; 3],
+         f: fn(&bctt_core::Measurement, &plant::State, usize) -> f64| Panel {
+            title: title.into(),
+            y_label: unit.into(),
+            series: (0..3)
+                .map(|i| series(names[i], COLORS[i], false, est_pts(rows, |m, x| f(m, x, i))))
+                .collect(),
+            limits: vec![("0".into(), 0.0)],
+        };
+    let panels = [
+        group("position estimate minus truth", "m", axes, |m, x, i| {
+            f64::from(m.position[i]) - x.position[i]
+        }),
+        group("velocity estimate minus truth", "m/s", axes, |m, x, i| {
+            f64::from(m.velocity[i]) - x.velocity[i]
+        }),
+        group(
+            "attitude estimate minus truth",
+            "rad",
+            ["phi", "theta", "psi"],
+            |m, x, i| {
+                let pi = core::f64::consts::PI;
+                let d = f64::from(m.euler[i]) - x.euler[i];
+                d - 2.0 * pi * ((d + pi) / (2.0 * pi)).floor()
+            },
+        ),
+        group(
+            "propeller speed estimate minus truth",
+            "rad/s",
+            ["w1", "w2", "w3"],
+            |m, x, i| f64::from(m.prop[i]) - x.prop[i],
+        ),
+    ];
+    Ok(Some(draw_panels(
+        name,
+        "The firmware's estimate against the truth",
+        &panels,
+    )?))
+}
+
 /// Write every figure of one flight into `dir`; returns the files written.
 pub fn flight_figures(
     dir: &Path,
@@ -249,6 +317,9 @@ pub fn flight_svgs(
 
     // 3-D path against the reference.
     files.push(path3d(file("path3d"), rows)?);
+    if let Some(f) = estimate_figure(file("estimate"), rows)? {
+        files.push(f);
+    }
 
     let names = ["x (m)", "y (m)", "z (m)", "psi (rad)"];
     let refs: [fn(&Row) -> f64; 4] = [

@@ -187,21 +187,20 @@ pub fn resolve(spec: &str, k: f64) -> Result<Sensing, FileError> {
     if !(k.is_finite() && k >= 0.0) {
         return Err(flag(format!("{k} is not a finite, non-negative factor")));
     }
-    let profile = match spec {
-        "ideal" if k == 1.0 => return Ok(Sensing::Ideal),
-        "ideal" => {
-            return Err(flag(
+    let profile =
+        match spec {
+            "ideal" if k == 1.0 => return Ok(Sensing::Ideal),
+            "ideal" => return Err(flag(
                 "`ideal` sensors read the truth and have no noise to scale (use `mocap` or a file)"
                     .into(),
-            ))
-        }
-        "mocap" => SensorProfile::MOCAP,
-        _ => {
-            let (path, src) =
-                crate::fileerr::read_toml_spec("--sensors", spec, "`ideal`, `mocap`")?;
-            parse(&path, &src)?
-        }
-    };
+            )),
+            "mocap" => SensorProfile::MOCAP,
+            _ => {
+                let (path, src) =
+                    crate::fileerr::read_toml_spec("--sensors", spec, "`ideal`, `mocap`")?;
+                parse(&path, &src)?
+            }
+        };
     Ok(Sensing::Modelled {
         name: spec.to_owned(),
         profile: profile.scaled(k),
@@ -219,16 +218,31 @@ pub fn parse(path: &std::path::Path, src: &str) -> Result<SensorProfile, FileErr
         let bad = |m: String| FileError::at(path, src, at(key), Some(key), m);
         let slot = p.field_mut(key).ok_or_else(|| {
             let names: Vec<_> = SensorProfile::MOCAP.fields().map(|f| f.0).to_vec();
-            bad(format!("unknown field (expected one of {})", names.join(", ")))
+            bad(format!(
+                "unknown field (expected one of {})",
+                names.join(", ")
+            ))
         })?;
         *slot = match value {
             toml::Value::Float(f) => *f,
             toml::Value::Integer(i) => *i as f64,
-            other => return Err(bad(format!("expected a number, found {}", other.type_str()))),
+            other => {
+                return Err(bad(format!(
+                    "expected a number, found {}",
+                    other.type_str()
+                )))
+            }
         };
     }
-    p.check()
-        .map_err(|f| FileError::at(path, src, at(f), Some(f), "must be finite, non-negative (and at most 1 s for a time)"))?;
+    p.check().map_err(|f| {
+        FileError::at(
+            path,
+            src,
+            at(f),
+            Some(f),
+            "must be finite, non-negative (and at most 1 s for a time)",
+        )
+    })?;
     Ok(p)
 }
 

@@ -2,10 +2,12 @@
 //! against simulated ESCs, sensors and battery, and the plant integrates between ticks.
 
 use crate::faults::{SensorFaults, WithGusts};
-use crate::hal::{SimBattery, SimClock, SimEsc, SimImu, SimPose, SimSensors, SimSource, SimTelemetry};
-use crate::sensors::{SensorModel, Sensing};
+use crate::hal::{
+    SimBattery, SimClock, SimEsc, SimImu, SimPose, SimSensors, SimSource, SimTelemetry,
+};
 use crate::metrics::Metrics;
 use crate::observe::{Observer, Row};
+use crate::sensors::{Sensing, SensorModel};
 use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
 use bctt_core::{Bctt, Config, Measurement, Pd, Reference, Trajectory};
 use firmware::{ControlOutput, FlightController, FlightLoop, TickReport};
@@ -132,10 +134,15 @@ pub fn build_source(spec: &FlightSpec, dt: f64) -> Result<SimSource, SimError> {
         crate::sensors::rotor_model(&spec.nominal),
     );
     cfg.pose_delay_ticks = profile.pose_ticks(dt).1;
+    // The filter is told the profile's own figures: the pose latency and noise, and the
+    // accelerometer's white noise as its process noise (floored so that a noiseless profile
+    // still gives a well-conditioned filter).
     cfg.position_noise = (profile.pose_position_noise as f32).max(1e-4);
+    cfg.accel_noise = (profile.accel_noise as f32).max(0.01);
     let m = measure(&spec.initial);
     let start = estimator::Start {
         position: m.position,
+        velocity: m.velocity,
         euler: m.euler,
         motor: m.motor,
     };

@@ -88,7 +88,7 @@ pub extern "C" fn main(_argc: i32, _argv: *const *const u8) -> i32 {
     let u = [f64::from(pd_cmd.voltages[0]); 4];
     let next = sim.step(0.0, &x, &u.into(), 1e-3, 2);
     let rotor = estimator::RotorModel { n: model.n, r: model.r, eta: model.eta, k: model.k, c: model.c, ir: model.ir };
-    let start = estimator::Start { position: [1.0, 0.0, 0.0], euler: [0.0; 3], motor: [hover.we; 4] };
+    let start = estimator::Start { position: [1.0, 0.0, 0.0], velocity: [0.0; 3], euler: [0.0; 3], motor: [hover.we; 4] };
     let Ok(mut est) = estimator::Estimator::<12>::new(estimator::Config::mocap(1e-3, model.g, rotor), &start) else {
         return 6;
     };

@@ -49,8 +49,10 @@ fn faults_are_seeded() {
     let a = json(&[
         "run",
         "--no-disturbances",
+        "--sensors",
+        "mocap",
         "--faults",
-        "noise,jitter,gust",
+        "jitter,gust",
         "--duration",
         "2",
         "--json",
@@ -59,8 +61,10 @@ fn faults_are_seeded() {
     let b = json(&[
         "run",
         "--no-disturbances",
+        "--sensors",
+        "mocap",
         "--faults",
-        "noise,jitter,gust",
+        "jitter,gust",
         "--duration",
         "2",
         "--json",
@@ -69,8 +73,10 @@ fn faults_are_seeded() {
     let c = json(&[
         "run",
         "--no-disturbances",
+        "--sensors",
+        "mocap",
         "--faults",
-        "noise,jitter,gust",
+        "jitter,gust",
         "--duration",
         "2",
         "--fault-seed",
@@ -95,10 +101,11 @@ fn fault_lists_are_checked() {
 }
 
 #[test]
-fn noise_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
-    // Lost at 4.17 s, 22.25 s and 1.89 s (README); the bounds leave room for the last digits.
+fn sensors_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
+    // Lost at 2.19 s (its 10 ms inner filters on mocap sensors), 22.25 s and 1.89 s (README);
+    // the bounds leave room for the last digits.
     for (args, lost_by) in [
-        (&["--faults", "noise"][..], 10.0),
+        (&["--sensors", "mocap"][..], 10.0),
         (&["--faults", "gust"], 30.0),
         (&["--mismatch", "0.2"], 10.0),
     ] {
@@ -111,17 +118,19 @@ fn noise_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
     }
 }
 
-/// The default (`tuned`) gains: noise and the seed-1 mismatch lose the vehicle, with exit 1;
-/// gusts are flown through, with position errors of about half a metre.
+/// The default (`tuned`) gains: the seed-1 mismatch loses the vehicle, with exit 1; gusts
+/// are flown through, with position errors of about half a metre. The old `noise` fault is
+/// refused, pointing at the sensor profiles.
 #[test]
-fn noise_and_mismatch_defeat_the_tuned_gains_gusts_do_not() {
-    for args in [&["--faults", "noise"][..], &["--mismatch", "0.2"]] {
-        let mut a = vec!["run", "--no-disturbances", "--json"];
-        a.extend_from_slice(args);
-        let (code, v) = json(&a);
-        assert_eq!(code, 1, "{args:?}: {v}");
-        assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
-    }
+fn mismatch_defeats_the_tuned_gains_gusts_do_not() {
+    let (code, v) = json(&["run", "--no-disturbances", "--mismatch", "0.2", "--json"]);
+    assert_eq!(code, 1, "{v}");
+    assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
+    let (code, _) = json(&["run", "--faults", "noise"]);
+    assert_eq!(code, 2);
+    assert!(firmware_sim::faults::parse_list("noise")
+        .unwrap_err()
+        .contains("--sensors mocap"));
     let (code, v) = json(&["run", "--no-disturbances", "--faults", "gust", "--json"]);
     assert_eq!(code, 0, "{v}");
     for axis in ["x", "y"] {
@@ -197,13 +206,14 @@ fn a_scenario_file_names_its_faults() {
 
 #[test]
 fn a_position_low_pass_rides_out_the_sensor_noise() {
+    // The baseline gains are lost at 2.19 s on mocap sensors without it.
     let (code, v) = json(&[
         "run",
         "--gains",
         "baseline",
         "--no-disturbances",
-        "--faults",
-        "noise",
+        "--sensors",
+        "mocap",
         "--position-filter",
         "0.05",
         "--json",

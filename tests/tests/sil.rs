@@ -456,7 +456,14 @@ fn text_of(args: &[&str]) -> (u8, String) {
 fn a_flight_lost_before_20_s_has_no_after_20_s_figure() {
     for args in [
         &["run", "--gains", "paper", "--no-disturbances"][..],
-        &["run", "--faults", "noise", "--no-disturbances"],
+        &[
+            "run",
+            "--gains",
+            "baseline",
+            "--sensors",
+            "mocap",
+            "--no-disturbances",
+        ],
     ] {
         let (code, table) = text_of(args);
         assert_eq!(code, 1, "{table}");

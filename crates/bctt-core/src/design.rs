@@ -104,8 +104,11 @@ pub struct DesignSpec {
     /// `K_4 / P_4` and `K_5 / P_5`: the integral corners of the propeller and motor loops as
     /// fractions of their bandwidths.
     pub inner_integral: [f32; 2],
-    /// Time constant of the rate, propeller and motor command filters, s.
+    /// Time constant of the rate, propeller and motor command filters, s, when the controller
+    /// is fed the true state.
     pub inner_filter_s: f32,
+    /// The same when it is fed an estimate from real sensors ([`DesignSpec::for_estimate`]), s.
+    pub estimated_inner_filter_s: f32,
     /// The yaw supervisor.
     pub yaw_yield: YawYield,
 }
@@ -181,6 +184,7 @@ impl DesignSpec {
             position_adaptation: 0.04791168,
             inner_integral: [0.3535823, 0.3471757],
             inner_filter_s: 0.01,
+            estimated_inner_filter_s: 0.0175,
             yaw_yield: YawYield {
                 after_s: 0.2113521,
                 retry_s: 3.161271,
@@ -193,8 +197,36 @@ impl DesignSpec {
         }
     }
 
+    /// The spec for a controller fed a state estimate instead of the truth: the inner command
+    /// filters take [`DesignSpec::estimated_inner_filter_s`].
+    ///
+    /// Each inner stage (rates, propellers, motors) follows the derivative of its command,
+    /// which its command filter forms as `(x - x_f) / epsilon`. What the estimate carries of
+    /// the sensors' noise therefore reaches the voltages amplified about as `1 / epsilon^2`
+    /// over the two inner filters, while a slower filter costs the inner loops phase. Measured
+    /// on the `mocap` sensor profile (`firmware-sim`, default gains otherwise):
+    ///
+    /// | epsilon | chatter, clean flight | x IAE vs `ideal` | 1000 batch flights complete |
+    /// |---|---|---|---|
+    /// | 10 ms | 0.66 V | +13 % | |
+    /// | 15 ms | 0.22 V | +15.4 % | 100 % |
+    /// | 17.5 ms | 0.15 V | +14 % | 100 % |
+    /// | 20 ms | 0.11 V | +11 % | 99.8 % |
+    /// | 25 ms | 0.06 V | +9 % | 98.8 % |
+    /// | 35 ms | the clean flight is lost | | |
+    ///
+    /// (chatter as in the run JSON, the batch of `batch --runs 1000 --seed 1 --no-disturbances`).
+    /// 17.5 ms is the one value in this table inside every bound of the sensor acceptance
+    /// (0.3 V, +15 %, 100 %); the window is narrow, and a sensor set noisier than `mocap` gets
+    /// more chatter, not a longer filter. With the truth there is no noise and 10 ms tracks
+    /// tighter.
+    pub fn for_estimate(mut self) -> Self {
+        self.inner_filter_s = self.estimated_inner_filter_s;
+        self
+    }
+
     fn check(&self) -> Result<(), DesignError> {
-        let named: [(&'static str, f32); 20] = [
+        let named: [(&'static str, f32); 21] = [
             ("thrust_reserve", self.thrust_reserve),
             ("vertical_priority", self.vertical_priority),
             ("motor_headroom", self.motor_headroom),
@@ -214,6 +246,7 @@ impl DesignSpec {
             ("inner_integral", self.inner_integral[0]),
             ("inner_integral", self.inner_integral[1]),
             ("inner_filter_s", self.inner_filter_s),
+            ("estimated_inner_filter_s", self.estimated_inner_filter_s),
             ("yaw_yield", self.yaw_yield.after_s),
         ];
         for (name, v) in named {

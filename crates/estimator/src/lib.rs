@@ -66,6 +66,8 @@ pub struct Estimate {
     pub specific_force: [f32; 3],
     /// The gyro bias learned, rad/s.
     pub gyro_bias: [f32; 3],
+    /// The accelerometer bias learned, earth frame, m/s^2.
+    pub accel_bias: [f32; 3],
 }
 
 /// Which input was refused.
@@ -154,6 +156,12 @@ pub struct Config {
     pub ki: f32,
     /// White acceleration noise of the process model, m/s^2 per tick.
     pub accel_noise: f32,
+    /// Random walk of the accelerometer bias, m/s^2 per square-root second.
+    pub accel_bias_walk: f32,
+    /// The accelerometer bias a flight may start with, m/s^2 (its initial uncertainty).
+    pub accel_bias_initial: f32,
+    /// Ticks over which each fix's step of the estimate is spread (at least 1: at once).
+    pub spread_ticks: u16,
     /// Pose-fix position noise, m.
     pub position_noise: f32,
     /// How many ticks old a pose fix is when it arrives.
@@ -167,17 +175,22 @@ impl Config {
     /// and accelerometer 30 Hz low-passes (Crazyflie's), telemetry 50 Hz, Mahony `kp` 3 1/s and
     /// `ki` 1 1/s^2 (the pair with the smallest worst attitude error over ten seeds of the
     /// harness's `mocap` sensor model, 1.3 mrad RMS, among 1/0.05 .. 5/2), process noise
-    /// 0.5 m/s^2 (Crazyflie's), position noise 0.01 m, a pose latency of 10 ms.
+    /// 0.5 m/s^2 (Crazyflie's), an accelerometer bias of up to 0.1 m/s^2 that walks by
+    /// 0.01 m/s^2 per square-root second, position noise 0.01 m, a pose latency of 10 ms, and
+    /// each fix's step spread over 10 ms (the fix interval).
     pub fn mocap(dt_s: f32, gravity: f32, rotor: RotorModel) -> Self {
         Self {
             dt_s,
             gravity,
-            gyro_cutoff_hz: 80.0,
+            gyro_cutoff_hz: 40.0,
             accel_cutoff_hz: 30.0,
-            telemetry_cutoff_hz: 50.0,
+            telemetry_cutoff_hz: 150.0,
             kp: 3.0,
             ki: 1.0,
             accel_noise: 0.5,
+            accel_bias_walk: 0.01,
+            accel_bias_initial: 0.1,
+            spread_ticks: libm::roundf(0.01 / dt_s).max(1.0) as u16,
             position_noise: 0.01,
             pose_delay_ticks: libm::roundf(0.01 / dt_s) as usize,
             rotor,
@@ -185,11 +198,15 @@ impl Config {
     }
 }
 
-/// Where the vehicle starts: position (m), attitude (rad) and motor speeds (rad/s).
+/// Where the vehicle starts: position (m), velocity (m/s), attitude (rad) and motor speeds
+/// (rad/s). These are taken as known to about a pose fix's noise, and the accelerometer bias
+/// to [`Config::accel_bias_initial`].
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Start {
     /// Position, m.
     pub position: [f32; 3],
+    /// Velocity, earth frame, m/s (zero on the ground).
+    pub velocity: [f32; 3],
     /// Roll, pitch, yaw, rad.
     pub euler: [f32; 3],
     /// Motor speeds, rad/s.
@@ -236,6 +253,8 @@ impl<const D: usize> Estimator<D> {
             ("kp", cfg.kp),
             ("accel_noise", cfg.accel_noise),
             ("position_noise", cfg.position_noise),
+            ("accel_bias_walk", cfg.accel_bias_walk),
+            ("accel_bias_initial", cfg.accel_bias_initial),
             ("rotor.n", r.n),
             ("rotor.r", r.r),
             ("rotor.eta", r.eta),
@@ -249,6 +268,11 @@ impl<const D: usize> Estimator<D> {
         }
         if !(cfg.ki.is_finite() && cfg.ki >= 0.0) {
             return Err(ConfigError { field: "ki" });
+        }
+        if cfg.spread_ticks == 0 {
+            return Err(ConfigError {
+                field: "spread_ticks",
+            });
         }
         if cfg.pose_delay_ticks >= D {
             return Err(ConfigError {
@@ -273,9 +297,9 @@ impl<const D: usize> Estimator<D> {
             att: Attitude::new(q),
             pos: Position::new(
                 start.position.into(),
+                start.velocity.into(),
                 cfg.position_noise,
-                cfg.accel_noise,
-                cfg.dt_s,
+                cfg.accel_bias_initial,
             ),
             prop: start.motor.map(|we| cfg.rotor.steady(we)),
             since_fix: 0,
@@ -295,9 +319,20 @@ impl<const D: usize> Estimator<D> {
         &self.last
     }
 
+    fn model(&self) -> position::Model {
+        let c = &self.cfg;
+        position::Model {
+            dt: c.dt_s,
+            delay: c.pose_delay_ticks,
+            spread: c.spread_ticks,
+            qa: c.accel_noise * c.accel_noise,
+            qb: c.accel_bias_walk * c.accel_bias_walk * c.dt_s,
+        }
+    }
+
     fn estimate(&self, rates: &V3, motor: [f32; 4], specific_force: [f32; 3]) -> Estimate {
-        let (p, v) = self.pos.now();
-        let (roll, pitch, yaw) = self.att.q.euler_angles();
+        let (p, v) = self.pos.output(&self.model());
+        let (roll, pitch, yaw) = self.att.output(self.cfg.spread_ticks).euler_angles();
         Estimate {
             position: p.into(),
             velocity: v.into(),
@@ -307,6 +342,7 @@ impl<const D: usize> Estimator<D> {
             motor,
             specific_force,
             gyro_bias: self.att.bias.into(),
+            accel_bias: self.pos.bias().into(),
         }
     }
 
@@ -331,15 +367,19 @@ impl<const D: usize> Estimator<D> {
         let specific_force = self.accel_lp.run(imu.accel);
         let motor = self.motor_lp.run(*telemetry);
         self.att.propagate(&gyro, c.dt_s);
+        // The specific force of this tick's instant, rotated with this tick's attitude.
         let a = self.att.q * V3::from(imu.accel) - V3::new(0.0, 0.0, c.gravity);
-        self.pos.propagate(a);
+        let m = self.model();
+        self.pos.propagate(a, &m);
         self.since_fix += 1;
         if let Some(p) = pose {
             let interval = self.since_fix as f32 * c.dt_s;
             let ago = c.pose_delay_ticks;
+            let gains = (c.kp, c.ki);
+            let spread = c.spread_ticks;
             self.att
-                .correct(&quaternion(&p.euler), ago, c.kp, c.ki, interval);
-            self.pos.correct(&p.position.into(), ago, c.position_noise);
+                .correct(&quaternion(&p.euler), ago, gains, interval, spread);
+            self.pos.correct(&p.position.into(), c.position_noise, &m);
             self.since_fix = 0;
         }
         for (w, we) in self.prop.iter_mut().zip(motor) {

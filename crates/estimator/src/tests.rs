@@ -57,6 +57,7 @@ fn hover() -> (Params, Plant<NoDisturbance>, State, P4<f64>, Estimator<D>) {
     let cfg = Config::mocap(DT, p.g as f32, rotor(&p));
     let start = Start {
         position: f3(&x.position),
+        velocity: [0.0; 3],
         euler: [0.0; 3],
         motor: [d.hover_we as f32; 4],
     };
@@ -125,13 +126,15 @@ fn a_delayed_fix_of_a_moving_vehicle_gives_the_present_position() {
     x.velocity = P3::new(1.0, 0.0, 0.0);
     let start = Start {
         position: f3(&x.position),
+        velocity: f3(&x.velocity),
         euler: [0.0; 3],
         motor: [d.hover_we as f32; 4],
     };
     let mut e: Estimator<D> = Estimator::new(cfg, &start).unwrap();
     let (imu, _, tel) = samples(&plant, &p, &x0, &u);
     for k in 0..3000u32 {
-        let t = f64::from(k + 1) * 1e-3;
+        // Step k estimates the instant t = k dt; its fix describes the instant 10 ms before.
+        let t = f64::from(k) * 1e-3;
         let seen = t - 0.01;
         let fix = PoseFix {
             position: [

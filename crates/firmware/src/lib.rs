@@ -335,15 +335,12 @@ where
         &mut self,
         reference: &Reference,
     ) -> Result<(ControlOutput, Measurement, [u16; 4], f32), Fault> {
-        let mut meas = self
-            .sensors
-            .read()
-            .map_err(|e| {
-                Fault::Sensor(SensorFault {
-                    sensor: sensor::Error::sensor(&e),
-                    kind: sensor::Error::kind(&e),
-                })
-            })?;
+        let mut meas = self.sensors.read().map_err(|e| {
+            Fault::Sensor(SensorFault {
+                sensor: sensor::Error::sensor(&e),
+                kind: sensor::Error::kind(&e),
+            })
+        })?;
         if let Some((a, f)) = &mut self.pv_filter {
             meas = low_pass(*a, f, meas);
         }

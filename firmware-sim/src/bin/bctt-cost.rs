@@ -144,6 +144,7 @@ fn main() {
             let m = &rows[0].0;
             let start = estimator::Start {
                 position: m.position,
+                velocity: m.velocity,
                 euler: m.euler,
                 motor: m.motor,
             };
