@@ -310,6 +310,13 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         ));
     }
     let nominal = crate::faults::mismatch(&nominal, mismatch, seed);
+    if estimated && sc.disturbances[1] != 0.0 {
+        eprintln!(
+            "warning: d2 changes the Euler angles with no body rotation: no gyro sees it, the \
+             pose fix does, and the estimate is torn between them (docs/ERRATA.md); \
+             `--dist-scale d2=0` flies the physical disturbances only"
+        );
+    }
     Ok(FlightSpec {
         scenario: sc.name.clone(),
         params_name: np.name,

@@ -23,7 +23,9 @@ fn f(v: &serde_json::Value, path: &[&str]) -> f64 {
         .unwrap_or_else(|| panic!("{path:?} in {v}"))
 }
 
-/// `ideal` is the truth handed through: the estimate columns equal it, nothing chatters.
+/// `ideal` is the truth handed through: the estimate equals it, to the f32 rounding of the
+/// firmware's measurement (a relative 6e-8; the largest figure here, the propeller speed near
+/// 300 rad/s, rounds by at most 2e-5 rad/s).
 #[test]
 fn ideal_sensors_estimate_the_truth_exactly() {
     let (code, v) = json(&["run", "--no-disturbances", "--duration", "10"]);
@@ -36,7 +38,7 @@ fn ideal_sensors_estimate_the_truth_exactly() {
         "rates_radps",
         "prop_speed_radps",
     ] {
-        assert_eq!(f(&v, &["estimation_rms", k]), 0.0, "{k}: {v}");
+        assert!(f(&v, &["estimation_rms", k]) < 3e-5, "{k}: {v}");
     }
 }
 
