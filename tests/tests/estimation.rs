@@ -115,7 +115,7 @@ fn take_off_and_hover_on_mocap_sensors() {
 fn bad_sensor_arguments_exit_2() {
     for args in [
         &["run", "--sensors", "lidar"][..],
-        &["run", "--sensors", "mocap", "--sensor-noise-scale", "-1"],
+        &["run", "--sensors", "mocap", "--sensor-noise-scale=-1"],
         &["run", "--sensor-noise-scale", "2"],
     ] {
         let (code, _) = {

@@ -5,7 +5,7 @@
 #![allow(unsafe_code)]
 
 use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
-use firmware_sim::hal::{SimBattery, SimEsc, SimSensors};
+use firmware_sim::hal::{SimBattery, SimEsc, SimSensors, SimSource};
 use firmware_sim::observe::{Observer, Row};
 use firmware_sim::sim::{self, measure, AnyController};
 use firmware_sim::spec::Traj;
@@ -126,4 +126,58 @@ fn the_control_path_never_allocates() {
     });
     assert_eq!(faults, 0);
     assert_eq!(n, 0, "{n} allocations in {} firmware ticks", meas.len());
+
+    // The loop on its own sensors: IMU, pose fix and telemetry through the estimator, the
+    // samples drawn beforehand by the `mocap` sensor model from the recorded flight.
+    let mocap = firmware_sim::sensors::SensorProfile::MOCAP;
+    let mut model = firmware_sim::sensors::SensorModel::new(mocap, 1e-3, 1);
+    let plant = plant::Plant::new(spec.params, plant::NoDisturbance);
+    let samples: Vec<_> = rows
+        .iter()
+        .map(|r| {
+            let dx = plant.derivative(r.t, &r.x, &nalgebra::Vector4::from(r.u));
+            model.sample(&r.x, &dx, spec.params.g)
+        })
+        .collect();
+    let mocap_spec = firmware_sim::spec::FlightSpec {
+        sensors: firmware_sim::sensors::Sensing::Modelled {
+            name: "mocap".into(),
+            profile: mocap,
+        },
+        ..spec.clone()
+    };
+    let SimSource::Estimated(source) = sim::build_source(&mocap_spec, 1e-3).unwrap() else {
+        panic!()
+    };
+    let AnyController::Bctt(ctrl) = sim::build_controller(&mocap_spec, 1e-3).unwrap() else {
+        panic!()
+    };
+    let mut fw: firmware::FlightLoop<_, _, _, _, _, 64> = firmware::FlightLoop::new(
+        *ctrl,
+        [SimEsc::default(); 4],
+        *source,
+        SimBattery { volts: 14.8 },
+        Traj::Paper,
+        1e-3,
+    );
+    let (faults, n) = watched(|| {
+        let mut clock = firmware_sim::hal::SimClock::default();
+        fw.arm(&mut clock, 100).unwrap();
+        let mut faults = 0;
+        for (imu, pose, tel) in &samples {
+            let s = fw.sensors_mut();
+            s.imu_mut().sample = *imu;
+            s.pose_mut().fix = *pose;
+            s.telemetry_mut().speeds = *tel;
+            faults += usize::from(fw.tick().fault.is_some());
+        }
+        faults
+    });
+    assert_eq!(faults, 0);
+    assert_eq!(
+        n,
+        0,
+        "{n} allocations in {} estimated firmware ticks",
+        samples.len()
+    );
 }

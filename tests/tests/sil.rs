@@ -395,11 +395,18 @@ fn gains_reports_theorem_1() {
 
 #[test]
 fn batch_summaries_do_not_depend_on_the_thread_count() {
+    for sensors in ["ideal", "mocap"] {
+        same_summary_on_one_and_two_threads(sensors);
+    }
+}
+
+fn same_summary_on_one_and_two_threads(sensors: &str) {
     use firmware_sim::batch;
     let spec = flight_spec(
         &FlightArgs {
             duration: Some(3.0),
             dist_scale: Some("d2=0.3,d3=0.3".into()),
+            sensors: Some(sensors.into()),
             ..default_args()
         },
         ControllerKind::Bcttc,

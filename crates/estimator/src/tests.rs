@@ -227,3 +227,70 @@ fn size_of_the_estimator() {
     std::println!("size_of::<Estimator<{D}>>() = {n} bytes");
     assert!(n <= 2048, "{n}");
 }
+
+#[test]
+fn an_accelerometer_bias_is_learned_and_leaves_no_position_error() {
+    let (p, plant, x, u, mut e) = hover();
+    let (mut imu, pose, tel) = samples(&plant, &p, &x, &u);
+    // Level and heading zero: body axes are earth axes, so the earth-frame bias the filter
+    // learns is the body-frame bias added here.
+    let bias = [0.05, -0.08, 0.1];
+    for (a, b) in imu.accel.iter_mut().zip(bias) {
+        *a += b;
+    }
+    let mut last = e.last;
+    for k in 0..60_000 {
+        last = e.step(&imu, (k % 10 == 0).then_some(&pose), &tel).unwrap();
+    }
+    // After 60 s (the bias state's own time constant with these noise figures is a few
+    // seconds): the bias to 2 %, the position to 0.1 mm, the velocity to 0.1 mm/s.
+    for i in 0..3 {
+        assert!(
+            (last.accel_bias[i] - bias[i]).abs() < 0.02 * 0.1,
+            "{last:?}"
+        );
+        assert!(
+            (last.position[i] - pose.position[i]).abs() < 1e-4,
+            "{last:?}"
+        );
+        assert!(last.velocity[i].abs() < 1e-4, "{last:?}");
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(10_000))]
+
+    /// Any sample, NaN, infinities and huge values included: never a panic; a refused one
+    /// leaves the estimate as it was; an accepted one gives a finite estimate.
+    #[test]
+    fn any_sample_is_refused_or_estimated(
+        g in proptest::array::uniform3(proptest::num::f32::ANY),
+        a in proptest::array::uniform3(proptest::num::f32::ANY),
+        t in proptest::array::uniform4(proptest::num::f32::ANY),
+        pos in proptest::array::uniform3(proptest::num::f32::ANY),
+        fix in proptest::bool::ANY,
+    ) {
+        let (p, plant, x, u, mut e) = hover();
+        let twin = e;
+        let (good_imu, good_pose, good_tel) = samples(&plant, &p, &x, &u);
+        let imu = ImuSample { gyro: g, accel: a };
+        let pose = PoseFix { position: pos, euler: [0.0; 3] };
+        match e.step(&imu, fix.then_some(&pose), &t) {
+            Ok(est) => {
+                let all = est.position.iter().chain(&est.velocity).chain(&est.euler)
+                    .chain(&est.rates).chain(&est.prop).chain(&est.motor);
+                for v in all {
+                    proptest::prop_assert!(v.is_finite(), "{est:?}");
+                }
+            }
+            Err(_) => {
+                // Nothing changed: the refused estimator and an untouched copy answer the
+                // next valid sample alike.
+                let mut twin = twin;
+                let next = e.step(&good_imu, Some(&good_pose), &good_tel).unwrap();
+                let same = twin.step(&good_imu, Some(&good_pose), &good_tel).unwrap();
+                proptest::prop_assert_eq!(next, same);
+            }
+        }
+    }
+}
