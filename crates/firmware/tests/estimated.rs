@@ -148,8 +148,8 @@ fn exact_sensors_at_hover_hold_hover() {
         // 1e-4 m (f32 integration over 2 s), propellers at their hover speed to 0.5 rad/s (the
         // estimate integrates (14)-(16) from the telemetry; the controller's hover figure is its
         // own steady state of the same model).
-        for i in 0..3 {
-            assert!((m.position[i] - AT[i]).abs() < 1e-4, "{m:?}");
+        for (p, at) in m.position.iter().zip(AT) {
+            assert!((p - at).abs() < 1e-4, "{m:?}");
         }
         let hw = NominalModel::consistent().hover().w;
         assert!(m.prop.iter().all(|w| (w - hw).abs() < 0.5), "{m:?}");
