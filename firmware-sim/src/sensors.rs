@@ -285,16 +285,16 @@ impl SensorModel {
         (v + if sd > 0.0 { sd * self.rng.gauss() } else { 0.0 }) as f32
     }
 
-    /// What the sensors report at state `x` with derivative `dx`, under gravity `g`: the IMU
-    /// sample, the pose fix if one arrives this tick, and the telemetry.
+    /// What the sensors report at state `x` whose specific force is `specific_force` (body
+    /// axes, m/s^2, [`plant::Plant::specific_force`]): the IMU sample, the pose fix if one
+    /// arrives this tick, and the telemetry.
     pub fn sample(
         &mut self,
         x: &State,
-        dx: &State,
-        g: f64,
+        specific_force: nalgebra::Vector3<f64>,
     ) -> (ImuSample, Option<PoseFix>, [f32; 4]) {
         let p = self.profile;
-        let r = plant::sensors::read(x, dx, g);
+        let r = plant::sensors::read_with(x, specific_force);
         let mut imu = ImuSample::default();
         for i in 0..3 {
             imu.gyro[i] = self.noisy(r.rates[i] + self.gyro_bias[i], p.gyro_noise);

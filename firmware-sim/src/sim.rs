@@ -177,15 +177,13 @@ impl Feed {
         }
     }
 
-    /// Hand the firmware this tick's readings of state `x`, whose derivative `dx` gives the
-    /// specific force.
+    /// Hand the firmware this tick's readings of state `x`.
     fn deliver<P: plant::Disturbance>(
         &mut self,
         spec: &FlightSpec,
         t: f64,
         x: &State,
         plant: &Plant<P>,
-        u: &Vector4<f64>,
         source: &mut SimSource,
     ) {
         let f = &spec.faults;
@@ -193,8 +191,7 @@ impl Feed {
             SimSource::Truth(s) => s.measurement = self.truth.apply(f, t, measure(x)).0,
             SimSource::Estimated(e) => {
                 if let Some(m) = &mut self.model {
-                    let dx = plant.derivative(t, x, u);
-                    let (imu, pose, tel) = m.sample(x, &dx, spec.params.g);
+                    let (imu, pose, tel) = m.sample(x, plant.specific_force(t, x));
                     let ((imu, tel), stale) = self.samples.apply(f, t, (imu, tel));
                     e.imu_mut().sample = imu;
                     // A stale bus delivers no new fix.
@@ -262,11 +259,10 @@ pub fn fly(
     let mut outcome = Outcome::Completed;
     let step_report = (n / 100).max(1);
     let mut ticks = 0;
-    let mut u_prev = Vector4::zeros();
     for k in 0..n {
         let t = k as f64 * dt;
         let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
-        feed.deliver(spec, t, &x, &plant, &u_prev, fw.sensors_mut());
+        feed.deliver(spec, t, &x, &plant, fw.sensors_mut());
         fw.battery_mut().volts = supply as f32;
         let rep = if feed.skip(f) {
             // A missed period: the firmware does not run, the ESCs keep their duty.
@@ -304,8 +300,7 @@ pub fn fly(
             };
             break;
         }
-        u_prev = Vector4::from(u);
-        x = plant.step(t, &x, &u_prev, dt, spec.substeps);
+        x = plant.step(t, &x, &Vector4::from(u), dt, spec.substeps);
         if let Some(reason) = lost(&x, &rep.reference) {
             outcome = Outcome::Diverged {
                 t_s: t + dt,

@@ -134,10 +134,7 @@ fn the_control_path_never_allocates() {
     let plant = plant::Plant::new(spec.params, plant::NoDisturbance);
     let samples: Vec<_> = rows
         .iter()
-        .map(|r| {
-            let dx = plant.derivative(r.t, &r.x, &nalgebra::Vector4::from(r.u));
-            model.sample(&r.x, &dx, spec.params.g)
-        })
+        .map(|r| model.sample(&r.x, plant.specific_force(r.t, &r.x)))
         .collect();
     let mocap_spec = firmware_sim::spec::FlightSpec {
         sensors: firmware_sim::sensors::Sensing::Modelled {

@@ -49,9 +49,12 @@ impl<const D: usize> Attitude<D> {
     /// Propagate by the previous sample's rate for `dt_s` (the present becomes this tick's
     /// instant) and keep `gyro` (rad/s, body) for the next tick.
     pub fn propagate(&mut self, gyro: &V3, dt_s: f32) {
-        let w = self.last_gyro - self.bias;
+        let w = (self.last_gyro - self.bias) * (0.5 * dt_s);
         self.last_gyro = *gyro;
-        self.q *= Q::from_scaled_axis(w * dt_s);
+        // The rotation of one tick as the normalized quaternion `(1, w dt / 2)`: it differs
+        // from the exact `(cos(a/2), sin(a/2) w/|w|)` by `a^3 / 48` rad for a turn of `a`, below
+        // 1e-6 rad at the gyro's full scale over 1 ms (a = 0.035) and 3e-12 rad at 0.5 rad/s.
+        self.q *= Q::new_normalize(Quaternion::new(1.0, w[0], w[1], w[2]));
         self.head = (self.head + 1) % D;
         self.past[self.head] = self.q;
         self.left = self.left.saturating_sub(1);

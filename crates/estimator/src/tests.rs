@@ -245,10 +245,7 @@ fn an_accelerometer_bias_is_learned_and_leaves_no_position_error() {
     // After 60 s (the bias state's own time constant with these noise figures is a few
     // seconds): the bias to 2 %, the position to 0.1 mm, the velocity to 0.1 mm/s.
     for (i, b) in bias.iter().enumerate() {
-        assert!(
-            (last.accel_bias[i] - b).abs() < 0.02 * 0.1,
-            "{last:?}"
-        );
+        assert!((last.accel_bias[i] - b).abs() < 0.02 * 0.1, "{last:?}");
         assert!(
             (last.position[i] - pose.position[i]).abs() < 1e-4,
             "{last:?}"

@@ -61,6 +61,23 @@ impl<D: Disturbance> Plant<D> {
         )
     }
 
+    /// What an accelerometer at the centre of mass reads at `t_s` (s) in state `x`, body axes,
+    /// m/s^2: `R^T (v' + g e_3)` of [`crate::sensors`], without the rest of the derivative.
+    /// With `v'` from (4)-(7), `R^T (v' + g e_3) = (T / m) e_3 + R^T (f_drag + d_1)`: the
+    /// thrust along the body z axis, drag and d1 turned into body axes.
+    pub fn specific_force(&self, t_s: f64, x: &State) -> Vector3<f64> {
+        let p = &self.params;
+        let d1 = self.disturbance.eval(t_s, x).d1;
+        let v = &x.velocity;
+        let drag = Vector3::new(
+            -p.dx * v[0] * v[0].abs(),
+            -p.dy * v[1] * v[1].abs(),
+            -p.dz * v[2] * v[2].abs(),
+        ) / p.m;
+        let body = crate::sensors::rotation(&x.euler).transpose() * (drag + d1);
+        body + Vector3::new(0.0, 0.0, self.thrust(&x.prop) / p.m)
+    }
+
     /// The time derivative of the state at `t_s` (s) with applied voltages `u` (V).
     ///
     /// Corrections to the printed model, each from the project's errata:

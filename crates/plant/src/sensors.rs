@@ -48,8 +48,14 @@ pub fn rotation(euler: &Vector3<f64>) -> Matrix3<f64> {
 /// What ideal sensors read at state `x` with derivative `dx`, under gravity `g` (m/s^2).
 pub fn read(x: &State, dx: &State, g: f64) -> Readings {
     let accel = dx.velocity + Vector3::new(0.0, 0.0, g);
+    read_with(x, rotation(&x.euler).transpose() * accel)
+}
+
+/// What ideal sensors read at state `x` whose specific force is already known
+/// ([`crate::Plant::specific_force`], m/s^2, body axes).
+pub fn read_with(x: &State, specific_force: Vector3<f64>) -> Readings {
     Readings {
-        specific_force: rotation(&x.euler).transpose() * accel,
+        specific_force,
         rates: x.rates,
         position: x.position,
         euler: x.euler,
@@ -127,6 +133,24 @@ mod tests {
             cphi * cth,
         );
         assert!(close(&r.column(2).into(), &thrust, 1e-12));
+    }
+
+    #[test]
+    fn the_plants_specific_force_is_the_derivatives() {
+        // Tilted, turning, moving, every disturbance on: Plant::specific_force agrees with
+        // R^T (v' + g e_3) from the full derivative to f64 round-off.
+        let p = Params::consistent();
+        let d = p.derived();
+        let mut x = State::at_rest(Vector3::new(1.0, -2.0, 3.0), d.hover_w, d.hover_we);
+        x.velocity = Vector3::new(1.5, -0.7, 0.4);
+        x.euler = Vector3::new(0.2, -0.3, 1.1);
+        x.prop[1] += 20.0;
+        let plant = Plant::new(p, PaperDisturbances::FULL);
+        let u = Vector4::repeat(d.hover_voltage);
+        let t = 4.2;
+        let want = read(&x, &plant.derivative(t, &x, &u), p.g).specific_force;
+        let got = plant.specific_force(t, &x);
+        assert!(close(&got, &want, 1e-12), "{got} vs {want}");
     }
 
     #[test]
