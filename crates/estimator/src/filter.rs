@@ -1,19 +1,24 @@
-//! Second-order Butterworth low-passes on vectors of samples, from the `biquad` crate
-//! (transposed direct form II, coefficients computed once).
+//! Second-order Butterworth low-passes on vectors of samples: the coefficients from the
+//! `biquad` crate, computed once and shared by the channels of a bank, each channel a
+//! transposed direct form II (the crate's `DirectForm2Transposed::run`, step for step, with
+//! the five coefficients stored once per bank instead of once per channel).
 
-use biquad::{Biquad, Coefficients, DirectForm2Transposed, ToHertz, Type, Q_BUTTERWORTH_F32};
+use biquad::{Coefficients, ToHertz, Type, Q_BUTTERWORTH_F32};
 
 /// `N` identical low-passes, one per channel.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct LowPass<const N: usize> {
-    ch: [DirectForm2Transposed<f32>; N],
+    /// `b0, b1, b2, a1, a2`, normalized (`a0 = 1`).
+    c: [f32; 5],
+    s1: [f32; N],
+    s2: [f32; N],
 }
 
 impl<const N: usize> LowPass<N> {
     /// Cutoff `cutoff_hz` at a sample rate of `rate_hz`, each channel started at `start` (no
     /// transient at the first sample). `None` when the cutoff is not below the Nyquist rate.
     pub fn new(rate_hz: f32, cutoff_hz: f32, start: [f32; N]) -> Option<Self> {
-        let c = Coefficients::<f32>::from_params(
+        let k = Coefficients::<f32>::from_params(
             Type::LowPass,
             rate_hz.hz(),
             cutoff_hz.hz(),
@@ -21,7 +26,9 @@ impl<const N: usize> LowPass<N> {
         )
         .ok()?;
         let mut lp = Self {
-            ch: [DirectForm2Transposed::<f32>::new(c); N],
+            c: [k.b0, k.b1, k.b2, k.a1, k.a2],
+            s1: [0.0; N],
+            s2: [0.0; N],
         };
         lp.settle(start);
         Some(lp)
@@ -38,6 +45,12 @@ impl<const N: usize> LowPass<N> {
 
     /// Filter one sample per channel.
     pub fn run(&mut self, x: [f32; N]) -> [f32; N] {
-        core::array::from_fn(|i| self.ch[i].run(x[i]))
+        let [b0, b1, b2, a1, a2] = self.c;
+        core::array::from_fn(|i| {
+            let out = self.s1[i] + b0 * x[i];
+            self.s1[i] = self.s2[i] + b1 * x[i] - a1 * out;
+            self.s2[i] = b2 * x[i] - a2 * out;
+            out
+        })
     }
 }

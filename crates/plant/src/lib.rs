@@ -3,6 +3,7 @@
 
 pub mod disturbance;
 pub mod esc;
+mod frame;
 mod model;
 mod params;
 pub mod sensors;

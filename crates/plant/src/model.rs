@@ -74,7 +74,7 @@ impl<D: Disturbance> Plant<D> {
             -p.dy * v[1] * v[1].abs(),
             -p.dz * v[2] * v[2].abs(),
         ) / p.m;
-        let body = crate::sensors::rotation(&x.euler).transpose() * (drag + d1);
+        let body = crate::frame::rotation(&x.euler).transpose() * (drag + d1);
         body + Vector3::new(0.0, 0.0, self.thrust(&x.prop) / p.m)
     }
 

@@ -10,7 +10,7 @@
 //! the body z axis; in free fall it reads zero.
 
 use crate::State;
-use nalgebra::{Matrix3, Vector3, Vector4};
+use nalgebra::{Vector3, Vector4};
 
 /// The readings of ideal sensors.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -27,23 +27,7 @@ pub struct Readings {
     pub motor: Vector4<f64>,
 }
 
-/// The body-to-earth rotation of roll, pitch, yaw (rad): `R = R_z(psi) R_y(theta) R_x(phi)`.
-pub fn rotation(euler: &Vector3<f64>) -> Matrix3<f64> {
-    let (sphi, cphi) = libm::sincos(euler[0]);
-    let (sth, cth) = libm::sincos(euler[1]);
-    let (spsi, cpsi) = libm::sincos(euler[2]);
-    Matrix3::new(
-        cth * cpsi,
-        sphi * sth * cpsi - cphi * spsi,
-        cphi * sth * cpsi + sphi * spsi,
-        cth * spsi,
-        sphi * sth * spsi + cphi * cpsi,
-        cphi * sth * spsi - sphi * cpsi,
-        -sth,
-        sphi * cth,
-        cphi * cth,
-    )
-}
+pub use crate::frame::rotation;
 
 /// What ideal sensors read at state `x` with derivative `dx`, under gravity `g` (m/s^2).
 pub fn read(x: &State, dx: &State, g: f64) -> Readings {
@@ -67,6 +51,7 @@ pub fn read_with(x: &State, specific_force: Vector3<f64>) -> Readings {
 mod tests {
     use super::*;
     use crate::{NoDisturbance, PaperDisturbances, Params, Plant};
+    use nalgebra::Matrix3;
 
     fn close(a: &Vector3<f64>, b: &Vector3<f64>, tol: f64) -> bool {
         (a - b).norm() <= tol
