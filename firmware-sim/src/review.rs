@@ -127,10 +127,7 @@ fn settings_html(s: &FlightSpec) -> String {
         ("fault details", format!("{f:?}")),
         ("fault and mismatch seed", f.seed.to_string()),
         ("model mismatch (fraction)", s.mismatch.to_string()),
-        (
-            "sensors",
-            "ideal: the true state (the paper's assumption)".to_owned(),
-        ),
+        ("sensors", sensors_text(&s.sensors)),
         (
             "position/velocity low-pass (s)",
             s.position_filter_s.map_or("off".into(), |t| t.to_string()),
@@ -145,6 +142,23 @@ fn settings_html(s: &FlightSpec) -> String {
     }
     t.push_str("</table>\n");
     t
+}
+
+fn sensors_text(s: &crate::sensors::Sensing) -> String {
+    match s {
+        crate::sensors::Sensing::Ideal => "ideal: the true state (the paper's assumption)".into(),
+        crate::sensors::Sensing::Modelled { name, profile } => {
+            let figures: Vec<String> = profile
+                .fields()
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            format!(
+                "{name}, through the firmware's estimator: {}",
+                figures.join(", ")
+            )
+        }
+    }
 }
 
 fn gains_html(s: &FlightSpec) -> String {
@@ -273,6 +287,19 @@ fn constraints_html(label: &str, r: &FlightResult) -> String {
         "</table>\n<p>Largest tilt {:.3} rad, motor speed {:.2} rad/s, propeller speed {:.2} rad/s; \
          final yaw {:.3} rad.</p>",
         m.max_tilt, m.max_motor, m.max_prop, r.final_state.euler[2]
+    );
+    let e = m.estimation_rms();
+    let _ = writeln!(
+        t,
+        "<p>Voltage chatter (RMS tick-to-tick change of the applied voltages after 2 s) {:.3} V. \
+         Estimate minus truth, RMS after 2 s: position {:.4} m, velocity {:.4} m/s, attitude \
+         {:.4} rad, body rates {:.4} rad/s, propeller speeds {:.3} rad/s.</p>",
+        m.voltage_chatter_v(),
+        e.position_m,
+        e.velocity_mps,
+        e.attitude_rad,
+        e.rates_radps,
+        e.prop_speed_radps
     );
     t
 }
