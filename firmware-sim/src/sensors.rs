@@ -307,7 +307,11 @@ impl SensorModel {
             let mut fix = PoseFix::default();
             for i in 0..3 {
                 fix.position[i] = self.noisy(pos[i], p.pose_position_noise);
-                fix.euler[i] = self.noisy(eul[i], p.pose_attitude_noise);
+                // A pose system reports an attitude, not a count of turns: each angle in
+                // [-pi, pi) (the plant's yaw keeps counting when the vehicle spins).
+                let a = f64::from(self.noisy(eul[i], p.pose_attitude_noise));
+                let pi = core::f64::consts::PI;
+                fix.euler[i] = (a - 2.0 * pi * ((a + pi) / (2.0 * pi)).floor()) as f32;
             }
             fix
         });
@@ -322,5 +326,32 @@ impl SensorModel {
         });
         self.tick += 1;
         (imu, pose, tel)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plant::nalgebra::Vector3;
+
+    #[test]
+    fn a_pose_fix_reports_the_attitude_not_the_turns() {
+        // A vehicle whose yaw has counted 20 rad (three turns and a bit): the fix says
+        // 20 - 6 pi = 1.150 rad, within its 0.005 rad of noise (five sigma: 0.025).
+        let mut m = SensorModel::new(SensorProfile::MOCAP, 1e-3, 1);
+        let mut x = State::at_rest(Vector3::new(0.0, 0.0, 1.0), 200.0, 200.0);
+        x.euler[2] = 20.0;
+        let mut fixes = 0;
+        for _ in 0..100 {
+            if let (_, Some(fix), _) = m.sample(&x, Vector3::new(0.0, 0.0, 9.81)) {
+                let want = 20.0 - 6.0 * core::f64::consts::PI;
+                assert!((f64::from(fix.euler[2]) - want).abs() < 0.025, "{fix:?}");
+                fixes += 1;
+            }
+        }
+        assert_eq!(
+            fixes, 9,
+            "a fix every 10 ms once the first 10 ms have passed"
+        );
     }
 }
