@@ -208,7 +208,7 @@ impl DesignSpec {
     ///
     /// | epsilon | chatter, clean flight | x IAE vs `ideal` | 1000 batch flights complete |
     /// |---|---|---|---|
-    /// | 10 ms | 0.66 V | +13 % | |
+    /// | 10 ms | 0.64 V | +11 % | |
     /// | 15 ms | 0.22 V | +15.4 % | 100 % |
     /// | 17.5 ms | 0.15 V | +14 % | 100 % |
     /// | 20 ms | 0.11 V | +11 % | 99.8 % |
