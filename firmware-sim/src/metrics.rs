@@ -66,7 +66,8 @@ struct Quiet {
     est_n: u64,
 }
 
-fn wrap(a: f64) -> f64 {
+/// An angle (rad) wrapped into [-pi, pi): a heading a full turn away is the same heading.
+pub fn wrap_pi(a: f64) -> f64 {
     let pi = core::f64::consts::PI;
     a - 2.0 * pi * ((a + pi) / (2.0 * pi)).floor()
 }
@@ -91,7 +92,7 @@ impl Quiet {
                 .zip(t)
                 .map(|(e, t)| {
                     let d = f64::from(*e) - t;
-                    let d = if wrapped { wrap(d) } else { d };
+                    let d = if wrapped { wrap_pi(d) } else { d };
                     d * d
                 })
                 .sum()
@@ -199,9 +200,7 @@ impl Metrics {
     pub fn errors(row: &Row) -> [f64; 4] {
         let r = &row.reference;
         let e = |a: f64, b: f32| a - f64::from(b);
-        let pi = core::f64::consts::PI;
-        let yaw = e(row.x.euler[2], r.yaw);
-        let yaw = yaw - 2.0 * pi * ((yaw + pi) / (2.0 * pi)).floor();
+        let yaw = wrap_pi(e(row.x.euler[2], r.yaw));
         [
             e(row.x.position[0], r.position[0]),
             e(row.x.position[1], r.position[1]),

@@ -275,11 +275,7 @@ fn estimate_figure(
             "attitude estimate minus truth",
             "rad",
             ["phi", "theta", "psi"],
-            |m, x, i| {
-                let pi = core::f64::consts::PI;
-                let d = f64::from(m.euler[i]) - x.euler[i];
-                d - 2.0 * pi * ((d + pi) / (2.0 * pi)).floor()
-            },
+            |m, x, i| crate::metrics::wrap_pi(f64::from(m.euler[i]) - x.euler[i]),
         ),
         group(
             "propeller speed estimate minus truth",
