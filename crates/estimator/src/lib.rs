@@ -217,6 +217,8 @@ pub struct Start {
 #[derive(Clone, Copy, Debug)]
 pub struct Estimator<const D: usize> {
     cfg: Config,
+    /// The position filter's constants, from `cfg`.
+    model: position::Model,
     gyro_lp: LowPass<3>,
     accel_lp: LowPass<3>,
     motor_lp: LowPass<4>,
@@ -291,6 +293,7 @@ impl<const D: usize> Estimator<D> {
         let q = quaternion(&start.euler);
         let mut e = Self {
             cfg,
+            model: Self::model(&cfg),
             gyro_lp,
             accel_lp,
             motor_lp,
@@ -319,8 +322,8 @@ impl<const D: usize> Estimator<D> {
         &self.last
     }
 
-    fn model(&self) -> position::Model {
-        let c = &self.cfg;
+    /// The position filter's constants of a configuration, computed once.
+    fn model(c: &Config) -> position::Model {
         position::Model {
             dt: c.dt_s,
             delay: c.pose_delay_ticks,
@@ -331,7 +334,7 @@ impl<const D: usize> Estimator<D> {
     }
 
     fn estimate(&self, rates: &V3, motor: [f32; 4], specific_force: [f32; 3]) -> Estimate {
-        let (p, v) = self.pos.output(&self.model());
+        let (p, v) = self.pos.output(&self.model);
         let (roll, pitch, yaw) = self.att.output(self.cfg.spread_ticks).euler_angles();
         Estimate {
             position: p.into(),
@@ -369,7 +372,7 @@ impl<const D: usize> Estimator<D> {
         self.att.propagate(&gyro, c.dt_s);
         // The specific force of this tick's instant, rotated with this tick's attitude.
         let a = self.att.q * V3::from(imu.accel) - V3::new(0.0, 0.0, c.gravity);
-        let m = self.model();
+        let m = self.model;
         self.pos.propagate(a, &m);
         self.since_fix += 1;
         if let Some(p) = pose {
