@@ -90,6 +90,23 @@ fn headline(spec: &FlightSpec, r: &FlightResult) -> String {
     )
 }
 
+/// The voltage chatter and the estimate's error, one sentence for the table and the review
+/// page.
+pub fn sensing_summary(m: &Metrics) -> String {
+    let e = m.estimation_rms();
+    format!(
+        "voltage chatter (RMS tick-to-tick change of the applied voltages after 2 s) {:.3} V; \
+         estimate minus truth, RMS after 2 s: position {:.4} m, velocity {:.4} m/s, attitude \
+         {:.4} rad, body rates {:.4} rad/s, propeller speeds {:.2} rad/s",
+        m.voltage_chatter_v(),
+        e.position_m,
+        e.velocity_mps,
+        e.attitude_rad,
+        e.rates_radps,
+        e.prop_speed_radps
+    )
+}
+
 /// The `run` table.
 pub fn to_table(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> String {
     let m = &r.metrics;
@@ -121,18 +138,7 @@ pub fn to_table(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> String {
         "max tilt {:.3} rad, max motor speed {:.2} rad/s, max propeller speed {:.2} rad/s, final yaw {:.3} rad",
         m.max_tilt, m.max_motor, m.max_prop, r.final_state.euler[2]
     );
-    let e = m.estimation_rms();
-    let _ = writeln!(
-        s,
-        "sensors {}: voltage chatter {:.3} V; estimate RMS after 2 s: position {:.4} m, velocity {:.4} m/s, attitude {:.4} rad, rates {:.4} rad/s, propeller {:.2} rad/s",
-        spec.sensors.name(),
-        m.voltage_chatter_v(),
-        e.position_m,
-        e.velocity_mps,
-        e.attitude_rad,
-        e.rates_radps,
-        e.prop_speed_radps
-    );
+    let _ = writeln!(s, "sensors {}: {}", spec.sensors.name(), sensing_summary(m));
     let _ = writeln!(
         s,
         "IAE in m s (psi: rad s), ITAE in m s^2 (rad s^2); wall time {wall_s:.3} s"

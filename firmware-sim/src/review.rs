@@ -288,19 +288,7 @@ fn constraints_html(label: &str, r: &FlightResult) -> String {
          final yaw {:.3} rad.</p>",
         m.max_tilt, m.max_motor, m.max_prop, r.final_state.euler[2]
     );
-    let e = m.estimation_rms();
-    let _ = writeln!(
-        t,
-        "<p>Voltage chatter (RMS tick-to-tick change of the applied voltages after 2 s) {:.3} V. \
-         Estimate minus truth, RMS after 2 s: position {:.4} m, velocity {:.4} m/s, attitude \
-         {:.4} rad, body rates {:.4} rad/s, propeller speeds {:.3} rad/s.</p>",
-        m.voltage_chatter_v(),
-        e.position_m,
-        e.velocity_mps,
-        e.attitude_rad,
-        e.rates_radps,
-        e.prop_speed_radps
-    );
+    let _ = writeln!(t, "<p>{}.</p>", escape(&crate::report::sensing_summary(m)));
     t
 }
 
