@@ -34,6 +34,9 @@ pub enum Command {
     Run(RunArgs),
     /// BCTTC and the PD baseline on the same flight: a Table II analog.
     Compare(FlightArgs),
+    /// Processor-in-the-loop: `run`, with the firmware in a child process, on a board on a
+    /// serial port, or in QEMU, in lockstep over the wire.
+    Pil(PilArgs),
     /// The gains and options, and the conditions of Theorem 1 with the largest alpha.
     Gains {
         /// `paper`, `baseline`, `yaw-last`, `tuned`, or a TOML file.
@@ -88,7 +91,7 @@ pub enum Command {
 }
 
 /// Which controller flies.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum ControllerKind {
     /// The backpropagating-constraints controller.
     Bcttc,
@@ -97,7 +100,7 @@ pub enum ControllerKind {
 }
 
 /// Options shared by `run` and `compare`.
-#[derive(Args, Debug, Clone, Default)]
+#[derive(Args, Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct FlightArgs {
     /// `paper` (Section VI), `paper-cold-start`, `hover`, or a scenario TOML file.
     #[arg(long, default_value = "paper")]
@@ -180,6 +183,38 @@ pub struct RunArgs {
     /// Write the CSV log (one row per control tick) to this file.
     #[arg(long)]
     pub log: Option<PathBuf>,
+}
+
+/// Options of `pil`.
+#[derive(Args, Debug, Clone)]
+#[command(group(clap::ArgGroup::new("link").required(true).args(["child", "serial", "qemu"])))]
+pub struct PilArgs {
+    /// The flight, as for `run`.
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Run the firmware as a child process (`bctt-firmware`), over its stdin and stdout.
+    #[arg(long)]
+    pub child: bool,
+    /// A board on this serial port (a USB-serial adapter, or one end of a pseudo-terminal).
+    #[arg(long)]
+    pub serial: Option<PathBuf>,
+    /// Baud rate of `--serial`.
+    #[arg(long, default_value_t = 921_600)]
+    pub baud: u32,
+    /// (`--serial`) Answers without the controller's internals, so that a 1 kHz loop fits a
+    /// 921 600 baud UART; the log's controller columns are then empty.
+    #[arg(long)]
+    pub compact: bool,
+    /// The STM32F405 image in QEMU's netduinoplus2, over its emulated USART1.
+    #[arg(long)]
+    pub qemu: bool,
+    /// (`--qemu`) The image [default: boards/stm32f405's `pil` build].
+    #[arg(long)]
+    pub image: Option<PathBuf>,
+    /// Inject faults on the wire: `corrupt=P,drop=P,late=P,silence=T` (seeded by
+    /// `--fault-seed`).
+    #[arg(long)]
+    pub wire_faults: Option<String>,
 }
 
 /// Options of `batch`.
@@ -394,10 +429,19 @@ pub fn fly_reporting(
     log: Option<&Path>,
     trace: Option<&mut dyn Observer>,
     label: &str,
+    backend: Option<&mut dyn sim::Backend>,
 ) -> Result<(FlightResult, f64), CliError> {
     let mut progress = Progress::new(label);
     let t0 = Instant::now();
     let mut on_progress = |d, t| progress.update(d, t);
+    let mut own;
+    let backend: &mut dyn sim::Backend = match backend {
+        Some(b) => b,
+        None => {
+            own = sim::InProcess::new(spec).map_err(CliError::Sim)?;
+            &mut own
+        }
+    };
     let mut no_trace = ();
     let trace: &mut dyn Observer = match trace {
         Some(t) => t,
@@ -410,8 +454,8 @@ pub fn fly_reporting(
             })?;
             let mut csv = CsvLog::new(std::io::BufWriter::with_capacity(1 << 20, file))
                 .map_err(|e| CliError::Sim(SimError::Io(e)))?;
-            let r =
-                sim::fly(spec, &mut (&mut csv, trace), &mut on_progress).map_err(CliError::Sim)?;
+            let r = sim::fly_with(spec, backend, &mut (&mut csv, trace), &mut on_progress)
+                .map_err(CliError::Sim)?;
             let w = csv.finish().map_err(|e| CliError::Sim(SimError::Io(e)))?;
             let file = w
                 .into_inner()
@@ -419,7 +463,7 @@ pub fn fly_reporting(
             file.commit().map_err(|e| CliError::Sim(SimError::Io(e)))?;
             r
         }
-        None => sim::fly(spec, trace, &mut on_progress).map_err(CliError::Sim)?,
+        None => sim::fly_with(spec, backend, trace, &mut on_progress).map_err(CliError::Sim)?,
     };
     progress.finish();
     Ok((result, t0.elapsed().as_secs_f64()))
@@ -474,6 +518,16 @@ fn save_page(file: crate::atomic::AtomicFile, page: &str, path: &Path) -> Result
 
 fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let spec = flight_spec(&a.flight, a.controller)?;
+    run_spec(a, &spec, None, out)
+}
+
+/// `run` of `spec`, in process or against the firmware at the far end of `remote`.
+fn run_spec(
+    a: &RunArgs,
+    spec: &FlightSpec,
+    mut remote: Option<&mut crate::pil::Remote>,
+    out: &mut dyn Write,
+) -> Result<bool, CliError> {
     check_plot_dir(&a.flight.plots)?;
     let report_file = open_report(&a.flight.report)?;
     let ticks = (spec.duration_s * spec.rate_hz).round() as u64;
@@ -487,20 +541,28 @@ fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let (r, wall) = {
         let mut obs: (Option<&mut Trace>, Option<&mut crate::metrics::StepWatch>) =
             (trace.as_mut(), step.as_mut());
-        fly_reporting(&spec, a.log.as_deref(), Some(&mut obs), kind)?
+        let backend = remote.as_deref_mut().map(|r| r as &mut dyn sim::Backend);
+        fly_reporting(spec, a.log.as_deref(), Some(&mut obs), kind, backend)?
     };
+    let wire = remote.as_ref().map(|r| r.stats);
     let response = step.as_ref().map(crate::metrics::StepWatch::response);
     if a.flight.json {
-        let mut v = report::to_json(&spec, &r, wall);
+        let mut v = report::to_json(spec, &r, wall);
         if let (Some(resp), Some(o)) = (response, v.as_object_mut()) {
             o.insert(
                 "step".into(),
                 serde_json::to_value(resp).unwrap_or_default(),
             );
         }
+        if let (Some(w), Some(o)) = (wire, v.as_object_mut()) {
+            o.insert("wire".into(), serde_json::to_value(w).unwrap_or_default());
+        }
         let _ = writeln!(out, "{v}");
     } else {
-        let _ = write!(out, "{}", report::to_table(&spec, &r, wall));
+        let _ = write!(out, "{}", report::to_table(spec, &r, wall));
+        if let Some(w) = wire {
+            let _ = writeln!(out, "{}", crate::pil::describe(&w));
+        }
         if let Some(s) = response {
             let f = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), |v| format!("{v:.2} s"));
             let _ = writeln!(
@@ -522,14 +584,36 @@ fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
         }
         if let (Some(file), Some(path)) = (report_file, &a.flight.report) {
             let flown = review::Flown {
-                spec: &spec,
+                spec,
                 result: &r,
                 figures: &figures,
             };
             save_page(file, &review::flight_page(&flown), path)?;
         }
     }
-    Ok(report::passed(&spec, &r))
+    Ok(report::passed(spec, &r))
+}
+
+/// `pil`: `run` against the firmware elsewhere.
+fn pil(a: &PilArgs, out: &mut dyn Write) -> Result<bool, CliError> {
+    let spec = flight_spec(&a.run.flight, a.run.controller)?;
+    let faults = match &a.wire_faults {
+        Some(s) => crate::pil::WireFaults::parse(s).map_err(|m| flag_error("--wire-faults", m))?,
+        None => crate::pil::WireFaults::default(),
+    };
+    let mut remote = if a.child {
+        let args = crate::pil::ChildArgs {
+            flight: a.run.flight.clone(),
+            controller: a.run.controller,
+        };
+        crate::pil::Remote::child(&args, &spec, faults)
+    } else if let Some(path) = &a.serial {
+        crate::pil::Remote::serial(path, a.baud, &spec, faults, !a.compact)
+    } else {
+        crate::pil::Remote::qemu(a.image.as_deref(), &spec, faults)
+    }
+    .map_err(CliError::Sim)?;
+    run_spec(&a.run, &spec, Some(&mut remote), out)
 }
 
 fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
@@ -884,6 +968,7 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
     let result = match &cli.command {
         Command::Run(a) => run(a, out),
         Command::Compare(a) => compare(a, out),
+        Command::Pil(a) => pil(a, out),
         Command::Batch(a) => batch(a, out),
         Command::Margin { gains, json } => margin(gains, *json, out),
         Command::Envelope { gains, plots, json } => envelope(gains, plots, *json, out),

@@ -6,6 +6,7 @@ use core::convert::Infallible;
 use embedded_hal::delay::DelayNs;
 use embedded_hal::pwm::{ErrorType, SetDutyCycle};
 use firmware::estimator::{ImuSample, PoseFix};
+use firmware::wire::{Inbox, Samples, SupplyInbox, WireError};
 use firmware::{Estimated, SensingError, StateSource};
 
 /// Full duty of a simulated ESC channel (16-bit timer).
@@ -148,5 +149,33 @@ impl StateSource for SimSource {
             Self::Truth(s) => Ok(s.measurement),
             Self::Estimated(e) => e.read(),
         }
+    }
+}
+
+impl Inbox for SimSource {
+    fn deposit(&mut self, samples: &Samples) -> Result<(), WireError> {
+        match (self, samples) {
+            (Self::Truth(s), Samples::State(m)) => s.measurement = *m,
+            (
+                Self::Estimated(e),
+                Samples::Sensors {
+                    imu,
+                    pose,
+                    telemetry,
+                },
+            ) => {
+                e.imu_mut().sample = *imu;
+                e.pose_mut().fix = *pose;
+                e.telemetry_mut().speeds = *telemetry;
+            }
+            _ => return Err(WireError::Samples),
+        }
+        Ok(())
+    }
+}
+
+impl SupplyInbox for SimBattery {
+    fn deposit_supply(&mut self, volts: f32) {
+        self.volts = volts;
     }
 }

@@ -18,6 +18,7 @@ pub mod matrix;
 pub mod metrics;
 pub mod observe;
 pub mod params_file;
+pub mod pil;
 pub mod plots;
 pub mod report;
 pub mod review;

@@ -10,7 +10,8 @@ use crate::observe::{Observer, Row};
 use crate::sensors::{Sensing, SensorModel};
 use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
 use bctt_core::{Bctt, Config, Measurement, Pd, Reference, Trajectory};
-use firmware::{ControlOutput, FlightController, FlightLoop, TickReport};
+use firmware::wire::{Answer, Inputs, Node, Samples, ToHost};
+use firmware::{ControlOutput, FlightController, FlightLoop};
 use nalgebra::Vector4;
 use plant::{esc, PaperDisturbances, Plant, State};
 
@@ -177,26 +178,25 @@ impl Feed {
         }
     }
 
-    /// Hand the firmware this tick's readings of state `x`.
-    fn deliver<P: plant::Disturbance>(
+    /// This tick's readings of state `x`, as the firmware's sensors deliver them.
+    fn samples<P: plant::Disturbance>(
         &mut self,
         spec: &FlightSpec,
         t: f64,
         x: &State,
         plant: &Plant<P>,
-        source: &mut SimSource,
-    ) {
+    ) -> Samples {
         let f = &spec.faults;
-        match source {
-            SimSource::Truth(s) => s.measurement = self.truth.apply(f, t, measure(x)).0,
-            SimSource::Estimated(e) => {
-                if let Some(m) = &mut self.model {
-                    let (imu, pose, tel) = m.sample(x, plant.specific_force(t, x));
-                    let ((imu, tel), stale) = self.samples.apply(f, t, (imu, tel));
-                    e.imu_mut().sample = imu;
+        match &mut self.model {
+            None => Samples::State(self.truth.apply(f, t, measure(x)).0),
+            Some(m) => {
+                let (imu, pose, tel) = m.sample(x, plant.specific_force(t, x));
+                let ((imu, telemetry), stale) = self.samples.apply(f, t, (imu, tel));
+                Samples::Sensors {
+                    imu,
                     // A stale bus delivers no new fix.
-                    e.pose_mut().fix = if stale { None } else { pose };
-                    e.telemetry_mut().speeds = tel;
+                    pose: if stale { None } else { pose },
+                    telemetry,
                 }
             }
         }
@@ -211,10 +211,123 @@ impl Feed {
     }
 }
 
+/// The firmware a flight runs against: this process's own loop ([`InProcess`]) or one over a
+/// wire (`crate::pil`). Each period it gets the inputs and answers, or has no answer in time.
+pub trait Backend {
+    /// Hand over one period's inputs; the firmware's answer, or `None` when none arrived in
+    /// time (the ESCs then keep their duty).
+    fn exchange(&mut self, inputs: &Inputs) -> Result<Option<Answer>, SimError>;
+}
+
+/// The firmware loop in this process, behind the same [`Node`] a board runs.
+pub struct InProcess {
+    fw: SimFlightLoop,
+    node: Node,
+    fingerprint: u64,
+}
+
+impl InProcess {
+    /// The firmware of `spec`, armed.
+    pub fn new(spec: &FlightSpec) -> Result<Self, SimError> {
+        spec.validate()?;
+        let dt = 1.0 / spec.rate_hz;
+        let controller = build_controller(spec, dt as f32)?;
+        let battery = SimBattery {
+            volts: spec.battery_v as f32,
+        };
+        let source = build_source(spec, dt)?;
+        let fingerprint = fingerprint(spec, &controller, &source, dt as f32);
+        let mut fw: SimFlightLoop = FlightLoop::new(
+            controller,
+            [SimEsc::default(); 4],
+            source,
+            battery,
+            spec.trajectory.clone(),
+            dt as f32,
+        );
+        if let Some(tau) = spec.position_filter_s {
+            fw = fw.with_position_filter(tau);
+        }
+        let mut clock = SimClock::default();
+        fw.arm(&mut clock, spec.arm_ms)
+            .map_err(|f| SimError::Spec(format!("arming failed: {f:?}")))?;
+        Ok(Self {
+            fw,
+            node: Node::new(dt as f32, true),
+            fingerprint,
+        })
+    }
+
+    /// Whether its answers carry the loop's internals ([`firmware::wire::Hello::detail`]).
+    pub fn with_detail(mut self, detail: bool) -> Self {
+        self.node = Node::new(self.fw.dt_s(), detail);
+        self
+    }
+
+    /// What this firmware flies ([`firmware::wire::fingerprint`]).
+    pub fn fingerprint(&self) -> u64 {
+        self.fingerprint
+    }
+
+    /// Answer a frame the wire refused.
+    pub fn reject(&mut self, e: firmware::wire::WireError) -> ToHost {
+        self.node.reject(e)
+    }
+
+    /// Run one period, as a board answers a frame.
+    pub fn answer(&mut self, inputs: &Inputs) -> ToHost {
+        self.node.tick(&mut self.fw, inputs)
+    }
+}
+
+impl Backend for InProcess {
+    fn exchange(&mut self, inputs: &Inputs) -> Result<Option<Answer>, SimError> {
+        match self.answer(inputs) {
+            ToHost::Answer(a) => Ok(Some(a)),
+            other => Err(SimError::Spec(format!(
+                "the firmware refused tick {}: {other:?}",
+                inputs.tick
+            ))),
+        }
+    }
+}
+
+/// The [`firmware::wire::fingerprint`] of the firmware `spec` builds.
+fn fingerprint(spec: &FlightSpec, controller: &AnyController, source: &SimSource, dt: f32) -> u64 {
+    use std::fmt::Debug;
+    let ctl: Box<dyn Debug> = match controller {
+        AnyController::Bctt(c) => Box::new(*c.config()),
+        AnyController::Pd(_) => match &spec.controller {
+            ControllerSpec::Pd { gains, .. } => Box::new((spec.nominal, *gains, dt)),
+            ControllerSpec::Bcttc { .. } => Box::new(()),
+        },
+    };
+    let sensing: Box<dyn Debug> = match source {
+        SimSource::Truth(_) => Box::new("ideal"),
+        SimSource::Estimated(e) => Box::new(*e.estimator().config()),
+    };
+    let traj: Box<dyn Debug + '_> = match &spec.trajectory {
+        Traj::Paper => Box::new(bctt_core::PaperTrajectory),
+        t => Box::new(t),
+    };
+    firmware::wire::fingerprint(&ctl, &traj, &sensing, spec.position_filter_s)
+}
+
 /// Fly `spec`, handing every tick to `obs`, calling `progress(done, total)` every 1 % of the
 /// ticks.
 pub fn fly(
     spec: &FlightSpec,
+    obs: &mut dyn Observer,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<FlightResult, SimError> {
+    let mut fw = InProcess::new(spec)?;
+    fly_with(spec, &mut fw, obs, progress)
+}
+
+/// [`fly`] against the firmware `backend`.
+pub fn fly_with(
+    spec: &FlightSpec,
+    backend: &mut dyn Backend,
     obs: &mut dyn Observer,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<FlightResult, SimError> {
@@ -234,24 +347,7 @@ pub fn fly(
         plant.set_motor_factor(i, factor);
     }
     let mut feed = Feed::new(spec, dt);
-    let controller = build_controller(spec, dt as f32)?;
-    let battery = SimBattery {
-        volts: spec.battery_v as f32,
-    };
-    let mut fw: SimFlightLoop = FlightLoop::new(
-        controller,
-        [SimEsc::default(); 4],
-        build_source(spec, dt)?,
-        battery,
-        spec.trajectory.clone(),
-        dt as f32,
-    );
-    if let Some(tau) = spec.position_filter_s {
-        fw = fw.with_position_filter(tau);
-    }
-    let mut clock = SimClock::default();
-    fw.arm(&mut clock, spec.arm_ms)
-        .map_err(|f| SimError::Spec(format!("arming failed: {f:?}")))?;
+    let timeout_ticks = (firmware::wire::LINK_TIMEOUT_S / dt as f32).ceil() as u16;
 
     let p = &spec.params;
     let mut metrics = Metrics::new(dt, p.w_max * p.w_max);
@@ -259,49 +355,76 @@ pub fn fly(
     let mut outcome = Outcome::Completed;
     let step_report = (n / 100).max(1);
     let mut ticks = 0;
+    let mut escs = [SimEsc::default(); 4];
+    let mut unanswered: u16 = 0;
+    let mut fault = None;
     for k in 0..n {
         let t = k as f64 * dt;
         let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
-        feed.deliver(spec, t, &x, &plant, fw.sensors_mut());
-        fw.battery_mut().volts = supply as f32;
-        let rep = if feed.skip(f) {
-            // A missed period: the firmware does not run, the ESCs keep their duty.
-            fw.miss();
-            TickReport {
-                t_s: t as f32,
-                reference: spec.trajectory.sample(t as f32),
-                output: None,
-                measurement: None,
-                duties: core::array::from_fn(|i| fw.escs()[i].duty),
-                fault: fw.fault(),
-            }
-        } else {
-            fw.tick()
+        let samples = feed.samples(spec, t, &x, &plant);
+        let inputs = Inputs {
+            tick: k as u32,
+            supply_v: supply as f32,
+            samples,
+            skip: feed.skip(f),
+            unanswered,
         };
-        let v: [f64; 4] = core::array::from_fn(|i| fw.escs()[i].nominal_voltage(supply));
+        let answer = backend.exchange(&inputs)?;
+        let (output, estimate) = match &answer {
+            Some(a) => {
+                unanswered = 0;
+                fault = a.fault;
+                for (e, d) in escs.iter_mut().zip(a.duties) {
+                    e.duty = d;
+                }
+                a.detail.map_or((None, None), |d| (d.output, d.measurement))
+            }
+            None => {
+                unanswered = unanswered.saturating_add(1);
+                (None, None)
+            }
+        };
+        // The firmware samples its reference at `ticks * dt` in f32; a period it did not run
+        // is logged at the harness's own time.
+        let reference = if output.is_some() || fault.is_some() {
+            spec.trajectory.sample(k as u32 as f32 * dt as f32)
+        } else {
+            spec.trajectory.sample(t as f32)
+        };
+        let v: [f64; 4] = core::array::from_fn(|i| escs[i].nominal_voltage(supply));
         let u: [f64; 4] = core::array::from_fn(|i| esc::applied_voltage(v[i], p.u5_dead, p.u5_max));
         let row = Row {
             t,
             x,
             u,
             v,
-            reference: rep.reference,
-            output: rep.output,
-            estimate: rep.measurement,
+            reference,
+            output,
+            estimate,
         };
         obs.row(&row).map_err(SimError::Io)?;
         // Commands are judged against the supply the firmware measured (its f32 reading).
         metrics.record(&row, p, f64::from(supply as f32), SPEED_TOLERANCE);
         ticks = k + 1;
-        if let Some(f) = rep.fault {
+        if let Some(f) = fault {
             outcome = Outcome::Diverged {
                 t_s: t,
                 reason: format!("firmware fault latched: {f:?}"),
             };
             break;
         }
+        if unanswered >= timeout_ticks {
+            // The ESCs' own failsafe: no command for the link timeout, zero throttle.
+            outcome = Outcome::Diverged {
+                t_s: t,
+                reason: format!(
+                    "no answer from the firmware for {unanswered} periods: link lost, zero throttle"
+                ),
+            };
+            break;
+        }
         x = plant.step(t, &x, &Vector4::from(u), dt, spec.substeps);
-        if let Some(reason) = lost(&x, &rep.reference) {
+        if let Some(reason) = lost(&x, &reference) {
             outcome = Outcome::Diverged {
                 t_s: t + dt,
                 reason,

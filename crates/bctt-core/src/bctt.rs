@@ -21,6 +21,7 @@ use crate::{euler, motor, position, propeller, rates};
 
 /// Which stages hit their saturation this step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Saturation {
     /// Some `v_1id` outside its level of (51).

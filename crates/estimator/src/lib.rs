@@ -27,6 +27,7 @@ pub const POSE_FULL_SCALE: f32 = 10_000.0;
 
 /// One IMU sample, body axes.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ImuSample {
     /// Body rates, rad/s.
@@ -38,6 +39,7 @@ pub struct ImuSample {
 /// One pose fix (motion capture, vision), describing the vehicle
 /// [`Config::pose_delay_ticks`] ticks before it arrives.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct PoseFix {
     /// Position, earth frame, z up, m.

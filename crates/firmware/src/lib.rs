@@ -25,11 +25,13 @@ pub mod estimated;
 mod fmt;
 pub mod replay;
 pub mod sensor;
+pub mod wire;
 
 use bctt_core::{Bctt, Measurement, Pd, Reference, Saturation, StepError, Trajectory};
 use embedded_hal::delay::DelayNs;
 use embedded_hal::pwm::SetDutyCycle;
 use heapless::HistoryBuf;
+use serde::{Deserialize, Serialize};
 
 pub use bctt_core;
 pub use embedded_hal;
@@ -39,7 +41,7 @@ pub use heapless;
 pub use sensor::{BatterySensor, Imu, MotorTelemetry, PoseSource, SensorFault, StateSource};
 
 /// What a controller hands the loop each tick.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ControlOutput {
     /// Armature voltage per motor, V, in `[0, u_5^m]`.
@@ -124,7 +126,7 @@ impl FlightController for Pd {
 }
 
 /// Why the loop stopped flying. Latched: once set, every tick commands zero throttle.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Fault {
     /// The controller refused its input (non-finite or out-of-domain measurement or reference).
@@ -135,10 +137,22 @@ pub enum Fault {
     Battery(BatteryFault),
     /// Writing a duty cycle failed; the index of the ESC.
     Esc(u8),
+    /// The wire to the simulator or the sensors failed ([`wire`]'s fault policy).
+    Link(LinkFault),
+}
+
+/// Why the wire latched [`Fault::Link`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum LinkFault {
+    /// No valid frame for [`wire::LINK_TIMEOUT_S`].
+    NoInputs,
+    /// The other side has heard no answer for [`wire::LINK_TIMEOUT_S`].
+    Unheard,
 }
 
 /// Why the battery reading latched [`Fault::Battery`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum BatteryFault {
     /// The sensor failed, with the kind of failure its driver reported.
@@ -373,6 +387,16 @@ where
                 .map_err(|_| Fault::Esc(i as u8))?;
         }
         Ok(())
+    }
+
+    /// Latch `fault` (unless one is latched already) and command zero throttle: for failures
+    /// found outside the loop's own tick, such as the wire's.
+    pub fn latch(&mut self, fault: Fault) {
+        if self.fault.is_none() {
+            fmt::error!("fault latched at tick {}: {}", self.ticks, fault);
+            self.fault = Some(fault);
+        }
+        let _ = self.write_zero();
     }
 
     /// Record a control period that was missed (the timer fired while the previous tick was

@@ -172,6 +172,7 @@ impl OutputHash {
             Some(Fault::Sensor(_)) => 2,
             Some(Fault::Battery(_)) => 3,
             Some(Fault::Esc(_)) => 4,
+            Some(Fault::Link(_)) => 5,
         };
         self.0.write(&[fault]);
     }
