@@ -30,6 +30,10 @@ use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::net::UnixStream;
 use std::time::Duration;
 
+/// Where `scripts/pil-image.sh` puts the STM32F405 image, from the repository's root.
+pub const PIL_IMAGE: &str =
+    "boards/stm32f405/target/pil/thumbv7em-none-eabihf/release/bctt-stm32f405";
+
 /// How long the harness waits for one answer before it gives the firmware up, s of wall time.
 pub const ANSWER_TIMEOUT_S: u64 = 10;
 
@@ -290,14 +294,73 @@ impl Remote {
         Self::connect(Box::new(reader), Box::new(port), spec, faults, detail)
     }
 
-    /// The STM32F405 image in QEMU.
+    /// The STM32F405 image (`--features pil`) in QEMU's `netduinoplus2`, its USART1 on a Unix
+    /// socket that QEMU connects to.
     pub fn qemu(
         image: Option<&std::path::Path>,
         spec: &FlightSpec,
         faults: WireFaults,
     ) -> Result<Self, SimError> {
-        let _ = (image, spec, faults);
-        Err(link_error("--qemu is not built yet"))
+        let image = image.unwrap_or(std::path::Path::new(PIL_IMAGE));
+        if !image.is_file() {
+            return Err(link_error(format!(
+                "no image at {}: build it with `bash scripts/pil-image.sh` (or give --image)",
+                image.display()
+            )));
+        }
+        let io = |e: std::io::Error| link_error(format!("QEMU's socket: {e}"));
+        let sock = std::env::temp_dir().join(format!("bctt-pil-{}.sock", std::process::id()));
+        let _ = std::fs::remove_file(&sock);
+        let listener = std::os::unix::net::UnixListener::bind(&sock).map_err(io)?;
+        let child = std::process::Command::new("qemu-system-arm")
+            .args([
+                "-M",
+                "netduinoplus2",
+                "-display",
+                "none",
+                "-monitor",
+                "none",
+            ])
+            .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+            .arg(image)
+            .arg("-chardev")
+            .arg(format!("socket,id=wire,path={}", sock.display()))
+            .args(["-serial", "chardev:wire"])
+            .stdin(std::process::Stdio::null())
+            .spawn()
+            .map_err(|e| link_error(format!("cannot start qemu-system-arm: {e}")))?;
+        let guard = ChildGuard(child);
+        listener.set_nonblocking(true).map_err(io)?;
+        let start = std::time::Instant::now();
+        let stream = loop {
+            match listener.accept() {
+                Ok((s, _)) => break s,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if start.elapsed() > answer_timeout() {
+                        return Err(link_error("QEMU did not connect"));
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Err(e) => return Err(io(e)),
+            }
+        };
+        let _ = std::fs::remove_file(&sock);
+        // Blocking reads: QEMU needs both of a small machine's cores (the emulated CPU and its
+        // I/O thread), and a polling harness would take one of them.
+        stream.set_nonblocking(false).map_err(io)?;
+        stream
+            .set_read_timeout(Some(answer_timeout()))
+            .map_err(io)?;
+        let mut reader = BufReader::new(stream.try_clone().map_err(io)?);
+        // The image announces itself once its USART is on; anything sent before is lost.
+        let mut boot = Vec::new();
+        reader
+            .read_until(0, &mut boot)
+            .map_err(|e| link_error(format!("the image did not start: {e}")))?;
+        let reader = reader.into_inner();
+        let mut r = Self::connect(Box::new(reader), Box::new(stream), spec, faults, true)?;
+        r._child = Some(guard);
+        Ok(r)
     }
 
     fn send(&mut self, msg: &ToFirmware, corrupt: bool) -> Result<(), SimError> {
@@ -347,7 +410,12 @@ impl Remote {
 
     /// The answer to the frame just sent.
     fn answer(&mut self, tick: u32) -> Result<Option<Answer>, SimError> {
-        match self.recv()? {
+        let mut reply = self.recv()?;
+        // A board that booted while the link was open announced itself once more.
+        while let Ok(ToHost::Ready { .. }) = reply {
+            reply = self.recv()?;
+        }
+        match reply {
             Ok(ToHost::Answer(a)) if a.tick == tick => Ok(Some(a)),
             Ok(ToHost::Rejected(_)) => {
                 self.stats.rejected += 1;

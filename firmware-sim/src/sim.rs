@@ -413,12 +413,14 @@ pub fn fly_with(
             };
             break;
         }
-        if unanswered >= timeout_ticks {
-            // The ESCs' own failsafe: no command for the link timeout, zero throttle.
+        if inputs.unanswered >= timeout_ticks {
+            // The ESCs' own failsafe: no command for the link timeout, zero throttle. The
+            // firmware was told in this period's frame, and latches its own link fault.
             outcome = Outcome::Diverged {
                 t_s: t,
                 reason: format!(
-                    "no answer from the firmware for {unanswered} periods: link lost, zero throttle"
+                    "no answer from the firmware for {} periods: link lost, zero throttle",
+                    inputs.unanswered
                 ),
             };
             break;

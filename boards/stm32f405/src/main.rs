@@ -11,17 +11,20 @@
 //! of an image without sensors.
 //!
 //! With the `qemu` feature (the one switch) the same loop replays a recorded SIL flight on
-//! QEMU's `netduinoplus2` instead: see `qemu.rs`.
+//! QEMU's `netduinoplus2` instead: see `qemu.rs`. With the `pil` feature it flies a simulated
+//! vehicle over the wire on USART1 instead: see `pil.rs`.
 #![no_std]
 #![no_main]
 
-#[cfg(not(feature = "qemu"))]
+#[cfg(not(any(feature = "qemu", feature = "pil")))]
 mod board;
+#[cfg(feature = "pil")]
+mod pil;
 #[cfg(feature = "qemu")]
 mod qemu;
 mod stack;
 
-#[cfg(not(feature = "qemu"))]
+#[cfg(not(any(feature = "qemu", feature = "pil")))]
 use panic_halt as _;
 
 // The vector table comes from the device crate; the QEMU build uses no peripheral of it.
@@ -35,6 +38,8 @@ fn main() -> ! {
     stack::paint();
     #[cfg(feature = "qemu")]
     qemu::run();
-    #[cfg(not(feature = "qemu"))]
+    #[cfg(feature = "pil")]
+    pil::run();
+    #[cfg(not(any(feature = "qemu", feature = "pil")))]
     board::run();
 }
