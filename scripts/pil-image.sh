@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Build the STM32F405 processor-in-the-loop image (boards/stm32f405, feature `pil`) into its own
+# Build the STM32F405 processor-in-the-loop image for QEMU (boards/stm32f405, features `pil` and
+# `qemu`) into its own
 # target directory, where `firmware-sim pil --qemu` looks for it.
 set -euo pipefail
 cd "$(dirname "$0")/../boards/stm32f405"
-cargo build --release --features pil --target-dir target/pil
+cargo build --release --features pil,qemu --target-dir target/pil
 echo "boards/stm32f405/target/pil/thumbv7em-none-eabihf/release/bctt-stm32f405"

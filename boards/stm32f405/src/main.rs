@@ -12,7 +12,8 @@
 //!
 //! With the `qemu` feature (the one switch) the same loop replays a recorded SIL flight on
 //! QEMU's `netduinoplus2` instead: see `qemu.rs`. With the `pil` feature it flies a simulated
-//! vehicle over the wire on USART1 instead: see `pil.rs`.
+//! vehicle over the wire on USART1 instead, on a board or (with `qemu` too) in QEMU: see
+//! `pil.rs`.
 #![no_std]
 #![no_main]
 
@@ -20,11 +21,11 @@
 mod board;
 #[cfg(feature = "pil")]
 mod pil;
-#[cfg(feature = "qemu")]
+#[cfg(all(feature = "qemu", not(feature = "pil")))]
 mod qemu;
 mod stack;
 
-#[cfg(not(any(feature = "qemu", feature = "pil")))]
+#[cfg(not(feature = "qemu"))]
 use panic_halt as _;
 
 // The vector table comes from the device crate; the QEMU build uses no peripheral of it.
@@ -36,7 +37,7 @@ use defmt_rtt as _;
 #[cortex_m_rt::entry]
 fn main() -> ! {
     stack::paint();
-    #[cfg(feature = "qemu")]
+    #[cfg(all(feature = "qemu", not(feature = "pil")))]
     qemu::run();
     #[cfg(feature = "pil")]
     pil::run();

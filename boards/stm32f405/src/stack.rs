@@ -33,7 +33,7 @@ pub fn paint() {
 
 /// The deepest the stack has been since [`paint`], bytes (printed by the QEMU image; on a
 /// board, read it with a debugger).
-#[cfg_attr(not(feature = "qemu"), allow(dead_code))]
+#[cfg_attr(any(not(feature = "qemu"), feature = "pil"), allow(dead_code))]
 pub fn high_water_bytes() -> usize {
     let (bottom, top) = bounds();
     let mut p = bottom;
