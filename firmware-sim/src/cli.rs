@@ -201,8 +201,9 @@ pub struct PilArgs {
     /// Baud rate of `--serial`.
     #[arg(long, default_value_t = 921_600)]
     pub baud: u32,
-    /// (`--serial`) Answers without the controller's internals, so that a 1 kHz loop fits a
-    /// 921 600 baud UART; the log's controller columns are then empty.
+    /// Answers without the controller's internals (29 bytes instead of 184), so that a 1 kHz
+    /// loop on sensors fits a 921 600 baud UART; the log's controller and estimate columns are
+    /// then empty, and the figures that need them are not drawn.
     #[arg(long)]
     pub compact: bool,
     /// The STM32F405 image in QEMU's netduinoplus2, over its emulated USART1.
@@ -375,6 +376,30 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         position_filter_s: a.position_filter,
         sensors,
     })
+}
+
+/// The firmware child's command line: the flight options, as JSON.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct ChildArgs {
+    /// The flight.
+    pub flight: FlightArgs,
+    /// Which controller.
+    pub controller: ControllerKind,
+}
+
+/// The child's loop for `args`, checked against the `Hello` it was sent.
+pub fn child_firmware(
+    args: &ChildArgs,
+    hello: &firmware::wire::Hello,
+) -> Result<sim::InProcess, SimError> {
+    let spec =
+        flight_spec(&args.flight, args.controller).map_err(|e| SimError::Spec(e.to_string()))?;
+    if sim::measure(&spec.initial) != hello.initial {
+        return Err(SimError::Spec(
+            "wire: the flight starts elsewhere than this firmware's".into(),
+        ));
+    }
+    sim::InProcess::new(&spec)
 }
 
 /// A progress bar that appears only once a flight has taken more than a second of wall time.
@@ -602,15 +627,15 @@ fn pil(a: &PilArgs, out: &mut dyn Write) -> Result<bool, CliError> {
         None => crate::pil::WireFaults::default(),
     };
     let mut remote = if a.child {
-        let args = crate::pil::ChildArgs {
+        let args = ChildArgs {
             flight: a.run.flight.clone(),
             controller: a.run.controller,
         };
-        crate::pil::Remote::child(&args, &spec, faults)
+        crate::pil::Remote::child(&args, &spec, faults, !a.compact)
     } else if let Some(path) = &a.serial {
         crate::pil::Remote::serial(path, a.baud, &spec, faults, !a.compact)
     } else {
-        crate::pil::Remote::qemu(a.image.as_deref(), &spec, faults)
+        crate::pil::Remote::qemu(a.image.as_deref(), &spec, faults, !a.compact)
     }
     .map_err(CliError::Sim)?;
     run_spec(&a.run, &spec, Some(&mut remote), out)

@@ -240,6 +240,7 @@ impl Remote {
         args: &[String],
         spec: &FlightSpec,
         faults: WireFaults,
+        detail: bool,
     ) -> Result<Self, SimError> {
         let io = |e: std::io::Error| link_error(format!("socket pair: {e}"));
         let (ours, theirs) = UnixStream::pair().map_err(io)?;
@@ -258,21 +259,22 @@ impl Remote {
         let guard = ChildGuard(child);
         let reader = SpinStream::new(ours.try_clone().map_err(io)?).map_err(io)?;
         let writer = SpinStream::new(ours).map_err(io)?;
-        let mut r = Self::connect(Box::new(reader), Box::new(writer), spec, faults, true)?;
+        let mut r = Self::connect(Box::new(reader), Box::new(writer), spec, faults, detail)?;
         r._child = Some(guard);
         Ok(r)
     }
 
     /// The firmware as a child process: `bctt-firmware` beside this executable (or where
-    /// `BCTT_FIRMWARE` says), flying `args`.
+    /// `BCTT_FIRMWARE` says), flying `args` (`cli::ChildArgs`, passed as JSON).
     pub fn child(
-        args: &ChildArgs,
+        args: &impl Serialize,
         spec: &FlightSpec,
         faults: WireFaults,
+        detail: bool,
     ) -> Result<Self, SimError> {
         let program = firmware_program()?;
         let json = serde_json::to_string(args).map_err(|e| link_error(e.to_string()))?;
-        Self::spawn(&program, &[json], spec, faults)
+        Self::spawn(&program, &[json], spec, faults, detail)
     }
 
     /// A board on the serial port `path` at `baud`.
@@ -300,6 +302,7 @@ impl Remote {
         image: Option<&std::path::Path>,
         spec: &FlightSpec,
         faults: WireFaults,
+        detail: bool,
     ) -> Result<Self, SimError> {
         let image = image.unwrap_or(std::path::Path::new(PIL_IMAGE));
         if !image.is_file() {
@@ -358,7 +361,7 @@ impl Remote {
             .read_until(0, &mut boot)
             .map_err(|e| link_error(format!("the image did not start: {e}")))?;
         let reader = reader.into_inner();
-        let mut r = Self::connect(Box::new(reader), Box::new(stream), spec, faults, true)?;
+        let mut r = Self::connect(Box::new(reader), Box::new(stream), spec, faults, detail)?;
         r._child = Some(guard);
         Ok(r)
     }
@@ -520,27 +523,6 @@ pub fn serve(
             .and_then(|()| writer.flush())
             .map_err(|e| link_error(format!("cannot answer: {e}")))?;
     }
-}
-
-/// The firmware child's command line: the flight options, as JSON.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-pub struct ChildArgs {
-    /// The flight.
-    pub flight: crate::cli::FlightArgs,
-    /// Which controller.
-    pub controller: crate::cli::ControllerKind,
-}
-
-/// The child's loop for `args`, checked against the [`Hello`] it was sent.
-pub fn child_firmware(args: &ChildArgs, hello: &Hello) -> Result<InProcess, SimError> {
-    let spec = crate::cli::flight_spec(&args.flight, args.controller)
-        .map_err(|e| SimError::Spec(e.to_string()))?;
-    if measure(&spec.initial) != hello.initial {
-        return Err(link_error(
-            "the flight starts elsewhere than this firmware's",
-        ));
-    }
-    InProcess::new(&spec)
 }
 
 /// Where `bctt-firmware` is: `BCTT_FIRMWARE`, else beside this executable or one directory up

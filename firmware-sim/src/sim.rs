@@ -386,7 +386,7 @@ pub fn fly_with(
         };
         // The firmware samples its reference at `ticks * dt` in f32; a period it did not run
         // is logged at the harness's own time.
-        let reference = if output.is_some() || fault.is_some() {
+        let reference = if answer.is_some() && !inputs.skip {
             spec.trajectory.sample(k as u32 as f32 * dt as f32)
         } else {
             spec.trajectory.sample(t as f32)

@@ -201,14 +201,14 @@ impl std::io::Read for Patient {
 
 /// A board stand-in on the master side of a pseudo-terminal: the firmware loop of `args`,
 /// served until the link closes.
-fn serve_board(master: serialport::TTYPort, args: firmware_sim::pil::ChildArgs) {
+fn serve_board(master: serialport::TTYPort, args: firmware_sim::cli::ChildArgs) {
     let mut writer = master.try_clone_native().expect("the master clones");
     let mut reader = BufReader::new(Patient {
         port: master,
         seen: false,
     });
     let _ = firmware_sim::pil::serve(&mut reader, &mut writer, &|hello| {
-        firmware_sim::pil::child_firmware(&args, hello)
+        firmware_sim::cli::child_firmware(&args, hello)
     });
     let _ = writer.flush();
 }
@@ -224,7 +224,7 @@ fn the_serial_path_flies_over_a_pseudo_terminal_pair() {
     // pseudo-terminal lives on while its master is open).
     let name = slave.name().expect("the slave has a name");
     drop(slave);
-    let args = firmware_sim::pil::ChildArgs {
+    let args = firmware_sim::cli::ChildArgs {
         flight: firmware_sim::cli::FlightArgs {
             scenario: "paper".into(),
             pd_gains: "flying".into(),

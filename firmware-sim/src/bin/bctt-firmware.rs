@@ -3,13 +3,14 @@
 //! stdout, running the same loop `firmware-sim run` runs in process.
 //!
 //! ```text
-//! bctt-firmware ARGS_JSON   ARGS_JSON: the flight options (firmware_sim::pil::ChildArgs)
+//! bctt-firmware ARGS_JSON   ARGS_JSON: the flight options (firmware_sim::cli::ChildArgs)
 //! ```
 //!
 //! `firmware-sim pil --child` starts it; there is no reason to start it by hand.
 
+use firmware_sim::cli::{child_firmware, ChildArgs};
+use firmware_sim::pil::serve;
 use firmware_sim::pil::SpinStream;
-use firmware_sim::pil::{child_firmware, serve, ChildArgs};
 use std::io::{BufReader, BufWriter};
 use std::os::fd::{AsFd, BorrowedFd};
 use std::os::unix::net::UnixStream;
