@@ -151,6 +151,12 @@ pub struct FlightArgs {
     /// Low-pass the measured position and velocity in the firmware with this time constant, s.
     #[arg(long)]
     pub position_filter: Option<f32>,
+    /// Identify the vehicle's thrust factor in flight (the estimator's accelerometer against the
+    /// nominal thrust) and let the controller's allocation and Proposition 1's levels follow it
+    /// (modelled sensors only).
+    #[arg(long)]
+    #[serde(default)]
+    pub identify: bool,
     /// Seed of the faults and the mismatch draws (`run`, `compare`; `batch` seeds each flight)
     /// [default: the scenario's, 1].
     #[arg(long = "fault-seed")]
@@ -201,7 +207,7 @@ pub struct PilArgs {
     /// Baud rate of `--serial`.
     #[arg(long, default_value_t = 921_600)]
     pub baud: u32,
-    /// Answers without the controller's internals (29 bytes instead of 184), so that a 1 kHz
+    /// Answers without the controller's internals (29 bytes instead of 189), so that a 1 kHz
     /// loop on sensors fits a 921 600 baud UART; the log's controller and estimate columns are
     /// then empty, and the figures that need them are not drawn.
     #[arg(long)]
@@ -346,6 +352,14 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         ));
     }
     let nominal = crate::faults::mismatch(&nominal, mismatch, seed);
+    if a.identify && !estimated {
+        return Err(flag_error(
+            "--identify",
+            "the thrust factor is identified from the accelerometer: fly on modelled sensors \
+             (`--sensors mocap` or a profile file)"
+                .into(),
+        ));
+    }
     if estimated && sc.disturbances[1] != 0.0 {
         eprintln!(
             "warning: d2 changes the Euler angles with no body rotation: no gyro sees it, the \
@@ -374,6 +388,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         fault_names,
         mismatch,
         position_filter_s: a.position_filter,
+        identify: a.identify,
         sensors,
     })
 }

@@ -150,6 +150,13 @@ impl StateSource for SimSource {
             Self::Estimated(e) => e.read(),
         }
     }
+
+    fn thrust_factor(&self) -> Option<f32> {
+        match self {
+            Self::Truth(_) => None,
+            Self::Estimated(e) => e.thrust_factor(),
+        }
+    }
 }
 
 impl Inbox for SimSource {

@@ -58,7 +58,29 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
         "sensors": spec.sensors.name(),
         "voltage_chatter_v": m.voltage_chatter_v(),
         "estimation_rms": m.estimation_rms(),
+        "identified": r.identified,
     })
+}
+
+/// One sentence on the identified thrust factor.
+pub fn identification_summary(id: &crate::sim::Identified) -> String {
+    let settle = crate::sim::IDENTIFY_SETTLE_S;
+    let judged = if id.max_error_after_settle.is_finite() {
+        format!(
+            "effective {:.4e}: the plant's scaled by the mass and propeller-estimate errors); \
+             after {settle} s within {:.2} % of the effective",
+            id.b_effective,
+            100.0 * id.max_error_after_settle
+        )
+    } else {
+        format!("the flight ended before {settle} s, where it is judged)")
+    };
+    format!(
+        "identified thrust factor b {:.4e} N s^2 (nominal {:.4e}, plant {:.4e}, {judged}; the \
+         drag factor k is not observable from motor telemetry in steady state and is not \
+         identified",
+        id.b_final, id.b_nominal, id.b_plant,
+    )
 }
 
 fn headline(spec: &FlightSpec, r: &FlightResult) -> String {
@@ -139,6 +161,9 @@ pub fn to_table(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> String {
         m.max_tilt, m.max_motor, m.max_prop, r.final_state.euler[2]
     );
     let _ = writeln!(s, "sensors {}: {}", spec.sensors.name(), sensing_summary(m));
+    if let Some(id) = &r.identified {
+        let _ = writeln!(s, "{}", identification_summary(id));
+    }
     let _ = writeln!(
         s,
         "IAE in m s (psi: rad s), ITAE in m s^2 (rad s^2); wall time {wall_s:.3} s"

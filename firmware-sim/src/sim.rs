@@ -62,6 +62,14 @@ impl FlightController for AnyController {
     }
 
     #[inline]
+    fn set_thrust_factor(&mut self, factor: f32) -> Result<(), bctt_core::StepError> {
+        match self {
+            Self::Bctt(c) => FlightController::set_thrust_factor(&mut **c, factor),
+            Self::Pd(c) => c.set_thrust_factor(factor),
+        }
+    }
+
+    #[inline]
     fn control(
         &mut self,
         meas: &Measurement,
@@ -116,6 +124,78 @@ pub struct FlightResult {
     pub ticks: u64,
     /// Final plant state.
     pub final_state: State,
+    /// What the firmware identified (`--identify`).
+    pub identified: Option<Identified>,
+}
+
+/// The thrust factor the firmware identified, against what it should have found.
+///
+/// The accelerometer sees the thrust per unit of the model's thrust, and the model's thrust is
+/// `b_nom sum(w_est^2) / m_nom` on the estimator's propeller speeds. The factor that makes it
+/// the vehicle's is `b_eff = b (m_nom / m) sum(w^2) / sum(w_est^2)`: the plant's `b`, scaled by
+/// the mass error and by the error of the propeller estimate (which carries the drag factor's).
+/// With an exact mass and drag factor, `b_eff` is the plant's `b`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Identified {
+    /// The nominal `b`, N s^2.
+    pub b_nominal: f64,
+    /// The plant's `b`, N s^2.
+    pub b_plant: f64,
+    /// The effective `b`, mean over the flight after [`IDENTIFY_SETTLE_S`], N s^2.
+    pub b_effective: f64,
+    /// The identified `b` at the end, N s^2.
+    pub b_final: f64,
+    /// The largest relative error of the identified `b` against `b_effective` after
+    /// [`IDENTIFY_SETTLE_S`].
+    pub max_error_after_settle: f64,
+    /// The drag factor is not identified: with motor telemetry alone it is not observable in
+    /// steady state (`estimator::thrust`).
+    pub k: Option<f64>,
+    #[serde(skip)]
+    samples: u64,
+    /// The least and the largest identified `b` after the settling time.
+    #[serde(skip)]
+    range: Option<(f64, f64)>,
+}
+
+/// From this time on the identified `b` is judged, s.
+pub const IDENTIFY_SETTLE_S: f64 = 5.0;
+
+impl Identified {
+    fn record(
+        &mut self,
+        spec: &FlightSpec,
+        t: f64,
+        x: &State,
+        est: Option<&Measurement>,
+        b: Option<f64>,
+    ) {
+        let (Some(est), Some(b)) = (est, b) else {
+            return;
+        };
+        self.b_final = b;
+        if t < IDENTIFY_SETTLE_S {
+            return;
+        }
+        let true_sq: f64 = x.prop.iter().map(|w| w * w).sum();
+        let est_sq: f64 = est.prop.iter().map(|w| f64::from(*w).powi(2)).sum();
+        if est_sq > 0.0 {
+            let mass = f64::from(spec.nominal.m) / spec.params.m;
+            let b_eff = spec.params.b * mass * true_sq / est_sq;
+            self.b_effective += (b_eff - self.b_effective) / (self.samples + 1) as f64;
+            self.samples += 1;
+            let (lo, hi) = self.range.unwrap_or((b, b));
+            self.range = Some((lo.min(b), hi.max(b)));
+        }
+    }
+
+    fn finish(mut self) -> Self {
+        let e = self.b_effective;
+        self.max_error_after_settle = self.range.map_or(f64::NAN, |(lo, hi)| {
+            (lo / e - 1.0).abs().max((hi / e - 1.0).abs())
+        });
+        self
+    }
 }
 
 /// The firmware's state source for `spec`: the truth, or the sensors through an estimator started
@@ -140,6 +220,9 @@ pub fn build_source(spec: &FlightSpec, dt: f64) -> Result<SimSource, SimError> {
     // still gives a well-conditioned filter).
     cfg.position_noise = (profile.pose_position_noise as f32).max(1e-4);
     cfg.accel_noise = (profile.accel_noise as f32).max(0.01);
+    if spec.identify {
+        cfg.thrust_per_square = spec.nominal.b / spec.nominal.m;
+    }
     let m = measure(&spec.initial);
     let start = estimator::Start {
         position: m.position,
@@ -358,6 +441,11 @@ pub fn fly_with(
     let mut escs = [SimEsc::default(); 4];
     let mut unanswered: u16 = 0;
     let mut fault = None;
+    let mut identified = spec.identify.then(|| Identified {
+        b_nominal: f64::from(spec.nominal.b),
+        b_plant: spec.params.b,
+        ..Identified::default()
+    });
     for k in 0..n {
         let t = k as f64 * dt;
         let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
@@ -370,18 +458,20 @@ pub fn fly_with(
             unanswered,
         };
         let answer = backend.exchange(&inputs)?;
-        let (output, estimate) = match &answer {
+        let (output, estimate, factor) = match &answer {
             Some(a) => {
                 unanswered = 0;
                 fault = a.fault;
                 for (e, d) in escs.iter_mut().zip(a.duties) {
                     e.duty = d;
                 }
-                a.detail.map_or((None, None), |d| (d.output, d.measurement))
+                a.detail.map_or((None, None, None), |d| {
+                    (d.output, d.measurement, d.thrust_factor)
+                })
             }
             None => {
                 unanswered = unanswered.saturating_add(1);
-                (None, None)
+                (None, None, None)
             }
         };
         // The firmware samples its reference at `ticks * dt` in f32; a period it did not run
@@ -401,8 +491,12 @@ pub fn fly_with(
             reference,
             output,
             estimate,
+            est_b: factor.map(|f| f64::from(f) * f64::from(spec.nominal.b)),
         };
         obs.row(&row).map_err(SimError::Io)?;
+        if let Some(id) = &mut identified {
+            id.record(spec, t, &x, estimate.as_ref(), row.est_b);
+        }
         // Commands are judged against the supply the firmware measured (its f32 reading).
         metrics.record(&row, p, f64::from(supply as f32), SPEED_TOLERANCE);
         ticks = k + 1;
@@ -444,6 +538,7 @@ pub fn fly_with(
         metrics,
         ticks,
         final_state: x,
+        identified: identified.map(Identified::finish),
     })
 }
 

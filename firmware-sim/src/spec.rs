@@ -170,6 +170,9 @@ pub struct FlightSpec {
     pub position_filter_s: Option<f32>,
     /// What the firmware measures.
     pub sensors: crate::sensors::Sensing,
+    /// Whether the firmware identifies the vehicle's thrust factor in flight and flies with it
+    /// (modelled sensors only: it needs the accelerometer).
+    pub identify: bool,
 }
 
 impl FlightSpec {

@@ -147,7 +147,15 @@ pub struct Bctt {
     k: Consts,
     lim: Limits,
     s: State,
+    /// The thrust factor `b` of (7) the configuration was given, N s^2, and the factor by
+    /// which [`Bctt::set_thrust_factor`] scales it now.
+    b_nominal: f32,
+    thrust_factor: f32,
 }
+
+/// The least change of the thrust factor that rebuilds the constants, relative: finer steps
+/// than the identification's own noise would only cost instructions.
+pub const THRUST_FACTOR_STEP: f32 = 2e-3;
 
 impl Bctt {
     /// A controller started at `initial`: every command filter's output at the measured
@@ -159,6 +167,8 @@ impl Bctt {
             k: Consts::new(&config),
             s: Self::start(&config, initial),
             lim,
+            b_nominal: config.model().b,
+            thrust_factor: 1.0,
             config,
         }
     }
@@ -201,6 +211,47 @@ impl Bctt {
             self.lim = Limits::new(m, self.config.options().thrust_reserve, Some(volts));
         }
         Ok(())
+    }
+
+    /// Follow the vehicle's identified thrust: scale the thrust factor `b` of (7) by `factor`
+    /// (the specific force per unit of the nominal thrust, from an identification such as the
+    /// estimator's), and recompute every constant and every level of Proposition 1 built on it:
+    /// the allocation (100), the thrust cap of (74), the torque levels (34)-(36) and the
+    /// position levels (51). The gains stay those designed for the nominal model. Changes below
+    /// [`THRUST_FACTOR_STEP`] are ignored. A non-finite or non-positive factor, or one that
+    /// makes the configuration invalid, is refused and nothing changes.
+    pub fn set_thrust_factor(&mut self, factor: f32) -> Result<(), StepError> {
+        if !factor.is_finite() {
+            return Err(StepError::NonFinite(Signal::ThrustFactor));
+        }
+        if factor <= 0.0 {
+            return Err(StepError::OutOfDomain(Signal::ThrustFactor));
+        }
+        if (factor - self.thrust_factor).abs() < THRUST_FACTOR_STEP {
+            return Ok(());
+        }
+        let mut model = *self.config.model();
+        model.b = self.b_nominal * factor;
+        let c = &self.config;
+        let config = Config::try_new(model, *c.gains(), *c.options(), c.dt())
+            .map_err(|_| StepError::OutOfDomain(Signal::ThrustFactor))?;
+        self.k = Consts::new(&config);
+        let reserve = config.options().thrust_reserve;
+        self.lim = Limits::new(config.model(), reserve, Some(self.lim.u_top));
+        self.config = config;
+        self.thrust_factor = factor;
+        Ok(())
+    }
+
+    /// The most thrust the rotors give now, N: `4 b (w^m)^2` on the thrust factor applied and
+    /// the propeller speed the supply holds (the cap of (74) is this times the reserve).
+    pub fn thrust_cap(&self) -> f32 {
+        self.lim.t_max
+    }
+
+    /// The thrust factor applied now (1: the nominal `b`).
+    pub fn thrust_factor(&self) -> f32 {
+        self.thrust_factor
     }
 
     /// The top of the ESC input range the commands respect now, V.
@@ -363,6 +414,39 @@ mod tests {
     fn hover_meas() -> Measurement {
         let h = model().hover();
         Measurement::at_rest([0.0, 0.0, 2.0], h.w, h.we)
+    }
+
+    #[test]
+    fn the_thrust_factor_scales_the_allocation_and_the_limits() {
+        let m = model();
+        let meas = hover_meas();
+        let r = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        let mut c = ctrl_at(&meas);
+        let t_max = c.thrust_cap();
+        // A vehicle whose rotors give 20 % more thrust: the same T_d takes 1/1.2 the squares
+        // (100), and the cap of (74) rises with it.
+        c.set_thrust_factor(1.2).unwrap();
+        assert_eq!(c.thrust_factor(), 1.2);
+        assert!(close(c.thrust_cap(), 1.2 * t_max, 1e-6));
+        let cmd = c.step(&meas, &r).unwrap();
+        for q in cmd.rotor_squares {
+            assert!(close(q, m.m * m.g / (4.0 * 1.2 * m.b), 1e-5), "{q}");
+        }
+        // Below the step nothing is rebuilt; a bad factor is refused and changes nothing.
+        let before = c.clone();
+        c.set_thrust_factor(1.2 + 0.5 * THRUST_FACTOR_STEP).unwrap();
+        assert_eq!(c, before);
+        for (bad, e) in [
+            (f32::NAN, StepError::NonFinite(Signal::ThrustFactor)),
+            (0.0, StepError::OutOfDomain(Signal::ThrustFactor)),
+            (-1.0, StepError::OutOfDomain(Signal::ThrustFactor)),
+        ] {
+            assert_eq!(c.set_thrust_factor(bad), Err(e));
+            assert_eq!(c, before);
+        }
+        // Back to 1: the nominal constants exactly.
+        c.set_thrust_factor(1.0).unwrap();
+        assert_eq!(c.config().model(), ctrl_at(&meas).config().model());
     }
 
     #[test]

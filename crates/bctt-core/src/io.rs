@@ -86,6 +86,8 @@ pub enum Signal {
     Reference,
     /// The supply voltage given to [`crate::Bctt::set_supply_voltage`].
     Supply,
+    /// The thrust factor given to [`crate::Bctt::set_thrust_factor`].
+    ThrustFactor,
     /// An internal value overflowed (inputs finite but so large that the control law did not
     /// stay finite).
     Internal,

@@ -5,6 +5,7 @@ mod attitude;
 mod filter;
 mod position;
 mod rotor;
+pub mod thrust;
 
 pub use rotor::RotorModel;
 
@@ -13,6 +14,7 @@ use core::fmt;
 use filter::LowPass;
 use nalgebra::{UnitQuaternion, Vector3};
 use position::Position;
+use thrust::Thrust;
 
 type V3 = Vector3<f32>;
 
@@ -70,6 +72,9 @@ pub struct Estimate {
     pub gyro_bias: [f32; 3],
     /// The accelerometer bias learned, earth frame, m/s^2.
     pub accel_bias: [f32; 3],
+    /// The thrust factor identified: the vehicle's specific force per unit of the nominal
+    /// model's (1 when identification is off; see [`Config::thrust_per_square`]).
+    pub thrust_factor: f32,
 }
 
 /// Which input was refused.
@@ -170,6 +175,9 @@ pub struct Config {
     pub pose_delay_ticks: usize,
     /// The rotor constants of (14)-(16).
     pub rotor: RotorModel,
+    /// The nominal thrust factor over the mass, `b / m` of (7), m/s^2 per (rad/s)^2: the
+    /// thrust-factor identification (`thrust.rs`) runs when it is positive, and is off at 0.
+    pub thrust_per_square: f32,
 }
 
 impl Config {
@@ -196,6 +204,7 @@ impl Config {
             position_noise: 0.01,
             pose_delay_ticks: libm::roundf(0.01 / dt_s) as usize,
             rotor,
+            thrust_per_square: 0.0,
         }
     }
 }
@@ -227,6 +236,7 @@ pub struct Estimator<const D: usize> {
     att: Attitude<D>,
     pos: Position<D>,
     prop: [f32; 4],
+    thrust: Option<Thrust>,
     since_fix: u32,
     last: Estimate,
 }
@@ -273,6 +283,11 @@ impl<const D: usize> Estimator<D> {
         if !(cfg.ki.is_finite() && cfg.ki >= 0.0) {
             return Err(ConfigError { field: "ki" });
         }
+        if !(cfg.thrust_per_square.is_finite() && cfg.thrust_per_square >= 0.0) {
+            return Err(ConfigError {
+                field: "thrust_per_square",
+            });
+        }
         if cfg.spread_ticks == 0 {
             return Err(ConfigError {
                 field: "spread_ticks",
@@ -293,6 +308,19 @@ impl<const D: usize> Estimator<D> {
                 field: "telemetry_cutoff_hz",
             })?;
         let q = quaternion(&start.euler);
+        let prop = start.motor.map(|we| cfg.rotor.steady(we));
+        let thrust = match cfg.thrust_per_square > 0.0 {
+            true => Some(Thrust::new(
+                cfg.thrust_per_square,
+                cfg.dt_s,
+                cfg.gravity,
+                LowPass::new(rate, cfg.accel_cutoff_hz, [0.0]).ok_or(ConfigError {
+                    field: "accel_cutoff_hz",
+                })?,
+                prop.iter().map(|w| w * w).sum(),
+            )),
+            false => None,
+        };
         let mut e = Self {
             cfg,
             model: Self::model(&cfg),
@@ -306,7 +334,8 @@ impl<const D: usize> Estimator<D> {
                 cfg.position_noise,
                 cfg.accel_bias_initial,
             ),
-            prop: start.motor.map(|we| cfg.rotor.steady(we)),
+            prop,
+            thrust,
             since_fix: 0,
             last: Estimate::default(),
         };
@@ -348,6 +377,7 @@ impl<const D: usize> Estimator<D> {
             specific_force,
             gyro_bias: self.att.bias.into(),
             accel_bias: self.pos.bias().into(),
+            thrust_factor: self.thrust.as_ref().map_or(1.0, Thrust::factor),
         }
     }
 
@@ -386,6 +416,10 @@ impl<const D: usize> Estimator<D> {
                 .correct(&quaternion(&p.euler), ago, gains, interval, spread);
             self.pos.correct(&p.position.into(), c.position_noise, &m);
             self.since_fix = 0;
+        }
+        if let Some(t) = &mut self.thrust {
+            // The force of this tick against the propellers that made it.
+            t.step(specific_force[2], &self.prop);
         }
         for (w, we) in self.prop.iter_mut().zip(motor) {
             *w = c.rotor.step(*w, we, c.dt_s);

@@ -291,3 +291,68 @@ proptest::proptest! {
         }
     }
 }
+
+/// Hover on ideal samples of a vehicle whose thrust factor is `scale` times the nominal one
+/// (the nominal `b / m` is the consistent model's): the factor identified after `ticks`.
+fn identified_after(scale: f32, ticks: usize) -> Estimate {
+    let (p, plant, x, u, _) = hover();
+    let mut cfg = Config::mocap(DT, p.g as f32, rotor(&p));
+    cfg.thrust_per_square = (p.b / p.m) as f32;
+    let start = Start {
+        position: f3(&x.position),
+        velocity: [0.0; 3],
+        euler: [0.0; 3],
+        motor: [p.derived().hover_we as f32; 4],
+    };
+    let mut e = Estimator::<D>::new(cfg, &start).unwrap();
+    let (mut imu, pose, tel) = samples(&plant, &p, &x, &u);
+    // The vehicle's thrust is `scale` times what the model predicts from these rotor speeds.
+    imu.accel[2] *= scale;
+    let mut last = e.last;
+    for k in 0..ticks {
+        last = e.step(&imu, (k % 10 == 0).then_some(&pose), &tel).unwrap();
+    }
+    last
+}
+
+#[test]
+fn the_thrust_factor_is_identified_within_a_few_seconds() {
+    // Off by 15 % either way: within 1 % after 5 s (time constant 2 s, started at 30 % sigma).
+    for scale in [0.85f32, 1.15] {
+        let f = identified_after(scale, 5000).thrust_factor;
+        assert!((f / scale - 1.0).abs() < 0.01, "{scale}: {f}");
+    }
+    // An exact model stays exact.
+    let f = identified_after(1.0, 5000).thrust_factor;
+    assert!((f - 1.0).abs() < 1e-4, "{f}");
+}
+
+#[test]
+fn the_thrust_factor_stays_bounded_and_is_off_unless_asked() {
+    let f = identified_after(3.0, 5000).thrust_factor;
+    assert_eq!(f, 1.0 + thrust::BOUND);
+    let f = identified_after(0.1, 5000).thrust_factor;
+    assert_eq!(f, 1.0 - thrust::BOUND);
+    // `Config::mocap` leaves the identification off: the factor reads 1.
+    let (p, plant, x, u, mut e) = hover();
+    let (mut imu, _, tel) = samples(&plant, &p, &x, &u);
+    imu.accel[2] *= 1.2;
+    let last = (0..1000).fold(e.last, |_, _| e.step(&imu, None, &tel).unwrap());
+    assert_eq!(last.thrust_factor, 1.0);
+}
+
+#[test]
+fn the_ground_teaches_the_thrust_factor_nothing() {
+    // Motors stopped, the accelerometer reading the ground's reaction: no update.
+    let (p, plant, x, u, _) = hover();
+    let mut cfg = Config::mocap(DT, p.g as f32, rotor(&p));
+    cfg.thrust_per_square = (p.b / p.m) as f32;
+    let start = Start {
+        position: f3(&x.position),
+        ..Start::default()
+    };
+    let mut e = Estimator::<D>::new(cfg, &start).unwrap();
+    let (imu, _, _) = samples(&plant, &p, &x, &u);
+    let last = (0..2000).fold(e.last, |_, _| e.step(&imu, None, &[0.0; 4]).unwrap());
+    assert_eq!(last.thrust_factor, 1.0);
+}

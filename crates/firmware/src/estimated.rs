@@ -142,4 +142,9 @@ impl<I: Imu, P: PoseSource, M: MotorTelemetry, const D: usize> StateSource
         self.since_fix = since;
         Ok(measurement(&e))
     }
+
+    fn thrust_factor(&self) -> Option<f32> {
+        (self.estimator.config().thrust_per_square > 0.0)
+            .then(|| self.estimator.last().thrust_factor)
+    }
 }

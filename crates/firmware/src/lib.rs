@@ -72,12 +72,24 @@ pub trait FlightController {
     /// The measured supply voltage, V, before each [`FlightController::control`]: limits that
     /// follow the battery are recomputed from it.
     fn set_supply(&mut self, volts: f32) -> Result<(), StepError>;
+
+    /// The thrust factor the state source identified (specific force per unit of the nominal
+    /// thrust), before each [`FlightController::control`] when it has one. Controllers
+    /// without a thrust model ignore it.
+    fn set_thrust_factor(&mut self, _factor: f32) -> Result<(), StepError> {
+        Ok(())
+    }
 }
 
 impl FlightController for Bctt {
     #[inline]
     fn set_supply(&mut self, volts: f32) -> Result<(), StepError> {
         self.set_supply_voltage(volts)
+    }
+
+    #[inline]
+    fn set_thrust_factor(&mut self, factor: f32) -> Result<(), StepError> {
+        Bctt::set_thrust_factor(self, factor)
     }
 
     #[inline]
@@ -194,6 +206,9 @@ pub struct TickReport {
     pub output: Option<ControlOutput>,
     /// The state the controller was fed (the estimate), when it ran.
     pub measurement: Option<Measurement>,
+    /// The thrust factor the state source identified and the controller was given, when both
+    /// happened.
+    pub thrust_factor: Option<f32>,
     /// Duty cycles written.
     pub duties: [u16; 4],
     /// The latched fault, if any.
@@ -311,6 +326,7 @@ where
             reference,
             output: None,
             measurement: None,
+            thrust_factor: None,
             duties: [0; 4],
             fault: self.fault,
         };
@@ -324,6 +340,7 @@ where
             Ok((out, meas, duties, battery_v)) => {
                 report.output = Some(out);
                 report.measurement = Some(meas);
+                report.thrust_factor = self.sensors.thrust_factor();
                 report.duties = duties;
                 self.telemetry.write(Frame {
                     tick: self.ticks,
@@ -364,6 +381,11 @@ where
             .map_err(|e| Fault::Battery(BatteryFault::Read(sensor::Error::kind(&e))))?;
         if !(vb.is_finite() && vb > 0.0) {
             return Err(Fault::Battery(BatteryFault::Invalid));
+        }
+        if let Some(f) = self.sensors.thrust_factor() {
+            self.controller
+                .set_thrust_factor(f)
+                .map_err(Fault::Controller)?;
         }
         self.controller
             .set_supply(vb)

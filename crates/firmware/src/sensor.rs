@@ -81,6 +81,12 @@ pub trait StateSource {
     type Error: Error;
     /// The latest state estimate.
     fn read(&mut self) -> Result<Measurement, Self::Error>;
+
+    /// The thrust factor identified with the last estimate (specific force per unit of the
+    /// nominal thrust), for sources that identify it.
+    fn thrust_factor(&self) -> Option<f32> {
+        None
+    }
 }
 
 /// The supply voltage the ESCs chop.

@@ -20,7 +20,7 @@
 //! | [`Inputs`] with IMU and telemetry ([`Samples::Sensors`]), no pose fix | 61 |
 //! | the same with a pose fix | 85 |
 //! | [`Answer`] without [`Detail`] | 29 |
-//! | [`Answer`] with [`Detail`] | 184 |
+//! | [`Answer`] with [`Detail`] | 189 |
 //!
 //! These are upper bounds (the tick number and the duties are varints, here at their
 //! largest). A 921 600 baud UART (8N1, 10 bits a byte) carries 92 160 B/s each way. A 1 kHz loop
@@ -174,6 +174,8 @@ pub struct Detail {
     pub output: Option<ControlOutput>,
     /// The state the controller was fed, when it ran.
     pub measurement: Option<Measurement>,
+    /// The thrust factor identified and applied, when there is one.
+    pub thrust_factor: Option<f32>,
 }
 
 /// Encode `msg` as one frame into `out`; the number of bytes written, delimiter included.
@@ -417,6 +419,7 @@ impl Node {
             detail: self.detail.then(|| Detail {
                 output: report.and_then(|r| r.output),
                 measurement: report.and_then(|r| r.measurement),
+                thrust_factor: report.and_then(|r| r.thrust_factor),
             }),
         })
     }
@@ -465,6 +468,7 @@ mod tests {
                     yaw_yielded: true,
                 }),
                 measurement: Some(Measurement::default()),
+                thrust_factor: Some(1.0),
             }),
         })
     }
@@ -538,7 +542,7 @@ mod tests {
             detail: None,
         });
         assert_eq!(frame(&compact).len(), 29);
-        assert_eq!(frame(&full_answer()).len(), 184);
+        assert_eq!(frame(&full_answer()).len(), 189);
     }
 
     #[test]
