@@ -207,7 +207,7 @@ pub struct PilArgs {
     /// Baud rate of `--serial`.
     #[arg(long, default_value_t = 921_600)]
     pub baud: u32,
-    /// Answers without the controller's internals (29 bytes instead of 189), so that a 1 kHz
+    /// Answers without the controller's internals (30 bytes instead of 190), so that a 1 kHz
     /// loop on sensors fits a 921 600 baud UART; the log's controller and estimate columns are
     /// then empty, and the figures that need them are not drawn.
     #[arg(long)]

@@ -19,13 +19,13 @@
 //! | [`Inputs`] with the full state ([`Samples::State`], `--sensors ideal`) | 100 |
 //! | [`Inputs`] with IMU and telemetry ([`Samples::Sensors`]), no pose fix | 61 |
 //! | the same with a pose fix | 85 |
-//! | [`Answer`] without [`Detail`] | 29 |
-//! | [`Answer`] with [`Detail`] | 189 |
+//! | [`Answer`] without [`Detail`] | 30 |
+//! | [`Answer`] with [`Detail`] | 190 |
 //!
 //! These are upper bounds (the tick number and the duties are varints, here at their
 //! largest). A 921 600 baud UART (8N1, 10 bits a byte) carries 92 160 B/s each way. A 1 kHz loop
-//! on sensors, with a pose fix every 10 periods, needs 63.4 kB/s in and 29 kB/s out: it fits, at
-//! 69 % and 31 %. The full-state frame needs 100 kB/s and does not fit at 1 kHz (it fits at
+//! on sensors, with a pose fix every 10 periods, needs 63.4 kB/s in and 30 kB/s out: it fits, at
+//! 69 % and 33 %. The full-state frame needs 100 kB/s and does not fit at 1 kHz (it fits at
 //! 500 Hz); nor does the detailed answer, which is for a process or an emulator, where nothing
 //! limits the rate, and for a board on a faster link.
 //!
@@ -154,11 +154,27 @@ pub enum ToHost {
     Rejected(WireError),
 }
 
+/// What the loop did in a period.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Status {
+    /// The controller ran and the duties are its commands.
+    Flying,
+    /// The period was missed ([`Inputs::skip`]); the ESCs keep their duty.
+    Missed,
+    /// A fault is latched: zero throttle.
+    Faulted,
+    /// The loop is not armed: zero throttle.
+    Disarmed,
+}
+
 /// The firmware's answer to one period.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Answer {
     /// The period answered.
     pub tick: u32,
+    /// What the loop did.
+    pub status: Status,
     /// The duty on each ESC after the period, out of the channel's maximum.
     pub duties: [u16; 4],
     /// The latched fault, if any (zero throttle from then on).
@@ -402,10 +418,22 @@ impl Node {
             Some(fw.tick())
         };
         self.silent = 0;
-        self.answer(inputs.tick, report.as_ref(), fw.fault())
+        let status = match (fw.fault(), fw.is_armed(), &report) {
+            (Some(_), _, _) => Status::Faulted,
+            (None, false, _) => Status::Disarmed,
+            (None, true, Some(_)) => Status::Flying,
+            (None, true, None) => Status::Missed,
+        };
+        self.answer(inputs.tick, status, report.as_ref(), fw.fault())
     }
 
-    fn answer(&mut self, tick: u32, report: Option<&TickReport>, fault: Option<Fault>) -> ToHost {
+    fn answer(
+        &mut self,
+        tick: u32,
+        status: Status,
+        report: Option<&TickReport>,
+        fault: Option<Fault>,
+    ) -> ToHost {
         if let Some(r) = report {
             self.duties = r.duties;
         }
@@ -414,6 +442,7 @@ impl Node {
         }
         ToHost::Answer(Answer {
             tick,
+            status,
             duties: self.duties,
             fault,
             detail: self.detail.then(|| Detail {
@@ -452,6 +481,7 @@ mod tests {
         let big = f32::MAX;
         ToHost::Answer(Answer {
             tick: u32::MAX,
+            status: Status::Faulted,
             duties: [u16::MAX; 4],
             fault: Some(Fault::Sensor(crate::SensorFault {
                 sensor: crate::sensor::Sensor::Telemetry,
@@ -537,12 +567,13 @@ mod tests {
         assert_eq!(frame(&sensors(Some(PoseFix::default()))).len(), 85);
         let compact = ToHost::Answer(Answer {
             tick: u32::MAX,
+            status: Status::Faulted,
             duties: [u16::MAX; 4],
             fault: Some(Fault::Link(crate::LinkFault::Unheard)),
             detail: None,
         });
-        assert_eq!(frame(&compact).len(), 29);
-        assert_eq!(frame(&full_answer()).len(), 189);
+        assert_eq!(frame(&compact).len(), 30);
+        assert_eq!(frame(&full_answer()).len(), 190);
     }
 
     #[test]

@@ -5,8 +5,8 @@
 use bctt_core::{Bctt, Measurement, NominalModel, PaperTrajectory};
 use firmware::replay::{replay_config, KeptDuty, ReplayedBattery, ReplayedState, REPLAY_DT_S};
 use firmware::wire::{
-    self, Answer, Deframer, Inputs, Node, Samples, ToFirmware, ToHost, WireError, LINK_TIMEOUT_S,
-    MAX_FRAME,
+    self, Answer, Deframer, Inputs, Node, Samples, Status, ToFirmware, ToHost, WireError,
+    LINK_TIMEOUT_S, MAX_FRAME,
 };
 use firmware::{Fault, FlightLoop, LinkFault};
 use proptest::prelude::*;
@@ -85,6 +85,7 @@ fn a_silent_link_latches_zero_throttle_at_the_timeout_and_not_before() {
     // A gap of the timeout latches.
     let a = answer(node.tick(&mut fw, &inputs(2 * n + 1, m)));
     assert_eq!(a.fault, Some(Fault::Link(LinkFault::NoInputs)));
+    assert_eq!(a.status, Status::Faulted);
     assert_eq!(a.duties, [0; 4]);
     assert!(fw.escs().iter().all(|e| e.0 == 0));
 }
@@ -145,6 +146,7 @@ fn a_skipped_period_holds_the_duties() {
     let mut skip = inputs(1, m);
     skip.skip = true;
     let b = answer(node.tick(&mut fw, &skip));
+    assert_eq!((a.status, b.status), (Status::Flying, Status::Missed));
     assert_eq!(b.duties, a.duties);
     assert_eq!(fw.missed(), 1);
     assert_eq!(node.missed, 0, "a jitter skip is not a link gap");
