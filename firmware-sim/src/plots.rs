@@ -242,6 +242,7 @@ fn est_pts(
 fn estimate_figure(
     name: String,
     rows: &[Row],
+    p: &Params,
 ) -> Result<Option<Figure>, Box<dyn std::error::Error>> {
     let exact = rows.iter().all(|r| {
         r.estimate
@@ -264,7 +265,7 @@ fn estimate_figure(
                 .collect(),
             limits: vec![("0".into(), 0.0)],
         };
-    let panels = [
+    let mut panels = vec![
         group("position estimate minus truth", "m", axes, |m, x, i| {
             f64::from(m.position[i]) - x.position[i]
         }),
@@ -284,6 +285,19 @@ fn estimate_figure(
             |m, x, i| f64::from(m.prop[i]) - x.prop[i],
         ),
     ];
+    // `--identify`: the thrust factor the firmware flew with, against the plant's.
+    let b: Vec<(f64, f64)> = rows
+        .iter()
+        .filter_map(|r| r.est_b.map(|b| (r.t, b * 1e5)))
+        .collect();
+    if !b.is_empty() {
+        panels.push(Panel {
+            title: "identified thrust factor b, the effective one (it absorbs the mass and propeller-estimate errors), and the plant's".into(),
+            y_label: "b (1e-5 N s^2)".into(),
+            series: vec![series("identified", COLORS[0], false, b)],
+            limits: vec![("plant".into(), p.b * 1e5)],
+        });
+    }
     Ok(Some(draw_panels(
         name,
         "The firmware's estimate against the truth",
@@ -313,7 +327,7 @@ pub fn flight_svgs(
 
     // 3-D path against the reference.
     files.push(path3d(file("path3d"), rows)?);
-    if let Some(f) = estimate_figure(file("estimate"), rows)? {
+    if let Some(f) = estimate_figure(file("estimate"), rows, p)? {
         files.push(f);
     }
 
