@@ -136,11 +136,15 @@ fn main() {
             let p = Plant::new(spec.params, PaperDisturbances::scaled(spec.disturbances));
             measure_plant(&p, &rows[WARMUP..WARMUP + N], dt / f64::from(spec.substeps))
         }
-        "estimator" => {
+        "estimator" | "estimator-identify" => {
             let s = samples(&spec, &rows[..WARMUP + N]);
             let n = &spec.nominal;
             let rotor = firmware_sim::sensors::rotor_model(n);
-            let cfg = estimator::Config::mocap(dt as f32, n.g, rotor);
+            let mut cfg = estimator::Config::mocap(dt as f32, n.g, rotor);
+            if what == "estimator-identify" {
+                // `--identify`: the thrust-factor filter runs too.
+                cfg.thrust_per_square = n.b / n.m;
+            }
             let m = &rows[0].0;
             let start = estimator::Start {
                 position: m.position,
@@ -155,7 +159,9 @@ fn main() {
             f64::from(measure_estimator(&mut e, &s[WARMUP..WARMUP + N]))
         }
         other => {
-            eprintln!("unknown workload `{other}` (bctt, pd, plant or estimator)");
+            eprintln!(
+                "unknown workload `{other}` (bctt, pd, plant, estimator or estimator-identify)"
+            );
             std::process::exit(2);
         }
     };
