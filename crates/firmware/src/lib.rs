@@ -8,8 +8,9 @@
 //!    from a [`BatterySensor`] (their errors are bounded kinds, [`sensor::ErrorKind`], kept in
 //!    the latched fault with the sensor's name), and sample the [`Trajectory`] at
 //!    `t = ticks * dt`;
-//! 2. step the controller ([`FlightController`]), which returns four armature voltages already
-//!    inside the ESC input range;
+//! 2. hand the controller the thrust factor the state source identified, if it has one, and
+//!    step it ([`FlightController`]), which returns four armature voltages already inside the
+//!    ESC input range;
 //! 3. convert volts to duty cycles with the measured supply voltage and write them through
 //!    [`embedded_hal::pwm::SetDutyCycle`], one channel per ESC.
 //!
@@ -18,6 +19,8 @@
 //! then on. The loop must be armed first ([`FlightLoop::arm`]): zero throttle held for a set time
 //! through [`embedded_hal::delay::DelayNs`], as ESCs require before they accept throttle.
 //! A fixed ring buffer ([`heapless::HistoryBuf`]) keeps the most recent telemetry frames.
+//! [`wire`] carries a period's samples in and the loop's answer out, so that a simulator can
+//! fly this loop in another process, in an emulator or on a board.
 //! Nothing here knows the plant.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
