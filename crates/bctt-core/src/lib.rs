@@ -26,7 +26,7 @@ pub mod pd;
 pub mod reference;
 pub mod theorem;
 
-pub use bctt::{Bctt, Command, Saturation};
+pub use bctt::{Bctt, Command, Saturation, THRUST_FACTOR_STEP};
 pub use config::{
     Config, ConfigError, ConfigErrorKind, Extraction, Gains, Options, Priority, YawYield,
 };
