@@ -13,7 +13,7 @@
 //! "paper74"`, `max_tilt`, `speed_guard`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
 //! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, with_thrust, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
-//! `yaw_reference_direct`, `yaw_robust`). The result is validated by `Config::try_new`; a refused value is
+//! `yaw_reference_direct`, `yaw_robust`, `prop_observer` in 1/s). The result is validated by `Config::try_new`; a refused value is
 //! reported with the file, line and field.
 
 use crate::fileerr::FileError;
@@ -150,6 +150,7 @@ struct OptionsFile {
     max_yaw_rate: Option<f32>,
     yaw_reference_direct: Option<bool>,
     yaw_robust: Option<bool>,
+    prop_observer: Option<f32>,
     /// A table of `YawYield` fields, `true` for the defaults, or `false` to track yaw always.
     yaw_yield: Option<YieldFile>,
 }
@@ -344,6 +345,9 @@ fn parse_full(
         }
         if let Some(d) = o.yaw_robust {
             options.yaw_robust = d;
+        }
+        if let Some(l) = o.prop_observer {
+            options.prop_observer = Some(l);
         }
 
         match &o.vertical_priority {

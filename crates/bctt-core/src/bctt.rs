@@ -178,7 +178,7 @@ impl Bctt {
             position: position::State::at(initial.velocity.into()),
             euler: euler::State::at(initial.euler.into()),
             rates: rates::State::at(initial.rates.into()),
-            propeller: propeller::State::at(initial.prop.into()),
+            propeller: propeller::State::at(initial.prop.into(), config.options().prop_observer),
             motor: motor::State::at(initial.motor.into()),
             yaw: yaw::Supervisor::new(config.options().yaw_yield.as_ref()),
         }
@@ -318,9 +318,16 @@ impl Bctt {
         };
         let (c, rates) = rates::step(&k.rates, g, lim, &s.rates, &rates_in);
         let chi4 = V4::from(meas.prop);
-        let (d, propeller) =
-            propeller::step(&k.propeller, g, lim, &s.propeller, &chi4, att.t_d, &c.u3d);
         let chi5 = V4::from(meas.motor);
+        let prop_in = propeller::Input {
+            chi4,
+            chi5,
+            t_d: att.t_d,
+            u3d: c.u3d,
+        };
+        let cfg = &self.config;
+        let with = (g, cfg.model(), cfg.options().prop_observer);
+        let (d, propeller) = propeller::step(&k.propeller, with, lim, &s.propeller, &prop_in);
         let (e, motor) = motor::step(&k.motor, g, lim, &s.motor, &chi5, &d.u4d);
         let saturation = Saturation {
             position: a.saturated,

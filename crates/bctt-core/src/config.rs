@@ -163,6 +163,13 @@ pub struct Options {
     /// are shared by the three axes and learnt mostly on roll and pitch; yaw has a fifth of their
     /// torque authority, and the same term asks it for more than it can give.
     pub yaw_robust: bool,
+    /// A disturbance observer on the propeller speeds (14), of this bandwidth, 1/s: it
+    /// estimates `d_4` from the measured propeller speeds and the shaft torque (16) that the
+    /// measured motor speeds apply, and (105) cancels the estimate, so that the adaptive terms
+    /// handle only what it leaves. `None`: the paper's (105). It needs measured propeller
+    /// speeds: on a propeller estimate integrated from the motor speeds through the nominal
+    /// (14)-(16), `d_4` is invisible and the observer reads zero.
+    pub prop_observer: Option<f32>,
 }
 
 /// When the yaw torque is saturated and the yaw error beyond `capture_rad` (or the error beyond
@@ -215,6 +222,7 @@ impl Options {
             max_yaw_rate: None,
             yaw_reference_direct: false,
             yaw_robust: true,
+            prop_observer: None,
         }
     }
 
@@ -423,6 +431,9 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     }
     if let Some(k) = options.vertical_priority {
         positive("options.vertical_priority", None, k)?;
+    }
+    if let Some(l) = options.prop_observer {
+        positive("options.prop_observer", None, l)?;
     }
     if let Some(y) = options.yaw_yield {
         positive("options.yaw_yield.after_s", None, y.after_s)?;

@@ -30,14 +30,6 @@ pub(crate) struct Consts {
     inv_width: f32,
     /// `beta_4` of (105), 1/s.
     beta: f32,
-    /// Thrust factor `b`, N s^2.
-    b: f32,
-    /// Drag factor `k`, N m s^2.
-    k: f32,
-    /// Arm length `l`, m.
-    arm: f32,
-    /// Viscous propeller friction `c`, N m s.
-    c: f32,
     /// Propeller inertia `I_r`, kg m^2.
     ir: f32,
     /// `1 / I_r`.
@@ -47,7 +39,9 @@ pub(crate) struct Consts {
 }
 
 impl Consts {
-    /// The constants of `g` and `m` for a period of `dt` s.
+    /// The constants of `g` and `m` for a period of `dt` s. (The thrust, drag and friction
+    /// factors and the arm are read from the model at each step: the thrust factor follows the
+    /// identification, and the controller stays within its size.)
     pub fn new(g: &Gains, m: &NominalModel, dt: f32) -> Self {
         Self {
             filter: CommandFilter::new(g.filter_tc[3], dt),
@@ -56,10 +50,6 @@ impl Consts {
             rho: Adaptive::new(g.gamma_rho[2], g.kappa_rho[2], dt),
             inv_width: 1.0 / g.tanh_width,
             beta: g.beta[2],
-            b: m.b,
-            k: m.k,
-            arm: m.l,
-            c: m.c,
             ir: m.ir,
             inv_ir: 1.0 / m.ir,
             dt,
@@ -80,13 +70,17 @@ pub(crate) struct State {
     pub l4: f32,
     /// `rho_4` of (106).
     pub rho4: f32,
+    /// The observer's internal state `z`, rad/s^2: `d_4 = z + lambda chi_4`.
+    pub z4: V4,
 }
 
 impl State {
-    /// At the measured propeller speeds `prop` (rad/s): `e_4` starts at zero.
-    pub fn at(prop: V4) -> Self {
+    /// At the measured propeller speeds `prop` (rad/s): `e_4` starts at zero, and the
+    /// observer at `d_4 = 0`.
+    pub fn at(prop: V4, observer: Option<f32>) -> Self {
         Self {
             xbar4: prop,
+            z4: -prop * observer.unwrap_or(0.0),
             ..Self::default()
         }
     }
@@ -101,11 +95,24 @@ impl State {
 
     /// Every value finite.
     pub fn is_finite(&self) -> bool {
-        [self.xbar4, self.mu4, self.int4]
+        [self.xbar4, self.mu4, self.int4, self.z4]
             .iter()
             .all(|v| finite(v.as_slice()))
             && finite(&[self.l4, self.rho4])
     }
+}
+
+/// What the stage reads.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Input {
+    /// Measured propeller speeds `chi_4`, rad/s.
+    pub chi4: V4,
+    /// Measured motor speeds `chi_5`, rad/s (the shaft torque (16) for the observer).
+    pub chi5: V4,
+    /// Desired thrust `T_d`, N.
+    pub t_d: f32,
+    /// Saturated torque demand `u_3d`, N m.
+    pub u3d: V3,
 }
 
 /// What the stage hands the motor stage.
@@ -121,20 +128,31 @@ pub(crate) struct Output {
     pub saturated: bool,
 }
 
-/// One period of (100)-(106) for the measured propeller speeds `chi4` (rad/s), the thrust
-/// `t_d` (N) and the torques `u3d` (N m): the output and the next state.
+/// One period of (100)-(106) for the measured propeller speeds `chi4` and motor speeds `chi5`
+/// (rad/s), the thrust `t_d` (N) and the torques `u3d` (N m): the output and the next state.
+///
+/// With [`crate::Options::prop_observer`] `lambda`, a nonlinear disturbance observer (Chen's
+/// form) runs beside (105): `d4_hat = z + lambda chi_4`, `z' = -lambda (f_4 + G_4 u_4 +
+/// d4_hat)` with `u_4` the shaft torque (16) of the measured motor speeds, so that
+/// `d4_hat' = lambda (d_4 - d4_hat)`: a first-order lag on `d_4` with no derivative of a
+/// measurement. (105) then subtracts `d4_hat`.
 #[inline(always)]
 pub(crate) fn step(
     k: &Consts,
-    g: &Gains,
+    (g, m, observer): (&Gains, &NominalModel, Option<f32>),
     lim: &Limits,
     s: &State,
-    chi4: &V4,
-    t_d: f32,
-    u3d: &V3,
+    inp: &Input,
 ) -> (Output, State) {
+    let Input {
+        chi4,
+        chi5,
+        t_d,
+        u3d,
+    } = inp;
+    let (chi4, t_d) = (*chi4, *t_d);
     let (p4, k4) = (V4::from(g.p4), V4::from(g.k4));
-    let squares = rotor_squares(t_d, u3d, k.b, k.k, k.arm);
+    let squares = rotor_squares(t_d, u3d, m.b, m.k, m.l);
     let chi4d = squares.map(|q| libm::sqrtf(q.clamp(0.0, lim.w_max_sq)));
     let e4 = chi4 - s.xbar4 - s.mu4; // (102)
     let y4 = s.xbar4 + s.mu4 - chi4d; // (103)
@@ -142,11 +160,22 @@ pub(crate) fn step(
     let xbar4_dot = (chi4d - s.xbar4) * k.filter.inv_eps; // (101)
     let th4 = s4.map(|v| smooth_sign(v, k.inv_width));
     // (15), squares as w|w| (identical for w >= 0).
-    let f4 = chi4.map(|w| -(k.k * w * w.abs() + k.c * w) * k.inv_ir);
+    let f4 = chi4.map(|w| -(m.k * w * w.abs() + m.c * w) * k.inv_ir);
+    // The observer's estimate of d_4, and its next state.
+    let (d4, z4) = match observer {
+        Some(lambda) => {
+            let d4 = s.z4 + chi4 * lambda;
+            let shaft = m.n * m.r / m.eta * k.inv_ir;
+            let u4 = chi5.map(|we| shaft * we * we.abs());
+            (d4, s.z4 - (f4 + u4 + d4) * (lambda * k.dt))
+        }
+        None => (V4::zeros(), s.z4),
+    };
     // (105): G_4^-1 = I_r.
     let v4d = (xbar4_dot - f4 - k4.component_mul(&e4) - p4.component_mul(&s4) - s.mu4 * k.inv_ir
         + y4 * k.beta
-        - th4 * (s.l4 + s.rho4))
+        - th4 * (s.l4 + s.rho4)
+        - d4)
         * k.ir;
     let half4 = 0.5 * lim.u4_max;
     let u4d = v4d.map(|v| sat(v, half4, half4)); // (49)
@@ -159,6 +188,7 @@ pub(crate) fn step(
         rho4: k.rho.next(s.rho4, sigma4),
         xbar4: zoh4(&s.xbar4, k.filter.decay, &chi4d),
         int4: s.int4 + e4 * k.dt,
+        z4,
     };
     let out = Output {
         squares,
@@ -182,14 +212,24 @@ mod tests {
         (Consts::new(&g, &m, DT), g, Limits::new(&m, 0.85, None), m)
     }
 
+    fn input(chi4: V4, chi5: V4, t_d: f32, u3d: V3) -> Input {
+        Input {
+            chi4,
+            chi5,
+            t_d,
+            u3d,
+        }
+    }
+
     #[test]
     fn one_rad_s_fast_by_hand() {
         let (k, g, lim, m) = stage();
         let h = m.hover();
-        let s = State::at(V4::repeat(h.w));
+        let s = State::at(V4::repeat(h.w), None);
         let mut chi4 = V4::repeat(h.w);
         chi4[0] += 1.0;
-        let (out, _) = step(&k, &g, &lim, &s, &chi4, m.m * m.g, &V3::zeros());
+        let inp = input(chi4, V4::repeat(h.we), m.m * m.g, V3::zeros());
+        let (out, _) = step(&k, (&g, &m, None), &lim, &s, &inp);
         // (100): w_d^2 = T_d / (4 b) on every rotor.
         for q in out.squares.iter() {
             assert!(close(*q, m.m * m.g / (4.0 * m.b), 1e-5));
@@ -206,21 +246,56 @@ mod tests {
     fn a_roll_torque_moves_rotors_2_and_4() {
         let (k, g, lim, m) = stage();
         let t_d = m.m * m.g;
-        let (out, _) = step(
-            &k,
-            &g,
-            &lim,
-            &State::default(),
-            &V4::zeros(),
-            t_d,
-            &V3::new(-0.015, 0.0, 0.0),
-        );
+        let inp = input(V4::zeros(), V4::zeros(), t_d, V3::new(-0.015, 0.0, 0.0));
+        let (out, _) = step(&k, (&g, &m, None), &lim, &State::default(), &inp);
         // (100): the roll torque moves w2^2 and w4^2 by -+ u31 / (2 l b).
         let base = t_d / (4.0 * m.b);
         let roll = -0.015 / (2.0 * m.l * m.b);
         assert!(close(out.squares[1], base - roll, 1e-4));
         assert!(close(out.squares[3], base + roll, 1e-4));
         assert!(close(out.squares[0], base, 1e-5));
+    }
+
+    #[test]
+    fn the_observer_finds_a_constant_d4_and_cancels_it() {
+        // Propellers and motors at hover speed: f_4 + G_4 u_4 = 0, so the speeds hold only if
+        // d_4 = 0. Feed the observer a propeller that accelerates with a constant d_4 = 20
+        // rad/s^2 on top: it must converge with its bandwidth, 50 1/s (a 20 ms time constant:
+        // within 1 % after 0.1 s), and (105) must then ask I_r d_4 less torque.
+        let (k, g, lim, m) = stage();
+        let lambda = Some(50.0);
+        let h = m.hover();
+        let d4 = 20.0;
+        let mut w = h.w;
+        let mut s = State::at(V4::repeat(w), lambda);
+        let mut est = 0.0;
+        for _ in 0..100 {
+            let chi4 = V4::repeat(w);
+            est = (s.z4 + chi4 * 50.0)[0];
+            let inp = input(chi4, V4::repeat(h.we), m.m * m.g, V3::zeros());
+            s = step(&k, (&g, &m, lambda), &lim, &s, &inp).1;
+            // The true propeller: the hover balance plus d_4 (the drag changes with w).
+            let f4 = -(m.k * w * w + m.c * w) / m.ir;
+            let u4 = m.n * m.r / m.eta * h.we * h.we / m.ir;
+            w += DT * (f4 + u4 + d4);
+        }
+        assert!((est - d4).abs() < 0.01 * d4, "{est}");
+        // At the hover speed with the estimate d_4 in place, against no observer.
+        let chi4 = V4::repeat(h.w);
+        let inp = input(chi4, V4::repeat(h.we), m.m * m.g, V3::zeros());
+        let plain = State::at(chi4, None);
+        let (base, _) = step(&k, (&g, &m, None), &lim, &plain, &inp);
+        let observed = State {
+            z4: V4::repeat(d4) - chi4 * 50.0,
+            ..plain
+        };
+        let (out, _) = step(&k, (&g, &m, lambda), &lim, &observed, &inp);
+        assert!(
+            close(base.u4d[0] - out.u4d[0], m.ir * d4, 1e-4),
+            "{} {}",
+            base.u4d[0],
+            out.u4d[0]
+        );
     }
 
     #[test]
