@@ -14,7 +14,7 @@
 
 use crate::config::{Config, YawYield};
 use crate::io::{check, finite, Measurement, Reference, Signal, StepError};
-use crate::law::{wrap_pi, V3, V4};
+use crate::law::{wrap_pi, V3};
 use crate::limits::Limits;
 use crate::yaw::{self, YawMode, THRUST_AT_CAP};
 use crate::{euler, motor, position, propeller, rates};
@@ -317,18 +317,10 @@ impl Bctt {
             yielded,
         };
         let (c, rates) = rates::step(&k.rates, g, lim, &s.rates, &rates_in);
-        let chi4 = V4::from(meas.prop);
-        let chi5 = V4::from(meas.motor);
-        let prop_in = propeller::Input {
-            chi4,
-            chi5,
-            t_d: att.t_d,
-            u3d: c.u3d,
-        };
-        let cfg = &self.config;
-        let with = (g, cfg.model(), cfg.options().prop_observer);
+        let prop_in = propeller::Input::of(meas, att.t_d, c.u3d);
+        let with = (g, self.config.model(), opt.prop_observer);
         let (d, propeller) = propeller::step(&k.propeller, with, lim, &s.propeller, &prop_in);
-        let (e, motor) = motor::step(&k.motor, g, lim, &s.motor, &chi5, &d.u4d);
+        let (e, motor) = motor::step(&k.motor, g, lim, &s.motor, &prop_in.chi5, &d.u4d);
         let saturation = Saturation {
             position: a.saturated,
             thrust: att.saturated,

@@ -115,6 +115,19 @@ pub(crate) struct Input {
     pub u3d: V3,
 }
 
+impl Input {
+    /// The measured speeds of `meas`, with the demands of the stages above.
+    #[inline(always)]
+    pub fn of(meas: &crate::io::Measurement, t_d: f32, u3d: V3) -> Self {
+        Self {
+            chi4: V4::from(meas.prop),
+            chi5: V4::from(meas.motor),
+            t_d,
+            u3d,
+        }
+    }
+}
+
 /// What the stage hands the motor stage.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Output {
