@@ -136,6 +136,28 @@ fn corrupted_and_dropped_frames_are_counted_and_the_clean_flight_completes() {
 }
 
 #[test]
+fn late_answers_are_counted_and_flown_through() {
+    let out = sim(&[
+        "pil",
+        "--child",
+        "--no-disturbances",
+        "--duration",
+        "20",
+        "--json",
+        "--wire-faults",
+        "late=0.01",
+    ]);
+    let v = json(&out);
+    assert_eq!(v["completed"], true, "{v}");
+    let late = v["wire"]["late"].as_u64().unwrap();
+    // 20 000 periods at 1 %: about 200 (sd 14).
+    assert!((100..300).contains(&late), "{late}");
+    // A late answer still arrives: nothing is refused or lost on the wire itself.
+    assert_eq!(v["wire"]["rejected"], 0);
+    assert_eq!(v["wire"]["frames_sent"], 20_001);
+}
+
+#[test]
 fn a_silent_link_latches_zero_throttle_within_the_timeout() {
     let out = sim(&[
         "pil",
