@@ -24,7 +24,7 @@
 use crate::rng::Rng;
 use crate::sim::{measure, Backend, InProcess};
 use crate::spec::{FlightSpec, SimError};
-use firmware::wire::{self, Answer, Deframer, Hello, Inputs, ToFirmware, ToHost, MAX_FRAME};
+use firmware::wire::{self, Answer, Hello, Inputs, ToFirmware, ToHost, MAX_FRAME};
 use serde::Serialize;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::net::UnixStream;
@@ -360,7 +360,7 @@ impl Remote {
         reader
             .read_until(0, &mut boot)
             .map_err(|e| link_error(format!("the image did not start: {e}")))?;
-        let reader = reader.into_inner();
+        // The buffered reader goes on: whatever it read past the announcement stays in it.
         let mut r = Self::connect(Box::new(reader), Box::new(stream), spec, faults, detail)?;
         r._child = Some(guard);
         Ok(r)
@@ -400,15 +400,7 @@ impl Remote {
             return Err(link_error("the firmware closed the link"));
         }
         self.stats.bytes_received += n as u64;
-        let len = self.frame.len() - 1;
-        let mut d = Deframer::default();
-        let mut last = None;
-        for &b in &self.frame[..=len] {
-            if let Some(r) = d.push(b) {
-                last = Some(r);
-            }
-        }
-        Ok(last.unwrap_or(Err(wire::WireError::Short)))
+        Ok(wire::decode_delimited(&mut self.frame).unwrap_or(Err(wire::WireError::Short)))
     }
 
     /// The answer to the frame just sent.
@@ -487,19 +479,13 @@ pub fn serve(
         let n = reader
             .read_until(0, &mut frame)
             .map_err(|e| link_error(format!("cannot read: {e}")))?;
-        if n == 0 {
+        // The link closed, at a frame's end or in the middle of one.
+        if n == 0 || frame.last() != Some(&0) {
             return Ok(());
         }
-        let mut d = Deframer::default();
-        let mut msg = None;
-        for &b in &frame {
-            if let Some(r) = d.push::<ToFirmware>(b) {
-                msg = Some(r);
-            }
-        }
-        let reply = match msg {
-            // A trailing piece without a delimiter: the link closed mid-frame.
-            None => return Ok(()),
+        let reply = match wire::decode_delimited::<ToFirmware>(&mut frame) {
+            // A lone delimiter carries nothing.
+            None => continue,
             Some(Ok(ToFirmware::Hello(h))) => {
                 let f = build(&h)?;
                 let reply = ToHost::Ready {

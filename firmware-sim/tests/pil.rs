@@ -84,18 +84,23 @@ fn a_child_process_flies_on_sensors_with_faults_byte_for_byte() {
     );
 }
 
-#[test]
-fn corrupted_and_dropped_frames_are_counted_and_the_clean_flight_completes() {
-    let out = sim(&[
+/// `pil --child --no-disturbances --json` for `seconds`, with `wire_faults`.
+fn clean_child_flight(seconds: &str, wire_faults: &str) -> Output {
+    sim(&[
         "pil",
         "--child",
         "--no-disturbances",
         "--duration",
-        "20",
+        seconds,
         "--json",
         "--wire-faults",
-        "corrupt=0.01,drop=0.01",
-    ]);
+        wire_faults,
+    ])
+}
+
+#[test]
+fn corrupted_and_dropped_frames_are_counted_and_the_clean_flight_completes() {
+    let out = clean_child_flight("20", "corrupt=0.01,drop=0.01");
     assert_eq!(
         out.status.code(),
         Some(0),
@@ -122,31 +127,13 @@ fn corrupted_and_dropped_frames_are_counted_and_the_clean_flight_completes() {
     );
     assert_eq!(n("bad_answers"), 0);
     // The same seed injects the same faults.
-    let again = json(&sim(&[
-        "pil",
-        "--child",
-        "--no-disturbances",
-        "--duration",
-        "20",
-        "--json",
-        "--wire-faults",
-        "corrupt=0.01,drop=0.01",
-    ]));
+    let again = json(&clean_child_flight("20", "corrupt=0.01,drop=0.01"));
     assert_eq!(again["wire"], v["wire"]);
 }
 
 #[test]
 fn late_answers_are_counted_and_flown_through() {
-    let out = sim(&[
-        "pil",
-        "--child",
-        "--no-disturbances",
-        "--duration",
-        "20",
-        "--json",
-        "--wire-faults",
-        "late=0.01",
-    ]);
+    let out = clean_child_flight("20", "late=0.01");
     let v = json(&out);
     assert_eq!(v["completed"], true, "{v}");
     let late = v["wire"]["late"].as_u64().unwrap();
@@ -159,16 +146,7 @@ fn late_answers_are_counted_and_flown_through() {
 
 #[test]
 fn a_silent_link_latches_zero_throttle_within_the_timeout() {
-    let out = sim(&[
-        "pil",
-        "--child",
-        "--no-disturbances",
-        "--duration",
-        "10",
-        "--json",
-        "--wire-faults",
-        "silence=5",
-    ]);
+    let out = clean_child_flight("10", "silence=5");
     assert_eq!(out.status.code(), Some(1), "the flight is lost");
     let v = json(&out);
     // The last answer was tick 4999; the firmware's 20 ms timeout is 20 periods.

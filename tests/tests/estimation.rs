@@ -131,19 +131,17 @@ fn bad_sensor_arguments_exit_2() {
     let dir = std::env::temp_dir().join(format!("bctt-sensors-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("bad.toml");
-    std::fs::write(&bad, "gyro_noise = 0.01\nbarometer = 3\n").unwrap();
-    let err = firmware_sim::sensors::resolve(bad.to_str().unwrap(), 1.0).unwrap_err();
-    assert_eq!(
-        (err.line, err.field.as_deref()),
-        (Some(2), Some("barometer")),
-        "{err}"
-    );
-    std::fs::write(&bad, "gyro_noise = -0.01\n").unwrap();
-    let err = firmware_sim::sensors::resolve(bad.to_str().unwrap(), 1.0).unwrap_err();
-    assert_eq!(
-        (err.line, err.field.as_deref()),
-        (Some(1), Some("gyro_noise")),
-        "{err}"
-    );
+    for (text, line, field) in [
+        ("gyro_noise = 0.01\nbarometer = 3\n", 2, "barometer"),
+        ("gyro_noise = -0.01\n", 1, "gyro_noise"),
+    ] {
+        std::fs::write(&bad, text).unwrap();
+        let err = firmware_sim::sensors::resolve(bad.to_str().unwrap(), 1.0).unwrap_err();
+        assert_eq!(
+            (err.line, err.field.as_deref()),
+            (Some(line), Some(field)),
+            "{err}"
+        );
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -250,7 +250,8 @@ impl Deframer {
     /// (two delimiters in a row) are skipped.
     pub fn push<T: for<'de> Deserialize<'de>>(&mut self, byte: u8) -> Option<Result<T, WireError>> {
         if byte != 0 {
-            if self.len < self.buf.len() {
+            // Room for the delimiter stays: a frame is at most MAX_FRAME bytes with it.
+            if self.len < self.buf.len() - 1 {
                 self.buf[self.len] = byte;
                 self.len += 1;
             } else {
@@ -264,8 +265,29 @@ impl Deframer {
         if overflow {
             return Some(Err(WireError::TooLong));
         }
-        (len > 0).then(|| decode(&mut self.buf[..len]))
+        self.buf[len] = 0;
+        decode_delimited(&mut self.buf[..=len])
     }
+}
+
+/// Decode one whole frame as it came off a byte stream, its `0x00` delimiter last, in place:
+/// `None` for an empty frame (a lone delimiter), which carries nothing. A frame longer than
+/// [`MAX_FRAME`] is refused, as [`Deframer`] refuses it.
+pub fn decode_delimited<'de, T: Deserialize<'de>>(
+    frame: &'de mut [u8],
+) -> Option<Result<T, WireError>> {
+    let body = match frame.split_last_mut() {
+        Some((0, body)) => body,
+        // No delimiter: the bytes are not a whole frame.
+        _ => return Some(Err(WireError::Short)),
+    };
+    if body.is_empty() {
+        return None;
+    }
+    if body.len() >= MAX_FRAME {
+        return Some(Err(WireError::TooLong));
+    }
+    Some(decode(body))
 }
 
 /// FNV-1a over the `Debug` text of what a firmware flies: the controller's configuration, the
