@@ -49,9 +49,9 @@ fn natural_slopes(t: &[f64], y: &[f64]) -> Vec<f64> {
     slope
 }
 
-/// Value, first and second derivative of the cubic Hermite from `(y0, m0)` to `(y1, m1)` over
+/// Value and first three derivatives of the cubic Hermite from `(y0, m0)` to `(y1, m1)` over
 /// `h` s, at `s` in [0, 1].
-fn hermite(y0: f64, m0: f64, y1: f64, m1: f64, h: f64, s: f64) -> [f64; 3] {
+fn hermite(y0: f64, m0: f64, y1: f64, m1: f64, h: f64, s: f64) -> [f64; 4] {
     let (s2, s3) = (s * s, s * s * s);
     let p = (2.0 * s3 - 3.0 * s2 + 1.0) * y0
         + (s3 - 2.0 * s2 + s) * h * m0
@@ -63,7 +63,8 @@ fn hermite(y0: f64, m0: f64, y1: f64, m1: f64, h: f64, s: f64) -> [f64; 3] {
         / h;
     let a = ((12.0 * s - 6.0) * (y0 - y1) + (6.0 * s - 4.0) * h * m0 + (6.0 * s - 2.0) * h * m1)
         / (h * h);
-    [p, v, a]
+    let j = (12.0 * (y0 - y1) + 6.0 * h * (m0 + m1)) / (h * h * h);
+    [p, v, a, j]
 }
 
 /// A setpoint track.
@@ -212,12 +213,13 @@ impl Trajectory for Setpoints {
         };
         let mut r = Reference::default();
         for k in 0..3 {
-            let [p, v, a] = at(k);
+            let [p, v, a, j] = at(k);
             r.position[k] = p as f32;
             r.velocity[k] = v as f32;
             r.acceleration[k] = a as f32;
+            r.jerk[k] = j as f32;
         }
-        let [yaw, yaw_rate, _] = at(3);
+        let [yaw, yaw_rate, _, _] = at(3);
         r.yaw = yaw as f32;
         r.yaw_rate = yaw_rate as f32;
         r

@@ -76,14 +76,16 @@ fn reference() -> impl Strategy<Value = Reference> {
         arr3(1e3),
         arr3(1e2),
         arr3(1e2),
+        arr3(1e3),
         -10.0f32..10.0,
         -10.0f32..10.0,
     )
         .prop_map(
-            |(position, velocity, acceleration, yaw, yaw_rate)| Reference {
+            |(position, velocity, acceleration, jerk, yaw, yaw_rate)| Reference {
                 position,
                 velocity,
                 acceleration,
+                jerk,
                 yaw,
                 yaw_rate,
             },
@@ -93,7 +95,8 @@ fn reference() -> impl Strategy<Value = Reference> {
 /// Gains anywhere in [0.01, 100] (1/s), filter constants in [1 ms, 1 s], tanh width in
 /// [0.01, 10]; both priorities, both extractions, any reserve in (0.3, 1], and every other
 /// option on or off (speed guard, measured-yaw extraction, conditional integration, direct yaw
-/// reference, yaw robust terms, vertical-first thrust, yaw-rate limit, yaw supervisor).
+/// reference, yaw robust terms, vertical-first thrust, yaw-rate limit, reference
+/// feed-forward, yaw supervisor).
 fn config_strategy() -> impl Strategy<Value = Config> {
     let g = 0.01f32..100.0;
     (
@@ -125,6 +128,7 @@ fn config_strategy() -> impl Strategy<Value = Config> {
             any::<[bool; 5]>(),
             prop::option::of(1.0f32..1.5),
             prop::option::of(0.2f32..3.0),
+            prop::option::of(0.1f32..5.0),
             prop::option::of((
                 0.01f32..1.0,
                 0.1f32..20.0,
@@ -151,7 +155,7 @@ fn config_strategy() -> impl Strategy<Value = Config> {
                 gains.filter_tc,
             ) = (b.0, b.1, b.2, b.3, b.4);
             gains.tanh_width = b.5;
-            let (flags, vertical, yaw_rate, yield_) = x;
+            let (flags, vertical, yaw_rate, feedforward, yield_) = x;
             let options = Options {
                 speed_guard: flags[0],
                 yaw_from_measurement: flags[1],
@@ -160,6 +164,7 @@ fn config_strategy() -> impl Strategy<Value = Config> {
                 yaw_robust: flags[4],
                 vertical_priority: vertical,
                 max_yaw_rate: yaw_rate,
+                reference_feedforward: feedforward,
                 yaw_yield: yield_.map(|(after_s, retry_s, capture_rad, lost_rad, from_start)| {
                     bctt_core::YawYield {
                         after_s,
@@ -294,7 +299,9 @@ proptest! {
         pick in prop::array::uniform32(any::<bool>()),
         good in (measurement(), reference()),
     ) {
-        let cfg = Config::try_new(model(), Gains::baseline(), Options::baseline(), 1e-3).unwrap();
+        // With the reference fed forward, so that the jerk is read too.
+        let options = Options { reference_feedforward: Some(1.0), ..Options::baseline() };
+        let cfg = Config::try_new(model(), Gains::baseline(), options, 1e-3).unwrap();
         let mut ctrl = Bctt::new(cfg, &start);
         // Mix arbitrary bit patterns into otherwise valid inputs, field by field.
         let (mut meas, mut r) = good;
@@ -309,6 +316,7 @@ proptest! {
             fields.extend(r.position.iter_mut());
             fields.extend(r.velocity.iter_mut());
             fields.extend(r.acceleration.iter_mut());
+            fields.extend(r.jerk.iter_mut());
             fields.push(&mut r.yaw);
             fields.push(&mut r.yaw_rate);
             for (i, f) in fields.into_iter().enumerate() {

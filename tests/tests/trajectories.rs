@@ -210,3 +210,24 @@ fn the_envelope_gives_every_speed_and_the_thrust_edge() {
     // The same options, the same bytes.
     assert_eq!(run(&["envelope", "--json"]).1, out);
 }
+
+/// `examples/feedforward.toml`, the reference fed past the filters (66) and (75): the envelope
+/// figures of the README. The figures are deterministic flights; 5e-4 m is the README's last
+/// printed digit (they print 0.0045, 0.0133 and 0.075), and anything else is a change of the
+/// law. 2 m/s is lost, as the README says.
+#[test]
+fn the_feedforward_example_tracks_the_figure_eight() {
+    let gains = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples/feedforward.toml");
+    let (code, out) = run(&["envelope", "--gains", gains.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 1, "a point is lost: {out}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let pts = v["points"].as_array().unwrap();
+    for (i, want) in [(0, 0.0045), (1, 0.0133), (2, 0.075)] {
+        let rms = pts[i]["rms_m"].as_f64().unwrap();
+        assert!((rms - want).abs() < 5e-4, "{}: {rms}", pts[i]);
+        assert_eq!(pts[i]["completed"], true);
+    }
+    assert_eq!(pts[3]["completed"], false, "{}", pts[3]);
+    // The acceptance bound of the figure-eight at 1 m/s, 0.1 m, with room to spare.
+    assert!(pts[1]["rms_m"].as_f64().unwrap() < 0.1);
+}

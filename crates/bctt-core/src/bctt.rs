@@ -13,6 +13,7 @@
 //! constraints travel backwards from the motors (Proposition 1).
 
 use crate::config::{Config, YawYield};
+use crate::constraints::reference_tilt_rate;
 use crate::io::{check, finite, Measurement, Reference, Signal, StepError};
 use crate::law::{wrap_pi, V3};
 use crate::limits::Limits;
@@ -289,17 +290,8 @@ impl Bctt {
         let (g, opt) = (self.config.gains(), self.config.options());
         let yielded = s.yaw.yielded();
         let chi2 = V3::from(meas.euler);
-        let psi = if opt.yaw_from_measurement {
-            chi2[2]
-        } else {
-            reference.yaw
-        };
-        let pos_in = position::Input {
-            position: meas.position.into(),
-            velocity: meas.velocity.into(),
-            reference,
-            psi,
-        };
+        let pos_in = position::Input::of(meas, reference, opt, self.config.model());
+        let psi = pos_in.psi;
         let (a, position) = position::step(&k.position, g, lim, &s.position, &pos_in);
         let att = a.attitude;
         let euler_in = euler::Input {
@@ -307,6 +299,9 @@ impl Bctt {
             tilt: [att.phi_d, att.theta_d],
             reference,
             yielded,
+            tilt_rate_ff: opt.reference_feedforward.map(|max| {
+                reference_tilt_rate(reference, self.config.model().g, psi, yielded, max)
+            }),
         };
         let (b, euler) = euler::step(&k.euler, g, &s.euler, &euler_in);
         let rates_in = rates::Input {

@@ -170,6 +170,17 @@ pub struct Options {
     /// speeds: on a propeller estimate integrated from the motor speeds through the nominal
     /// (14)-(16), `d_4` is invisible and the observer reads zero.
     pub prop_observer: Option<f32>,
+    /// Feed the reference forward past the command filters (66) and (75), with the attitude
+    /// rate fed forward limited to this many rad/s. (66) then adds the reference acceleration
+    /// `chi_11d''` to its derivative, so that it filters only the feedback part of (68),
+    /// `chi_12d - chi_11d'`; (75) adds the rate of the attitude the reference alone asks for,
+    /// (74) applied to `chi_11d'' + g e_3` and differentiated in closed form with the jerk
+    /// `chi_11d'''` ([`crate::Reference::jerk`]). The filters exist to give the derivative of a
+    /// virtual control that has none in closed form; the reference's derivatives are known, and
+    /// filtering them lags a reference of frequency `w` by `atan(w epsilon)`. The limit keeps
+    /// the lead within what the attitude loop can brake: a figure that asks for attitude rates
+    /// beyond it is tracked with a lag instead of being lost. `None`: the paper's (66) and (75).
+    pub reference_feedforward: Option<f32>,
 }
 
 /// When the yaw torque is saturated and the yaw error beyond `capture_rad` (or the error beyond
@@ -223,6 +234,7 @@ impl Options {
             yaw_reference_direct: false,
             yaw_robust: true,
             prop_observer: None,
+            reference_feedforward: None,
         }
     }
 
@@ -431,6 +443,9 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     }
     if let Some(k) = options.vertical_priority {
         positive("options.vertical_priority", None, k)?;
+    }
+    if let Some(r) = options.reference_feedforward {
+        positive("options.reference_feedforward", None, r)?;
     }
     if let Some(l) = options.prop_observer {
         positive("options.prop_observer", None, l)?;

@@ -2,6 +2,7 @@
 //! extraction (73)-(74), and the allocation (100).
 
 use crate::config::{Extraction, Priority};
+use crate::io::Reference;
 use crate::sat::sat;
 use nalgebra::{Vector3, Vector4};
 
@@ -155,6 +156,43 @@ pub fn extract(
     }
 }
 
+/// The rate of the attitude the reference alone asks for: (74) in its nonsingular form applied
+/// to `u = chi_11d'' + g e_3` at yaw `psi` (rad), turning at the reference's yaw rate (at none
+/// while yaw has `yielded`), differentiated in closed form with `u' = chi_11d'''`. Returns
+/// `[phi_r', theta_r']` limited to `+-max`, rad/s; zero where `u` is too short to point.
+pub(crate) fn reference_tilt_rate(
+    r: &Reference,
+    g: f32,
+    psi: f32,
+    yielded: bool,
+    max: f32,
+) -> [f32; 2] {
+    let rate = tilt_rate(r, g, psi, if yielded { 0.0 } else { r.yaw_rate });
+    rate.map(|v| v.clamp(-max, max))
+}
+
+/// [`reference_tilt_rate`] unlimited, at yaw `psi` turning at `psi_rate`.
+fn tilt_rate(r: &Reference, g: f32, psi: f32, psi_rate: f32) -> [f32; 2] {
+    let u = Vector3::new(r.acceleration[0], r.acceleration[1], r.acceleration[2] + g);
+    let du = Vector3::from(r.jerk);
+    let n2 = u.norm_squared();
+    if n2 <= 1e-6 * g * g {
+        return [0.0; 2];
+    }
+    let n = libm::sqrtf(n2);
+    let (spsi, cpsi) = libm::sincosf(psi);
+    // phi = asin(p / n), theta = atan2(q, u_3).
+    let p = u[0] * spsi - u[1] * cpsi;
+    let q = u[0] * cpsi + u[1] * spsi;
+    let dp = du[0] * spsi - du[1] * cpsi + psi_rate * q;
+    let dq = du[0] * cpsi + du[1] * spsi - psi_rate * p;
+    let dn = u.dot(&du) / n;
+    let sphi = (p / n).clamp(-1.0, 1.0);
+    let cphi = libm::sqrtf((1.0 - sphi * sphi).max(1e-6));
+    let den = (q * q + u[2] * u[2]).max(1e-6 * g * g);
+    [(dp / n - p * dn / n2) / cphi, (dq * u[2] - q * du[2]) / den]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -173,5 +211,56 @@ mod tests {
         assert!(close(u[2], t_max / (2.0 * bk), 1e-6));
         // (35)-(36) with the yaw demand saturated at u33m: one of the pair loses everything.
         assert!(u[0].abs() < 1e-6 && u[1].abs() < 1e-6, "{u:?}");
+    }
+
+    #[test]
+    fn the_reference_tilt_rate_is_the_derivative_of_the_extraction() {
+        // A reference acceleration turning in all three axes and a turning yaw: the closed form
+        // against a central difference of (74) over +-0.5 ms, which is accurate to O(h^2) plus
+        // the f32 round-off of the angles over 1e-3 s (~1e-7 / 1e-3 = 1e-4 rad/s): 2e-3 rad/s.
+        let g = 9.81;
+        let at = |t: f32| {
+            let r = Reference {
+                acceleration: [
+                    3.0 * libm::sinf(2.0 * t),
+                    -2.0 * libm::cosf(3.0 * t),
+                    libm::sinf(t),
+                ],
+                jerk: [
+                    6.0 * libm::cosf(2.0 * t),
+                    6.0 * libm::sinf(3.0 * t),
+                    libm::cosf(t),
+                ],
+                yaw: 0.7 * libm::sinf(t),
+                yaw_rate: 0.7 * libm::cosf(t),
+                ..Reference::default()
+            };
+            let u = Vector3::new(r.acceleration[0], r.acceleration[1], r.acceleration[2] + g);
+            let a = extract(&u, r.yaw, 1.0, 1e3, Extraction::Nonsingular, 1.5);
+            (r, [a.phi_d, a.theta_d])
+        };
+        let h = 5e-4;
+        for k in 0..50 {
+            let t = 0.13 * k as f32;
+            let (r, _) = at(t);
+            let rate = tilt_rate(&r, g, r.yaw, r.yaw_rate);
+            let (lo, hi) = (at(t - h).1, at(t + h).1);
+            for i in 0..2 {
+                let fd = (hi[i] - lo[i]) / (2.0 * h);
+                assert!(
+                    (rate[i] - fd).abs() < 2e-3,
+                    "t {t} axis {i}: {} vs {fd}",
+                    rate[i]
+                );
+            }
+            // What is fed forward is limited, and turns with no yaw rate once yaw has yielded.
+            let limited = reference_tilt_rate(&r, g, r.yaw, false, 0.1);
+            assert!(limited
+                .iter()
+                .zip(rate)
+                .all(|(l, v)| *l == v.clamp(-0.1, 0.1)));
+            let still = tilt_rate(&r, g, r.yaw, 0.0);
+            assert_eq!(reference_tilt_rate(&r, g, r.yaw, true, 1e3), still);
+        }
     }
 }

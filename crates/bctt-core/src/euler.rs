@@ -119,6 +119,9 @@ pub(crate) struct Input<'a> {
     pub reference: &'a Reference,
     /// Yaw has yielded.
     pub yielded: bool,
+    /// `[phi_r', theta_r']`, the rate of the attitude the reference asks for, rad/s, added to
+    /// (75) ([`Options::reference_feedforward`]).
+    pub tilt_rate_ff: Option<[f32; 2]>,
 }
 
 /// One period of (75)-(80): the output and the next state.
@@ -147,6 +150,13 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
         s2[2] = 0.0;
     }
     let mut xbar2_dot = -y2 * k.filter.inv_eps; // (75)
+    let mut xbar2 = zoh3(&s.xbar2, k.filter.decay, &chi2d);
+    if let Some(ff) = x.tilt_rate_ff {
+        // The reference's own attitude rate, fed past the filter.
+        let ff = V3::new(ff[0], ff[1], 0.0);
+        xbar2_dot += ff;
+        xbar2 += ff * k.dt;
+    }
     if direct {
         // The yaw row tracks the reference itself: xbar_psi = psi_d, its rate psi_d'.
         y2[2] = 0.0;
@@ -171,7 +181,7 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
     }
     let mut next = State {
         l2: k.l.next(s.l2, s2.dot(&th2)), // (80)
-        xbar2: zoh3(&s.xbar2, k.filter.decay, &chi2d),
+        xbar2,
         int2: s.int2 + e2 * k.dt,
     };
     if yielded {
@@ -228,6 +238,7 @@ mod tests {
             tilt: [0.0, 0.0],
             reference: r,
             yielded,
+            tilt_rate_ff: None,
         }
     }
 

@@ -44,9 +44,13 @@ pub struct Reference {
     pub position: [f32; 3],
     /// `chi_11d'`: its derivative, m/s (the feed-forward of (68)).
     pub velocity: [f32; 3],
-    /// `chi_11d''`: its second derivative, m/s^2 (used by no stage of the BCTTC, which filters
-    /// instead; offered to other controllers).
+    /// `chi_11d''`: its second derivative, m/s^2. The paper's (66) filters it out of (68);
+    /// [`crate::Options::reference_feedforward`] feeds it to (69) exactly.
     pub acceleration: [f32; 3],
+    /// `chi_11d'''`: its third derivative, m/s^3. With
+    /// [`crate::Options::reference_feedforward`] it gives the rate of the attitude the
+    /// reference asks for, fed past the filter (75).
+    pub jerk: [f32; 3],
     /// `psi_d`: desired yaw, rad.
     pub yaw: f32,
     /// `psi_d'`: its derivative, rad/s.
@@ -143,6 +147,7 @@ pub(crate) fn check(m: &Measurement, r: &Reference) -> Result<(), StepError> {
     if !(finite(&r.position)
         && finite(&r.velocity)
         && finite(&r.acceleration)
+        && finite(&r.jerk)
         && r.yaw.is_finite()
         && r.yaw_rate.is_finite())
     {

@@ -9,7 +9,7 @@
 
 use crate::config::{Extraction, Gains, Options};
 use crate::constraints::{extract, Attitude};
-use crate::io::{finite, Reference};
+use crate::io::{finite, Measurement, Reference};
 use crate::law::{decay, decay_only, smooth_sign, zoh3, Adaptive, CommandFilter, V3};
 use crate::limits::Limits;
 use crate::model::NominalModel;
@@ -30,12 +30,8 @@ pub(crate) struct Consts {
     inv_width: f32,
     /// `1 / m`, 1/kg.
     inv_m: f32,
-    /// `m`, kg.
-    m: f32,
     /// Drag coefficients `D_x, D_y, D_z` of (5), kg/m.
     drag: V3,
-    /// Gravity, m/s^2.
-    g: f32,
     /// Control period, s.
     dt: f32,
     /// Thrust shared vertical-first up to this many g ([`Options::vertical_priority`]).
@@ -56,9 +52,7 @@ impl Consts {
             rho: Adaptive::new(g.gamma_rho[0], g.kappa_rho[0], dt),
             inv_width: 1.0 / g.tanh_width,
             inv_m: 1.0 / m.m,
-            m: m.m,
             drag: m.drag.into(),
-            g: m.g,
             dt,
             vertical_priority: o.vertical_priority,
             extraction: o.extraction,
@@ -131,6 +125,29 @@ pub(crate) struct Input<'a> {
     pub reference: &'a Reference,
     /// The yaw of the extraction (74), rad: `psi_d`, or the measured yaw.
     pub psi: f32,
+    /// Feed the reference acceleration past (66) ([`Options::reference_feedforward`]).
+    pub feedforward: bool,
+    /// The model: `m` of (73)-(74) and gravity of (5).
+    pub model: &'a NominalModel,
+}
+
+impl<'a> Input<'a> {
+    /// The input of `meas` and `r` under the options `o`, with the yaw of the extraction
+    /// chosen by [`Options::yaw_from_measurement`].
+    pub fn of(meas: &Measurement, r: &'a Reference, o: &Options, model: &'a NominalModel) -> Self {
+        Self {
+            position: meas.position.into(),
+            velocity: meas.velocity.into(),
+            reference: r,
+            psi: if o.yaw_from_measurement {
+                meas.euler[2]
+            } else {
+                r.yaw
+            },
+            feedforward: o.reference_feedforward.is_some(),
+            model,
+        }
+    }
 }
 
 /// One period of (63)-(70) and (73)-(74): the output and the next state.
@@ -146,14 +163,22 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
     // (68): the virtual velocity.
     let chi12d =
         -p11.component_mul(&s11) + V3::from(x.reference.velocity) - k11.component_mul(&e11) - e12;
-    // (66): the filter's own derivative, (chi_12d - xbar_12d) / epsilon_1.
-    let xbar12_dot = (chi12d - s.xbar12) * k.filter.inv_eps;
+    // (66): the filter's own derivative, (chi_12d - xbar_12d) / epsilon_1. Fed forward, the
+    // reference's own derivative `chi_11d''` is added: (66) then filters only the feedback
+    // part `chi_12d - chi_11d'` of (68), and `chi_11d'` passes without lag.
+    let mut xbar12_dot = (chi12d - s.xbar12) * k.filter.inv_eps;
+    let mut xbar12 = zoh3(&s.xbar12, k.filter.decay, &chi12d);
+    if x.feedforward {
+        let ff = V3::from(x.reference.acceleration);
+        xbar12_dot += ff;
+        xbar12 += ff * k.dt;
+    }
     let s12 = e12 + k12.component_mul(&s.int12);
     // (5) with the errata: drag opposes motion, gravity not divided by m.
     let f1 = V3::new(
         -k.inv_m * k.drag[0] * chi12[0] * chi12[0].abs(),
         -k.inv_m * k.drag[1] * chi12[1] * chi12[1].abs(),
-        -k.inv_m * k.drag[2] * chi12[2] * chi12[2].abs() - k.g,
+        -k.inv_m * k.drag[2] * chi12[2] * chi12[2].abs() - x.model.g,
     );
     let th12 = s12.map(|v| smooth_sign(v, k.inv_width));
     // (69).
@@ -168,7 +193,7 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
     let mut u1d = V3::from_fn(|i, _| sat(v1d[i], centres[i], ranges[i]));
     let g1 = V3::from_fn(|i, _| sat_a(v1d[i], centres[i], ranges[i]));
     if let Some(tiers) = k.vertical_priority {
-        share_vertical_first(&mut u1d, tiers * k.g, lim.t_cap * k.inv_m);
+        share_vertical_first(&mut u1d, tiers * x.model.g, lim.t_cap * k.inv_m);
     }
     let sigma1 = s12.dot(&th12);
     let next = State {
@@ -176,12 +201,12 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
         mu1: zoh3(&s.mu1, k.mu_decay, &(g1 - v1d)),
         l1: k.l.next(s.l1, sigma1),
         rho1: k.rho.next(s.rho1, sigma1),
-        xbar12: zoh3(&s.xbar12, k.filter.decay, &chi12d),
+        xbar12,
         int11: s.int11 + e11 * k.dt,
         int12: s.int12 + e12 * k.dt,
     };
     // (73)-(74).
-    let attitude = extract(&u1d, x.psi, k.m, lim.t_cap, k.extraction, k.max_tilt);
+    let attitude = extract(&u1d, x.psi, x.model.m, lim.t_cap, k.extraction, k.max_tilt);
     let out = Output {
         attitude,
         saturated: u1d != v1d,
@@ -222,20 +247,45 @@ mod tests {
         (k, *cfg.gains(), lim, m)
     }
 
-    fn input(r: &Reference) -> Input<'_> {
+    fn input<'a>(r: &'a Reference, m: &'a NominalModel) -> Input<'a> {
         Input {
             position: V3::new(0.0, 0.0, 2.0),
             velocity: V3::zeros(),
             reference: r,
             psi: r.yaw,
+            feedforward: false,
+            model: m,
         }
+    }
+
+    #[test]
+    fn the_reference_acceleration_is_fed_past_the_filter() {
+        let (k, g, lim, m) = stage();
+        // On the reference, accelerating at 2 m/s^2 in x: the paper's (66) does not see the
+        // acceleration; fed forward, (69) adds it to v_1d and the filter state moves with it.
+        let mut r = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        r.acceleration[0] = 2.0;
+        let off = input(&r, &m);
+        let on = Input {
+            feedforward: true,
+            ..input(&r, &m)
+        };
+        let (a, next_a) = step(&k, &g, &lim, &State::default(), &off);
+        let (b, next_b) = step(&k, &g, &lim, &State::default(), &on);
+        assert_eq!(a.attitude.theta_d, 0.0);
+        // v_1d = [2, 0, g]: theta_d = atan2(2, g).
+        assert!(
+            close(b.attitude.theta_d, libm::atan2f(2.0, m.g), 1e-5),
+            "{b:?}"
+        );
+        assert!(close(next_b.xbar12[0] - next_a.xbar12[0], 2.0 * DT, 1e-6));
     }
 
     #[test]
     fn hover_asks_for_its_weight() {
         let (k, g, lim, m) = stage();
         let r = Reference::hover([0.0, 0.0, 2.0], 0.0);
-        let (out, next) = step(&k, &g, &lim, &State::default(), &input(&r));
+        let (out, next) = step(&k, &g, &lim, &State::default(), &input(&r, &m));
         // (69) with every error zero: v_1d = -f_1 = [0, 0, g], so T_d = m g (74).
         assert!(close(out.attitude.t_d, m.m * m.g, 1e-6), "{out:?}");
         assert_eq!((out.attitude.phi_d, out.attitude.theta_d), (0.0, 0.0));
@@ -258,7 +308,7 @@ mod tests {
         // x one metre ahead of the reference, at rest.
         let mut r = Reference::hover([0.0, 0.0, 2.0], 0.0);
         r.position[0] = -1.0;
-        let (out, next) = step(&k, &g, &lim, &State::default(), &input(&r));
+        let (out, next) = step(&k, &g, &lim, &State::default(), &input(&r, &m));
         // (63) e11 = [1, 0, 0]; (67) s11 = e11; (68) chi_12d = -(P11 + K11) e11 = -1.01;
         // (66) xbar'_12d = -1.01 / 0.5 = -2.02; (69) v_1d = [-2.02, 0, g].
         let v1 = [-2.02f32, 0.0, m.g];
@@ -283,7 +333,7 @@ mod tests {
         k.vertical_priority = Some(1.1);
         // Far below and far aside: both demands saturate.
         let r = Reference::hover([50.0, 0.0, 100.0], 0.0);
-        let (out, _) = step(&k, &g, &lim, &State::default(), &input(&r));
+        let (out, _) = step(&k, &g, &lim, &State::default(), &input(&r, &m));
         let cap = 0.85 * m.thrust_max();
         assert!(out.attitude.t_d <= cap * (1.0 + 1e-6), "{out:?}");
         assert!(out.saturated && !out.attitude.saturated);
@@ -317,10 +367,10 @@ mod tests {
 
     #[test]
     fn mu1_follows_70_exactly() {
-        let (k, g, lim, _) = stage();
+        let (k, g, lim, m) = stage();
         // Ten metres below: v_13d exceeds its level and mu_1 takes (g_1 - v_1d) at unit rate.
         let r = Reference::hover([0.0, 0.0, 12.0], 0.0);
-        let (out, next) = step(&k, &g, &lim, &State::default(), &input(&r));
+        let (out, next) = step(&k, &g, &lim, &State::default(), &input(&r, &m));
         assert!(out.saturated);
         let f = 1.0 - libm::expf(-DT);
         assert!(

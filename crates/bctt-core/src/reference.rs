@@ -24,6 +24,7 @@ impl Trajectory for PaperTrajectory {
             position: [-2.0 * s1, c3, 2.0 * s2 + 3.0],
             velocity: [-0.2 * c1, -0.3 * s3, 0.4 * c2],
             acceleration: [0.02 * s1, -0.09 * c3, -0.08 * s2],
+            jerk: [0.002 * c1, 0.027 * s3, -0.016 * c2],
             yaw: half_pi * s2,
             yaw_rate: half_pi * 0.2 * c2,
         }
@@ -246,6 +247,7 @@ impl Trajectory for Lissajous {
             r.position[i] += a * s;
             r.velocity[i] = a * w * c;
             r.acceleration[i] = -a * w * w * s;
+            r.jerk[i] = -a * w * w * w * c;
         }
         r
     }
@@ -317,9 +319,9 @@ impl<const N: usize> Waypoints<N> {
     }
 }
 
-/// Position, velocity and acceleration at `s` in [0, 1] of the quintic from `(p0, v0, 0)` to
-/// `(p1, v1, 0)` over a segment of `h` s.
-fn quintic(p0: f32, v0: f32, p1: f32, v1: f32, h: f32, s: f32) -> (f32, f32, f32) {
+/// Position, velocity, acceleration and jerk at `s` in [0, 1] of the quintic from `(p0, v0, 0)`
+/// to `(p1, v1, 0)` over a segment of `h` s.
+fn quintic(p0: f32, v0: f32, p1: f32, v1: f32, h: f32, s: f32) -> [f32; 4] {
     // Hermite basis of the quintic with zero end accelerations, in the normalized time s.
     let (s2, s3) = (s * s, s * s * s);
     let (s4, s5) = (s3 * s, s3 * s2);
@@ -336,7 +338,11 @@ fn quintic(p0: f32, v0: f32, p1: f32, v1: f32, h: f32, s: f32) -> (f32, f32, f32
     let p = h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1;
     let v = (d00 * p0 + d10 * h * v0 - d00 * p1 + d11 * h * v1) / h;
     let a = (a00 * p0 + a10 * h * v0 - a00 * p1 + a11 * h * v1) / (h * h);
-    (p, v, a)
+    let j00 = -60.0 + 360.0 * s - 360.0 * s2;
+    let j10 = -36.0 + 192.0 * s - 180.0 * s2;
+    let j11 = -24.0 + 168.0 * s - 180.0 * s2;
+    let j = (j00 * p0 + j10 * h * v0 - j00 * p1 + j11 * h * v1) / (h * h * h);
+    [p, v, a, j]
 }
 
 impl<const N: usize> Trajectory for Waypoints<N> {
@@ -357,7 +363,7 @@ impl<const N: usize> Trajectory for Waypoints<N> {
         let s = ((t - a.t_s) / h).clamp(0.0, 1.0);
         let mut r = Reference::default();
         for k in 0..3 {
-            let (p, v, acc) = quintic(
+            let [p, v, acc, jerk] = quintic(
                 a.position[k],
                 self.vel[i][k],
                 b.position[k],
@@ -368,8 +374,9 @@ impl<const N: usize> Trajectory for Waypoints<N> {
             r.position[k] = p;
             r.velocity[k] = v;
             r.acceleration[k] = acc;
+            r.jerk[k] = jerk;
         }
-        let (yaw, yaw_rate, _) = quintic(a.yaw, self.vel[i][3], b.yaw, self.vel[i + 1][3], h, s);
+        let [yaw, yaw_rate, _, _] = quintic(a.yaw, self.vel[i][3], b.yaw, self.vel[i + 1][3], h, s);
         r.yaw = yaw;
         r.yaw_rate = yaw_rate;
         r
@@ -380,13 +387,20 @@ impl<const N: usize> Trajectory for Waypoints<N> {
 mod tests {
     use super::*;
 
-    /// The derivatives against central differences of the position, at `t`.
+    /// The derivatives against central differences of the position, velocity and
+    /// acceleration, at `t`.
     fn derivatives_match(tr: &impl Trajectory, t: f32, tol: f32) {
         let h = 1e-3;
         let (a, b, c) = (tr.sample(t - h), tr.sample(t), tr.sample(t + h));
         for k in 0..3 {
             let v = (c.position[k] - a.position[k]) / (2.0 * h);
             let acc = (c.velocity[k] - a.velocity[k]) / (2.0 * h);
+            let jerk = (c.acceleration[k] - a.acceleration[k]) / (2.0 * h);
+            assert!(
+                (jerk - b.jerk[k]).abs() < 100.0 * tol,
+                "j{k} at {t}: {jerk} vs {}",
+                b.jerk[k]
+            );
             assert!(
                 (v - b.velocity[k]).abs() < tol,
                 "v{k} at {t}: {v} vs {}",
@@ -416,6 +430,13 @@ mod tests {
         );
         for t in [0.3, 1.7, 2.9] {
             derivatives_match(&f, t, 2e-3);
+        }
+    }
+
+    #[test]
+    fn the_paper_curve_has_the_derivatives_it_reports() {
+        for t in [0.0, 7.9, 31.4, 88.0] {
+            derivatives_match(&PaperTrajectory, t, 2e-3);
         }
     }
 

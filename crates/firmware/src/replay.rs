@@ -18,8 +18,8 @@ use core::convert::Infallible;
 use core::hash::Hasher;
 use embedded_hal::pwm::{ErrorType, SetDutyCycle};
 
-/// `f32` words per record: 20 of the measurement, the supply, 11 of the reference.
-pub const RECORD_WORDS: usize = 32;
+/// `f32` words per record: 20 of the measurement, the supply, 14 of the reference.
+pub const RECORD_WORDS: usize = 35;
 /// Bytes per record.
 pub const RECORD_BYTES: usize = 4 * RECORD_WORDS;
 /// The control period of a replay, s (1 kHz, the rate of the recorded SIL flight).
@@ -53,7 +53,8 @@ impl Record {
         let fields = fields
             .chain(&r.position)
             .chain(&r.velocity)
-            .chain(&r.acceleration);
+            .chain(&r.acceleration)
+            .chain(&r.jerk);
         for (slot, v) in w.iter_mut().zip(fields.chain([&r.yaw, &r.yaw_rate])) {
             *slot = *v;
         }
@@ -88,8 +89,9 @@ impl Record {
         take(21, &mut r.reference.position);
         take(24, &mut r.reference.velocity);
         take(27, &mut r.reference.acceleration);
-        r.reference.yaw = w[30];
-        r.reference.yaw_rate = w[31];
+        take(30, &mut r.reference.jerk);
+        r.reference.yaw = w[33];
+        r.reference.yaw_rate = w[34];
         r
     }
 }
