@@ -177,9 +177,11 @@ pub struct Options {
     /// (74) applied to `chi_11d'' + g e_3` and differentiated in closed form with the jerk
     /// `chi_11d'''` ([`crate::Reference::jerk`]). The filters exist to give the derivative of a
     /// virtual control that has none in closed form; the reference's derivatives are known, and
-    /// filtering them lags a reference of frequency `w` by `atan(w epsilon)`. The limit keeps
-    /// the lead within what the attitude loop can brake: a figure that asks for attitude rates
-    /// beyond it is tracked with a lag instead of being lost. `None`: the paper's (66) and (75).
+    /// filtering them lags a reference of frequency `w` by `atan(w epsilon)`. The limit bounds
+    /// the lead the attitude loop is asked for. It is no guarantee: a reference whose attitude
+    /// must turn faster than the rotors can slew is flown harder with the feed-forward than
+    /// without, and can be lost where the paper's law only lags (the project's errata,
+    /// "Tracking references of one's own"). `None`: the paper's (66) and (75).
     pub reference_feedforward: Option<f32>,
 }
 
