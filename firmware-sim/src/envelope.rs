@@ -39,6 +39,10 @@ pub struct Point {
     pub first_saturation_s: Option<f64>,
     /// Flew every lap.
     pub completed: bool,
+    /// When the flight was lost, s (none: it completed).
+    pub lost_s: Option<f64>,
+    /// Why it was lost (the harness's loss criterion).
+    pub lost_reason: Option<String>,
 }
 
 /// The envelope.
@@ -123,13 +127,19 @@ pub fn point(base: &FlightSpec, speed: f64) -> Result<Point, SimError> {
     };
     let r = sim::fly(&spec, &mut t, &mut |_, _| {})?;
     let flown = t.n > 0;
+    let (lost_s, lost_reason) = match r.outcome {
+        Outcome::Completed => (None, None),
+        Outcome::Diverged { t_s, reason } => (Some(t_s), Some(reason)),
+    };
     Ok(Point {
         peak_speed_mps: speed,
         rms_m: flown.then(|| (t.sq / t.n as f64).sqrt()),
         max_m: flown.then_some(t.max),
         saturated: t.saturated,
         first_saturation_s: t.first_saturation_s,
-        completed: r.outcome == Outcome::Completed,
+        completed: lost_s.is_none(),
+        lost_s,
+        lost_reason,
     })
 }
 
@@ -169,12 +179,15 @@ pub fn table(e: &Envelope) -> String {
     );
     for p in &e.points {
         let f = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), |v| format!("{v:.4}"));
-        let sat = match (p.saturated, p.first_saturation_s) {
+        let sat = match (p.saturated || !p.completed, p.first_saturation_s) {
             (true, Some(t)) => format!("yes (first at {t:.2} s)"),
             (false, Some(t)) => format!("only in the first lap (at {t:.2} s)"),
             _ => "no".to_owned(),
         };
-        let lost = if p.completed { "" } else { ", LOST" };
+        let lost = match (&p.lost_s, &p.lost_reason) {
+            (Some(t), Some(why)) => format!(", LOST at {t:.2} s ({why})"),
+            _ => String::new(),
+        };
         let _ = writeln!(
             s,
             "{:>10.2} {:>9} {:>9}  {sat}{lost}",

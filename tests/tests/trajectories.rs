@@ -228,6 +228,14 @@ fn the_feedforward_example_tracks_the_figure_eight() {
         assert_eq!(pts[i]["completed"], true);
     }
     assert_eq!(pts[3]["completed"], false, "{}", pts[3]);
+    // A lost point says when and why.
+    assert!(pts[3]["lost_s"].as_f64().unwrap() > 0.0, "{}", pts[3]);
+    assert!(
+        pts[3]["lost_reason"].as_str().unwrap().contains("tilt"),
+        "{}",
+        pts[3]
+    );
+    assert!(pts[1]["lost_s"].is_null() && pts[1]["lost_reason"].is_null());
     // The acceptance bound of the figure-eight at 1 m/s, 0.1 m, with room to spare.
     assert!(pts[1]["rms_m"].as_f64().unwrap() < 0.1);
 }
