@@ -53,10 +53,10 @@ pub struct NamedGains {
 }
 
 /// The preset names, as a message lists them.
-const PRESETS: &str = "`paper`, `baseline`, `yaw-last`, `tuned`";
+const PRESETS: &str = "`paper`, `baseline`, `yaw-last`, `tuned`, `robust`";
 
-/// A preset for `model`: `tuned` is designed for it by [`bctt_core::design()`] with
-/// [`DesignSpec::tuned`], the others are fixed gain sets.
+/// A preset for `model`: `tuned` and `robust` are designed for it by [`bctt_core::design()`]
+/// with [`DesignSpec::tuned`] and [`DesignSpec::robust`], the others are fixed gain sets.
 fn preset(
     name: &str,
     model: &NominalModel,
@@ -68,6 +68,10 @@ fn preset(
         "yaw-last" => Some(Ok((Gains::yaw_last(), Options::yaw_last(), None))),
         "tuned" => {
             let spec = fed(DesignSpec::tuned(), estimated);
+            Some(design(model, &spec).map(|d| (d.gains, d.options, Some(d.report))))
+        }
+        "robust" => {
+            let spec = fed(DesignSpec::robust(), estimated);
             Some(design(model, &spec).map(|d| (d.gains, d.options, Some(d.report))))
         }
         _ => None,

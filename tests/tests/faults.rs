@@ -243,3 +243,39 @@ fn the_readme_mismatch_batch_figure_holds() {
     assert_eq!(v["panics"], 0);
     assert_eq!(v["commands_out_of_range"], 0);
 }
+
+/// The `robust` preset's figures in the README, each a seeded, deterministic batch.
+/// d1, d3, d4 and d5 at full size, d2 off, 200 randomized flights on `mocap` sensors: 199
+/// complete (`tuned`: 39). Exact: the batch is seeded.
+#[test]
+fn robust_flies_the_physical_disturbances_on_sensors() {
+    let (_, v) = json(&[
+        "batch",
+        "--runs",
+        "200",
+        "--seed",
+        "1",
+        "--dist-scale",
+        "d2=0",
+        "--sensors",
+        "mocap",
+        "--gains",
+        "robust",
+        "--json",
+    ]);
+    assert_eq!(v["completed_fraction"], 0.995, "{v}");
+    assert_eq!(v["panics"], 0);
+    assert_eq!(v["commands_out_of_range"], 0);
+}
+
+/// The paper flight with every disturbance at full size completes, at the README's IAE.
+#[test]
+fn robust_completes_the_paper_flight() {
+    let (code, v) = json(&["run", "--gains", "robust", "--json"]);
+    assert_eq!(code, 0, "{v}");
+    let iae = |a: &str| v["iae"][a].as_f64().unwrap();
+    // The README prints two decimals.
+    for (a, want) in [("x", 10.86), ("y", 16.47), ("z", 18.60)] {
+        assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
+    }
+}

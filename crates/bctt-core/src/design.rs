@@ -111,6 +111,10 @@ pub struct DesignSpec {
     pub estimated_inner_filter_s: f32,
     /// The yaw supervisor.
     pub yaw_yield: YawYield,
+    /// [`Options::reference_feedforward`], rad/s.
+    pub reference_feedforward: Option<f32>,
+    /// [`Options::prop_observer`], 1/s.
+    pub prop_observer: Option<f32>,
 }
 
 /// The bandwidths and authorities a design was built from.
@@ -194,7 +198,24 @@ impl DesignSpec {
                 with_thrust: true,
                 from_start: false,
             },
+            reference_feedforward: None,
+            prop_observer: None,
         }
+    }
+
+    /// The ratios of the `robust` preset: [`DesignSpec::tuned`] with the roll/pitch rate loop
+    /// sized for a rate error of 2.75 rad/s instead of 2.03 (every stage above it 1.36 times
+    /// slower), the reference fed forward (1 rad/s) and the observer on the propeller speeds
+    /// (20 1/s). Chosen on distributions, not on the paper flight: the survival matrix, the
+    /// d2-off batches with and without sensors, the mismatch batch (see the errata, "A softer
+    /// rate loop survives the disturbances"). The rate loop of `tuned` asks for rate changes
+    /// faster than the rotors slew.
+    pub const fn robust() -> Self {
+        let mut s = Self::tuned();
+        s.rate_error[0] = 2.75;
+        s.reference_feedforward = Some(1.0);
+        s.prop_observer = Some(20.0);
+        s
     }
 
     /// The spec for a controller fed a state estimate instead of the truth: the inner command
@@ -328,6 +349,8 @@ pub fn design(model: &NominalModel, spec: &DesignSpec) -> Result<Design, DesignE
     o.yaw_reference_direct = true;
     o.yaw_robust = false;
     o.yaw_yield = Some(spec.yaw_yield);
+    o.reference_feedforward = spec.reference_feedforward;
+    o.prop_observer = spec.prop_observer;
     Ok(Design {
         gains: g,
         options: o,
