@@ -11,7 +11,9 @@
 
 use crate::config::{Gains, Options};
 use crate::io::{finite, Reference};
-use crate::law::{decay_only, smooth_sign, wrap_pi, zoh3, Adaptive, CommandFilter, V3};
+use crate::law::{
+    decay_only, feed_forward, smooth_sign, wrap_pi, zoh3, Adaptive, CommandFilter, V3,
+};
 use nalgebra::Matrix3;
 
 /// The stage's constants, computed once from the configuration.
@@ -153,9 +155,12 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
     let mut xbar2 = zoh3(&s.xbar2, k.filter.decay, &chi2d);
     if let Some(ff) = x.tilt_rate_ff {
         // The reference's own attitude rate, fed past the filter.
-        let ff = V3::new(ff[0], ff[1], 0.0);
-        xbar2_dot += ff;
-        xbar2 += ff * k.dt;
+        feed_forward(
+            &mut xbar2_dot,
+            &mut xbar2,
+            &V3::new(ff[0], ff[1], 0.0),
+            k.dt,
+        );
     }
     if direct {
         // The yaw row tracks the reference itself: xbar_psi = psi_d, its rate psi_d'.

@@ -21,6 +21,15 @@ pub(crate) fn zoh(x: f32, a: f32, target: f32) -> f32 {
     target + a * (x - target)
 }
 
+/// Feed a command filter's input's known derivative `rate` past the filter: its output
+/// derivative `dot` and its next state `next` both lead by it, so the filter lags only the
+/// rest of its input ([`crate::Options::reference_feedforward`] in (66) and (75)).
+#[inline(always)]
+pub(crate) fn feed_forward(dot: &mut V3, next: &mut V3, rate: &V3, dt: f32) {
+    *dot += rate;
+    *next += rate * dt;
+}
+
 /// [`zoh`] for each axis.
 #[inline(always)]
 pub(crate) fn zoh3(x: &V3, a: f32, target: &V3) -> V3 {

@@ -10,7 +10,7 @@
 use crate::config::{Extraction, Gains, Options};
 use crate::constraints::{extract, Attitude};
 use crate::io::{finite, Measurement, Reference};
-use crate::law::{decay, decay_only, smooth_sign, zoh3, Adaptive, CommandFilter, V3};
+use crate::law::{decay, decay_only, feed_forward, smooth_sign, zoh3, Adaptive, CommandFilter, V3};
 use crate::limits::Limits;
 use crate::model::NominalModel;
 use crate::sat::{sat, sat_a};
@@ -30,8 +30,6 @@ pub(crate) struct Consts {
     inv_width: f32,
     /// `1 / m`, 1/kg.
     inv_m: f32,
-    /// Drag coefficients `D_x, D_y, D_z` of (5), kg/m.
-    drag: V3,
     /// Control period, s.
     dt: f32,
     /// Thrust shared vertical-first up to this many g ([`Options::vertical_priority`]).
@@ -52,7 +50,6 @@ impl Consts {
             rho: Adaptive::new(g.gamma_rho[0], g.kappa_rho[0], dt),
             inv_width: 1.0 / g.tanh_width,
             inv_m: 1.0 / m.m,
-            drag: m.drag.into(),
             dt,
             vertical_priority: o.vertical_priority,
             extraction: o.extraction,
@@ -127,7 +124,7 @@ pub(crate) struct Input<'a> {
     pub psi: f32,
     /// Feed the reference acceleration past (66) ([`Options::reference_feedforward`]).
     pub feedforward: bool,
-    /// The model: `m` of (73)-(74) and gravity of (5).
+    /// The model: `m` of (73)-(74), drag and gravity of (5).
     pub model: &'a NominalModel,
 }
 
@@ -170,15 +167,15 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
     let mut xbar12 = zoh3(&s.xbar12, k.filter.decay, &chi12d);
     if x.feedforward {
         let ff = V3::from(x.reference.acceleration);
-        xbar12_dot += ff;
-        xbar12 += ff * k.dt;
+        feed_forward(&mut xbar12_dot, &mut xbar12, &ff, k.dt);
     }
     let s12 = e12 + k12.component_mul(&s.int12);
     // (5) with the errata: drag opposes motion, gravity not divided by m.
+    let drag = &x.model.drag;
     let f1 = V3::new(
-        -k.inv_m * k.drag[0] * chi12[0] * chi12[0].abs(),
-        -k.inv_m * k.drag[1] * chi12[1] * chi12[1].abs(),
-        -k.inv_m * k.drag[2] * chi12[2] * chi12[2].abs() - x.model.g,
+        -k.inv_m * drag[0] * chi12[0] * chi12[0].abs(),
+        -k.inv_m * drag[1] * chi12[1] * chi12[1].abs(),
+        -k.inv_m * drag[2] * chi12[2] * chi12[2].abs() - x.model.g,
     );
     let th12 = s12.map(|v| smooth_sign(v, k.inv_width));
     // (69).
