@@ -110,7 +110,7 @@ pub struct FlightArgs {
     #[arg(long)]
     pub params: Option<String>,
     /// BCTTC gains: `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, or a TOML file [default: the scenario's,
-    /// else tuned].
+    /// else robust].
     #[arg(long)]
     pub gains: Option<String>,
     /// PD gains: `flying` (flies behind the open-loop ESC) or `paper` (Section VI).

@@ -3,9 +3,11 @@
 //! Presets: `paper` (Section VI as printed, yaw-first, no thrust reserve), `baseline` (the
 //! known working starting point: roll/pitch first, reserve 0.85), `yaw-last` (hand-tuned for
 //! the full-size disturbances, with a yaw that yields), `tuned` (designed for the parameters
-//! flown by [`bctt_core::design()`] from [`DesignSpec::tuned`]). A file starts from a preset
-//! (`base = "tuned"`, the default) or from a `[design]` table (any [`DesignSpec`] field
-//! except the yaw supervisor, over the tuned spec, designed for the parameters flown), and
+//! flown by [`bctt_core::design()`] from [`DesignSpec::tuned`], chosen on the paper flight) and
+//! `robust` (the default, designed from [`DesignSpec::robust`], chosen on distributions). A
+//! file starts from a preset (`base = "robust"`, the default) or from a `[design]` table (any
+//! [`DesignSpec`] field except the yaw supervisor, over the spec of its base, `robust` or
+//! `tuned`, designed for the parameters flown), and
 //! overrides any gain under its `Gains` field name
 //! (`p11, p12, p2, p3, p4, p5, k11, k12, k2, k4, k5, beta, gamma_l, gamma_rho, kappa_l,
 //! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =
@@ -37,7 +39,7 @@ use std::path::Path;
 use toml::Spanned;
 
 /// The preset the README's commands fly when `--gains` is not given.
-pub const DEFAULT_GAINS: &str = "tuned";
+pub const DEFAULT_GAINS: &str = "robust";
 
 /// Gains, options and the name they go by.
 #[derive(Clone, Debug, PartialEq)]
@@ -66,14 +68,17 @@ fn preset(
         "paper" => Some(Ok((Gains::paper(), Options::paper(), None))),
         "baseline" => Some(Ok((Gains::baseline(), Options::baseline(), None))),
         "yaw-last" => Some(Ok((Gains::yaw_last(), Options::yaw_last(), None))),
-        "tuned" => {
-            let spec = fed(DesignSpec::tuned(), estimated);
-            Some(design(model, &spec).map(|d| (d.gains, d.options, Some(d.report))))
-        }
-        "robust" => {
-            let spec = fed(DesignSpec::robust(), estimated);
-            Some(design(model, &spec).map(|d| (d.gains, d.options, Some(d.report))))
-        }
+        _ => designed_spec(name).map(|spec| {
+            design(model, &fed(spec, estimated)).map(|d| (d.gains, d.options, Some(d.report)))
+        }),
+    }
+}
+
+/// The spec of a designed preset: `tuned` or `robust`.
+fn designed_spec(name: &str) -> Option<DesignSpec> {
+    match name {
+        "tuned" => Some(DesignSpec::tuned()),
+        "robust" => Some(DesignSpec::robust()),
         _ => None,
     }
 }
@@ -160,8 +165,8 @@ struct OptionsFile {
     yaw_yield: Option<YieldFile>,
 }
 
-/// `[design]`: [`DesignSpec`] fields over [`DesignSpec::tuned`]; the yaw supervisor is set in
-/// `[options]`.
+/// `[design]`: [`DesignSpec`] fields over the spec of the file's base (`tuned` or `robust`);
+/// the yaw supervisor is set in `[options]`.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct DesignFile {
@@ -184,8 +189,8 @@ struct DesignFile {
 }
 
 impl DesignFile {
-    fn spec(&self) -> DesignSpec {
-        let mut s = DesignSpec::tuned();
+    fn spec(&self, base: DesignSpec) -> DesignSpec {
+        let mut s = base;
         macro_rules! take {
             ($($f:ident),*) => { $(if let Some(v) = self.$f { s.$f = v; })* };
         }
@@ -277,12 +282,12 @@ fn parse_full(
     };
     let cannot = |e: DesignError| format!("cannot design gains for these parameters: {e}");
     let (mut gains, mut options, report) = if let Some(d) = &file.design {
-        if base != "tuned" {
+        let Some(over) = designed_spec(base) else {
             return Err(base_error(format!(
-                "a [design] table designs the gains; it cannot start from `{base}` (use `tuned` or leave `base` out)"
+                "a [design] table designs the gains; it cannot start from `{base}` (use `robust` or `tuned`, or leave `base` out)"
             )));
-        }
-        let out = design(model, &fed(d.spec(), estimated)).map_err(|e| {
+        };
+        let out = design(model, &fed(d.spec(over), estimated)).map_err(|e| {
             FileError::at(path, src, src.find("[design]"), Some("design"), cannot(e))
         })?;
         (out.gains, out.options, Some(out.report))

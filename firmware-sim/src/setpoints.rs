@@ -1,7 +1,7 @@
 //! Time-stamped setpoints from a CSV file (`--trajectory FILE.csv`): columns `t,x,y,z,yaw`
 //! (s, m, rad), optionally `vx,vy,vz` (m/s). Each axis is interpolated by a cubic: with the
 //! velocities given, the cubic Hermite through the samples and those velocities; without them,
-//! the natural cubic spline (continuous acceleration). The reference's velocity and
+//! the not-a-knot cubic spline (continuous acceleration; exact for a cubic, ends included). The reference's velocity and
 //! acceleration are the interpolant's own derivatives, never differences of the raw samples.
 //! Before the first sample the first is held, after the last the last.
 
@@ -16,37 +16,81 @@ struct Axis {
     slope: Vec<f64>,
 }
 
-/// Slopes of the natural cubic spline through `(t, y)` (second derivative zero at both ends).
-fn natural_slopes(t: &[f64], y: &[f64]) -> Vec<f64> {
+/// Slopes of the not-a-knot cubic spline through `(t, y)`: the third derivative is continuous
+/// at the second and the second-to-last sample, so that the first and last two segments are
+/// one cubic each. Any cubic comes back exactly, its derivatives at the ends too. (A natural
+/// spline would force a zero acceleration at both ends, and the jerk it takes to leave that
+/// zero in the first segments is what the reference feed-forward passes on.) Three samples
+/// give the parabola through them, two the line.
+fn not_a_knot_slopes(t: &[f64], y: &[f64]) -> Vec<f64> {
     let n = t.len();
-    if n == 2 {
-        let m = (y[1] - y[0]) / (t[1] - t[0]);
-        return vec![m, m];
-    }
-    // Second derivatives M: h_(i-1) M_(i-1) + 2 (h_(i-1) + h_i) M_i + h_i M_(i+1) = 6 (d_i - d_(i-1)).
     let h: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
     let d: Vec<f64> = (0..n - 1).map(|i| (y[i + 1] - y[i]) / h[i]).collect();
-    let mut diag = vec![0.0; n];
-    let mut rhs = vec![0.0; n];
-    let mut m = vec![0.0; n];
-    // Thomas algorithm on the interior rows.
-    for i in 1..n - 1 {
-        diag[i] = 2.0 * (h[i - 1] + h[i]);
-        rhs[i] = 6.0 * (d[i] - d[i - 1]);
-        if i > 1 {
-            let w = h[i - 1] / diag[i - 1];
-            diag[i] -= w * h[i - 1];
-            rhs[i] -= w * rhs[i - 1];
-        }
+    if n == 2 {
+        return vec![d[0], d[0]];
     }
-    for i in (1..n - 1).rev() {
-        m[i] = (rhs[i] - if i + 1 < n - 1 { h[i] * m[i + 1] } else { 0.0 }) / diag[i];
-    }
+    // Second derivatives M, one per sample.
+    let m = if n == 3 {
+        vec![2.0 * (d[1] - d[0]) / (h[0] + h[1]); 3]
+    } else {
+        not_a_knot_curvatures(&h, &d)
+    };
     let mut slope: Vec<f64> = (0..n - 1)
         .map(|i| d[i] - h[i] * (2.0 * m[i] + m[i + 1]) / 6.0)
         .collect();
     slope.push(d[n - 2] + h[n - 2] * (m[n - 2] + 2.0 * m[n - 1]) / 6.0);
     slope
+}
+
+/// The second derivatives of the not-a-knot spline (at least four samples), from the interval
+/// lengths `h` and the chord slopes `d`. Interior rows are
+/// `h_(i-1) M_(i-1) + 2 (h_(i-1) + h_i) M_i + h_i M_(i+1) = 6 (d_i - d_(i-1))`; the end rows
+/// `h_1 M_0 - (h_0 + h_1) M_1 + h_0 M_2 = 0` (and their mirror) are eliminated into the first
+/// and last interior rows, leaving a tridiagonal system for the Thomas algorithm.
+fn not_a_knot_curvatures(h: &[f64], d: &[f64]) -> Vec<f64> {
+    let n = h.len() + 1;
+    let k = n - 2; // unknowns M_1 .. M_(n-2)
+    let mut sub = vec![0.0; k];
+    let mut diag = vec![0.0; k];
+    let mut sup = vec![0.0; k];
+    let mut rhs = vec![0.0; k];
+    for j in 0..k {
+        let i = j + 1;
+        sub[j] = h[i - 1];
+        diag[j] = 2.0 * (h[i - 1] + h[i]);
+        sup[j] = h[i];
+        rhs[j] = 6.0 * (d[i] - d[i - 1]);
+    }
+    // M_0 = ((h_0 + h_1) M_1 - h_0 M_2) / h_1, into row 1.
+    let (h0, h1) = (h[0], h[1]);
+    diag[0] += h0 * (h0 + h1) / h1;
+    sup[0] -= h0 * h0 / h1;
+    // M_(n-1) = ((h_(n-3) + h_(n-2)) M_(n-2) - h_(n-2) M_(n-3)) / h_(n-3), into row n-2.
+    let (ha, hb) = (h[n - 3], h[n - 2]);
+    diag[k - 1] += hb * (ha + hb) / ha;
+    sub[k - 1] -= hb * hb / ha;
+    // Thomas algorithm.
+    for j in 1..k {
+        let w = sub[j] / diag[j - 1];
+        diag[j] -= w * sup[j - 1];
+        rhs[j] -= w * rhs[j - 1];
+    }
+    let mut inner = vec![0.0; k];
+    for j in (0..k).rev() {
+        let next = if j + 1 < k {
+            sup[j] * inner[j + 1]
+        } else {
+            0.0
+        };
+        inner[j] = (rhs[j] - next) / diag[j];
+    }
+    let first = ((h0 + h1) * inner[0] - h0 * inner[1]) / h1;
+    let last = ((ha + hb) * inner[k - 1] - hb * inner[k - 2]) / ha;
+    let mut m = Vec::with_capacity(n);
+    m.push(first);
+    m.extend_from_slice(&inner);
+    m.push(last);
+    m
 }
 
 /// Value and first three derivatives of the cubic Hermite from `(y0, m0)` to `(y1, m1)` over
@@ -159,7 +203,7 @@ impl Setpoints {
             let slope = if with_vel && k <= 3 {
                 rows.iter().map(|r| r[4 + k]).collect()
             } else {
-                natural_slopes(&t, &y)
+                not_a_knot_slopes(&t, &y)
             };
             Axis { y, slope }
         };
@@ -232,8 +276,8 @@ mod tests {
 
     #[test]
     fn a_sampled_sine_comes_back_with_its_derivatives() {
-        // x = sin t sampled at 20 Hz: the natural spline's value, slope and curvature are the
-        // sine's to the spline's O(h^4), O(h^3), O(h^2) away from the ends.
+        // x = sin t sampled at 20 Hz: the spline's value, slope and curvature are the sine's
+        // to the spline's O(h^4), O(h^3), O(h^2).
         let mut src = String::from("t,x,y,z,yaw\n");
         for k in 0..=200 {
             let t = k as f64 * 0.05;
@@ -251,6 +295,52 @@ mod tests {
             );
         }
         assert_eq!(s.sample(-1.0).position, [0.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn a_cubic_comes_back_exactly_at_the_ends_too() {
+        // y = 1 + 2 t - 3 t^2 + 0.5 t^3 at uneven times, 3 to 6 samples: the not-a-knot spline
+        // is that cubic on every segment, its derivatives included (a natural spline would
+        // read a zero acceleration at t = 0 instead of -6). Tolerances are f32 round-off of
+        // values of order 10.
+        let c = |t: f64| {
+            [
+                1.0 + 2.0 * t - 3.0 * t * t + 0.5 * t.powi(3),
+                2.0 - 6.0 * t + 1.5 * t * t,
+                -6.0 + 3.0 * t,
+                3.0,
+            ]
+        };
+        let times = [0.0, 0.3, 1.0, 1.4, 2.5, 3.0];
+        for n in 4..=times.len() {
+            let mut src = String::from("t,x,y,z,yaw\n");
+            for t in &times[..n] {
+                src.push_str(&format!("{t},{},0,1,0\n", c(*t)[0]));
+            }
+            let s = Setpoints::parse(Path::new("cubic.csv"), &src).unwrap();
+            for t in [0.001f32, 0.2, 0.9, 1.2, times[n - 1] as f32 - 0.001] {
+                let r = s.sample(t);
+                let w = c(f64::from(t));
+                let got = [r.position[0], r.velocity[0], r.acceleration[0], r.jerk[0]];
+                for (g, w) in got.iter().zip(w) {
+                    assert!(
+                        (f64::from(*g) - w).abs() < 2e-4 * (1.0 + w.abs()),
+                        "n {n}, t {t}: {got:?} vs {w:?}"
+                    );
+                }
+            }
+        }
+        // Three samples: the parabola through them.
+        let s = Setpoints::parse(
+            Path::new("p.csv"),
+            "t,x,y,z,yaw\n0,0,0,1,0\n1,1,0,1,0\n3,9,0,1,0\n",
+        )
+        .unwrap();
+        let r = s.sample(2.0);
+        assert!(
+            (r.position[0] - 4.0).abs() < 1e-5 && (r.acceleration[0] - 2.0).abs() < 1e-5,
+            "{r:?}"
+        );
     }
 
     #[test]

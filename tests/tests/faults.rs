@@ -118,24 +118,41 @@ fn sensors_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
     }
 }
 
-/// The default (`tuned`) gains: the seed-1 mismatch loses the vehicle, with exit 1; gusts
-/// are flown through, with position errors of about half a metre. The old `noise` fault is
-/// refused, pointing at the sensor profiles.
+/// The seed-1 mismatch loses the vehicle with the `tuned` gains (exit 1, lost at 1.7 s) and is
+/// flown by the default (`robust`) gains, with zero violations; gusts are flown through by
+/// both, with position errors near a metre (`robust`, measured 0.83 and 0.87 m in x and y) or
+/// half a metre (`tuned`, 0.57 m). The old `noise` fault is refused, pointing at the sensor
+/// profiles.
 #[test]
 fn mismatch_defeats_the_tuned_gains_gusts_do_not() {
-    let (code, v) = json(&["run", "--no-disturbances", "--mismatch", "0.2", "--json"]);
+    let mismatch = ["run", "--no-disturbances", "--mismatch", "0.2", "--json"];
+    let (code, v) = json(&[&mismatch[..], &["--gains", "tuned"]].concat());
     assert_eq!(code, 1, "{v}");
     assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
+    let (code, v) = json(&mismatch);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["gains"], "robust");
     let (code, _) = json(&["run", "--faults", "noise"]);
     assert_eq!(code, 2);
     assert!(firmware_sim::faults::parse_list("noise")
         .unwrap_err()
         .contains("--sensors mocap"));
-    let (code, v) = json(&["run", "--no-disturbances", "--faults", "gust", "--json"]);
-    assert_eq!(code, 0, "{v}");
-    for axis in ["x", "y"] {
-        let e = v["max_abs_after_20s"][axis].as_f64().unwrap();
-        assert!((0.3..0.8).contains(&e), "{axis}: {e}");
+    for (gains, range) in [("tuned", 0.3..0.8), ("robust", 0.6..1.1)] {
+        let a = [
+            "run",
+            "--no-disturbances",
+            "--faults",
+            "gust",
+            "--json",
+            "--gains",
+            gains,
+        ];
+        let (code, v) = json(&a);
+        assert_eq!(code, 0, "{v}");
+        for axis in ["x", "y"] {
+            let e = v["max_abs_after_20s"][axis].as_f64().unwrap();
+            assert!(range.contains(&e), "{gains} {axis}: {e}");
+        }
     }
 }
 
@@ -222,7 +239,7 @@ fn a_position_low_pass_rides_out_the_sensor_noise() {
     assert!(v["max_abs_after_20s"]["z"].as_f64().unwrap() < 0.2, "{v}");
 }
 
-/// The README's mismatch figure: 143 of 200 seeded draws (71.5 %) of a 20 % model mismatch
+/// The README's mismatch figure: 191 of 200 seeded draws (95.5 %) of a 20 % model mismatch
 /// complete without disturbances. A deterministic figure of the seeded batch; a change in the
 /// controller or the draws that moves it must move the README with it.
 #[test]
@@ -239,7 +256,8 @@ fn the_readme_mismatch_batch_figure_holds() {
         "--json",
     ]);
     assert_eq!(code, 1, "not every flight completes");
-    assert_eq!(v["completed_fraction"], 0.715, "{v}");
+    // Exact: the batch is seeded (the `tuned` gains: 0.715).
+    assert_eq!(v["completed_fraction"], 0.955, "{v}");
     assert_eq!(v["panics"], 0);
     assert_eq!(v["commands_out_of_range"], 0);
 }

@@ -34,7 +34,8 @@ fn scenario(name: &str, duration: f64, trajectory: &str) -> PathBuf {
     )
 }
 
-/// The README's examples, as shipped in `examples/`, with the figures it prints.
+/// The README's examples, as shipped in `examples/`, with the figures it prints (default
+/// gains). The flights are deterministic; the tolerances are the README's last printed digit.
 #[test]
 fn the_readme_examples_fly_with_their_figures() {
     let ex = |f: &str| {
@@ -47,21 +48,21 @@ fn the_readme_examples_fly_with_their_figures() {
     };
     let step = ex("step.toml");
     assert!(
-        (step["step"]["overshoot"].as_f64().unwrap() - 0.165).abs() < 0.001,
+        (step["step"]["overshoot"].as_f64().unwrap() - 0.206).abs() < 0.001,
         "{step}"
     );
     assert!(
-        (step["step"]["rise_s"].as_f64().unwrap() - 0.95).abs() < 0.01,
+        (step["step"]["rise_s"].as_f64().unwrap() - 1.30).abs() < 0.01,
         "{step}"
     );
     assert!(
-        (step["step"]["settling_s"].as_f64().unwrap() - 6.99).abs() < 0.01,
+        (step["step"]["settling_s"].as_f64().unwrap() - 6.27).abs() < 0.01,
         "{step}"
     );
     for (f, x, y) in [
-        ("circle.toml", 0.192, 0.113),
-        ("figure-eight.toml", 0.359, 0.289),
-        ("waypoints.toml", 0.101, 0.102),
+        ("circle.toml", 0.193, 0.074),
+        ("figure-eight.toml", 0.149, 0.133),
+        ("waypoints.toml", 0.033, 0.029),
     ] {
         let v = ex(f);
         let rms = |a: &str| v["rms"][a].as_f64().unwrap();
@@ -86,7 +87,7 @@ fn the_readme_setpoint_example_flies_with_its_figures() {
     ]);
     assert_eq!(code, 0, "{out}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    for (axis, want) in [("x", 0.036), ("y", 0.048), ("z", 0.182)] {
+    for (axis, want) in [("x", 0.010), ("y", 0.051), ("z", 0.208)] {
         let rms = v["rms"][axis].as_f64().unwrap();
         assert!((rms - want).abs() < 0.001, "{axis}: {rms}");
     }
@@ -137,8 +138,8 @@ fn five_waypoints_from_a_file_are_flown_and_their_error_printed() {
 
 #[test]
 fn setpoints_of_the_paper_curve_fly_as_the_curve_itself() {
-    // The Section VI curve sampled at 50 Hz, interpolated by the natural cubic spline: the
-    // IAE within 5 % of the analytic curve's (measured: within 0.1 %).
+    // The Section VI curve sampled at 50 Hz, interpolated by the not-a-knot cubic spline: the
+    // IAE within 5 % of the analytic curve's (measured with the default gains: within 1.3 %).
     let mut csv = String::from("t,x,y,z,yaw\n");
     for k in 0..=100 * 50 {
         let t = f64::from(k) / 50.0;

@@ -291,7 +291,7 @@ impl Bctt {
         let yielded = s.yaw.yielded();
         let chi2 = V3::from(meas.euler);
         let pos_in = position::Input::of(meas, reference, opt, self.config.model());
-        let psi = pos_in.psi;
+        let psi_sc = pos_in.psi_sc;
         let (a, position) = position::step(&k.position, g, lim, &s.position, &pos_in);
         let att = a.attitude;
         let euler_in = euler::Input {
@@ -300,7 +300,7 @@ impl Bctt {
             reference,
             yielded,
             tilt_rate_ff: opt.reference_feedforward.map(|max| {
-                reference_tilt_rate(reference, self.config.model().g, psi, yielded, max)
+                reference_tilt_rate(reference, self.config.model().g, psi_sc, yielded, max)
             }),
         };
         let (b, euler) = euler::step(&k.euler, g, &s.euler, &euler_in);

@@ -107,10 +107,24 @@ pub fn extract(
     extraction: Extraction,
     max_tilt: f32,
 ) -> Attitude {
+    let yaw = (psi_d, libm::sincosf(psi_d));
+    extract_at(u1d, yaw, m, t_cap, extraction, max_tilt)
+}
+
+/// [`extract`] at the yaw `(psi_d, (sin psi_d, cos psi_d))`, whose sine and cosine the caller
+/// has already computed.
+#[inline]
+pub(crate) fn extract_at(
+    u1d: &Vector3<f32>,
+    (psi_d, (spsi, cpsi)): (f32, (f32, f32)),
+    m: f32,
+    t_cap: f32,
+    extraction: Extraction,
+    max_tilt: f32,
+) -> Attitude {
     let norm = u1d.norm();
     let t_raw = m * norm;
     let t_d = sat(t_raw, 0.5 * t_cap, 0.5 * t_cap);
-    let (spsi, cpsi) = libm::sincosf(psi_d);
     let (phi, theta) = if norm <= f32::MIN_POSITIVE * 1e6 {
         (0.0, 0.0)
     } else {
@@ -157,22 +171,23 @@ pub fn extract(
 }
 
 /// The rate of the attitude the reference alone asks for: (74) in its nonsingular form applied
-/// to `u = chi_11d'' + g e_3` at yaw `psi` (rad), turning at the reference's yaw rate (at none
-/// while yaw has `yielded`), differentiated in closed form with `u' = chi_11d'''`. Returns
-/// `[phi_r', theta_r']` limited to `+-max`, rad/s; zero where `u` is too short to point.
+/// to `u = chi_11d'' + g e_3` at the yaw whose sine and cosine are `psi_sc`, turning at the
+/// reference's yaw rate (at none while yaw has `yielded`), differentiated in closed form with
+/// `u' = chi_11d'''`. Returns `[phi_r', theta_r']` limited to `+-max`, rad/s; zero where `u`
+/// is too short to point.
 pub(crate) fn reference_tilt_rate(
     r: &Reference,
     g: f32,
-    psi: f32,
+    psi_sc: (f32, f32),
     yielded: bool,
     max: f32,
 ) -> [f32; 2] {
-    let rate = tilt_rate(r, g, psi, if yielded { 0.0 } else { r.yaw_rate });
+    let rate = tilt_rate(r, g, psi_sc, if yielded { 0.0 } else { r.yaw_rate });
     rate.map(|v| v.clamp(-max, max))
 }
 
-/// [`reference_tilt_rate`] unlimited, at yaw `psi` turning at `psi_rate`.
-fn tilt_rate(r: &Reference, g: f32, psi: f32, psi_rate: f32) -> [f32; 2] {
+/// [`reference_tilt_rate`] unlimited, at the yaw of `(sin psi, cos psi)` turning at `psi_rate`.
+fn tilt_rate(r: &Reference, g: f32, (spsi, cpsi): (f32, f32), psi_rate: f32) -> [f32; 2] {
     let u = Vector3::new(r.acceleration[0], r.acceleration[1], r.acceleration[2] + g);
     let du = Vector3::from(r.jerk);
     let n2 = u.norm_squared();
@@ -180,7 +195,6 @@ fn tilt_rate(r: &Reference, g: f32, psi: f32, psi_rate: f32) -> [f32; 2] {
         return [0.0; 2];
     }
     let n = libm::sqrtf(n2);
-    let (spsi, cpsi) = libm::sincosf(psi);
     // phi = asin(p / n), theta = atan2(q, u_3).
     let p = u[0] * spsi - u[1] * cpsi;
     let q = u[0] * cpsi + u[1] * spsi;
@@ -243,7 +257,8 @@ mod tests {
         for k in 0..50 {
             let t = 0.13 * k as f32;
             let (r, _) = at(t);
-            let rate = tilt_rate(&r, g, r.yaw, r.yaw_rate);
+            let sc = libm::sincosf(r.yaw);
+            let rate = tilt_rate(&r, g, sc, r.yaw_rate);
             let (lo, hi) = (at(t - h).1, at(t + h).1);
             for i in 0..2 {
                 let fd = (hi[i] - lo[i]) / (2.0 * h);
@@ -254,13 +269,13 @@ mod tests {
                 );
             }
             // What is fed forward is limited, and turns with no yaw rate once yaw has yielded.
-            let limited = reference_tilt_rate(&r, g, r.yaw, false, 0.1);
+            let limited = reference_tilt_rate(&r, g, sc, false, 0.1);
             assert!(limited
                 .iter()
                 .zip(rate)
                 .all(|(l, v)| *l == v.clamp(-0.1, 0.1)));
-            let still = tilt_rate(&r, g, r.yaw, 0.0);
-            assert_eq!(reference_tilt_rate(&r, g, r.yaw, true, 1e3), still);
+            let still = tilt_rate(&r, g, sc, 0.0);
+            assert_eq!(reference_tilt_rate(&r, g, sc, true, 1e3), still);
         }
     }
 }

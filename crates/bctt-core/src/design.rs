@@ -203,7 +203,8 @@ impl DesignSpec {
         }
     }
 
-    /// The ratios of the `robust` preset: [`DesignSpec::tuned`] with the roll/pitch rate loop
+    /// The ratios of the `robust` preset, the harness's default and the one the MCU replay and
+    /// the processor-in-the-loop image fly: [`DesignSpec::tuned`] with the roll/pitch rate loop
     /// sized for a rate error of 2.75 rad/s instead of 2.03 (every stage above it 1.36 times
     /// slower), the reference fed forward (1 rad/s) and the observer on the propeller speeds
     /// (20 1/s). Chosen on distributions, not on the paper flight: the survival matrix, the
@@ -225,7 +226,7 @@ impl DesignSpec {
     /// which its command filter forms as `(x - x_f) / epsilon`. What the estimate carries of
     /// the sensors' noise therefore reaches the voltages amplified about as `1 / epsilon^2`
     /// over the two inner filters, while a slower filter costs the inner loops phase. Measured
-    /// on the `mocap` sensor profile (`firmware-sim`, default gains otherwise):
+    /// on the `mocap` sensor profile (`firmware-sim`, `tuned` gains otherwise):
     ///
     /// | epsilon | chatter, clean flight | x IAE vs `ideal` | 1000 batch flights complete |
     /// |---|---|---|---|

@@ -8,7 +8,7 @@
 //! what the saturation took.
 
 use crate::config::{Extraction, Gains, Options};
-use crate::constraints::{extract, Attitude};
+use crate::constraints::{extract_at, Attitude};
 use crate::io::{finite, Measurement, Reference};
 use crate::law::{decay, decay_only, feed_forward, smooth_sign, zoh3, Adaptive, CommandFilter, V3};
 use crate::limits::Limits;
@@ -122,6 +122,8 @@ pub(crate) struct Input<'a> {
     pub reference: &'a Reference,
     /// The yaw of the extraction (74), rad: `psi_d`, or the measured yaw.
     pub psi: f32,
+    /// `(sin psi, cos psi)`, for (74) and the attitude rate fed forward.
+    pub psi_sc: (f32, f32),
     /// Feed the reference acceleration past (66) ([`Options::reference_feedforward`]).
     pub feedforward: bool,
     /// The model: `m` of (73)-(74), drag and gravity of (5).
@@ -132,15 +134,17 @@ impl<'a> Input<'a> {
     /// The input of `meas` and `r` under the options `o`, with the yaw of the extraction
     /// chosen by [`Options::yaw_from_measurement`].
     pub fn of(meas: &Measurement, r: &'a Reference, o: &Options, model: &'a NominalModel) -> Self {
+        let psi = if o.yaw_from_measurement {
+            meas.euler[2]
+        } else {
+            r.yaw
+        };
         Self {
             position: meas.position.into(),
             velocity: meas.velocity.into(),
             reference: r,
-            psi: if o.yaw_from_measurement {
-                meas.euler[2]
-            } else {
-                r.yaw
-            },
+            psi,
+            psi_sc: libm::sincosf(psi),
             feedforward: o.reference_feedforward.is_some(),
             model,
         }
@@ -203,7 +207,8 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
         int12: s.int12 + e12 * k.dt,
     };
     // (73)-(74).
-    let attitude = extract(&u1d, x.psi, x.model.m, lim.t_cap, k.extraction, k.max_tilt);
+    let yaw = (x.psi, x.psi_sc);
+    let attitude = extract_at(&u1d, yaw, x.model.m, lim.t_cap, k.extraction, k.max_tilt);
     let out = Output {
         attitude,
         saturated: u1d != v1d,
@@ -250,6 +255,7 @@ mod tests {
             velocity: V3::zeros(),
             reference: r,
             psi: r.yaw,
+            psi_sc: libm::sincosf(r.yaw),
             feedforward: false,
             model: m,
         }
