@@ -239,7 +239,7 @@ fn a_position_low_pass_rides_out_the_sensor_noise() {
     assert!(v["max_abs_after_20s"]["z"].as_f64().unwrap() < 0.2, "{v}");
 }
 
-/// The README's mismatch figure: 191 of 200 seeded draws (95.5 %) of a 20 % model mismatch
+/// The README's mismatch figure: 199 of 200 seeded draws (99.5 %) of a 20 % model mismatch
 /// complete without disturbances. A deterministic figure of the seeded batch; a change in the
 /// controller or the draws that moves it must move the README with it.
 #[test]
@@ -257,13 +257,13 @@ fn the_readme_mismatch_batch_figure_holds() {
     ]);
     assert_eq!(code, 1, "not every flight completes");
     // Exact: the batch is seeded (the `tuned` gains: 0.715).
-    assert_eq!(v["completed_fraction"], 0.955, "{v}");
+    assert_eq!(v["completed_fraction"], 0.995, "{v}");
     assert_eq!(v["panics"], 0);
     assert_eq!(v["commands_out_of_range"], 0);
 }
 
 /// The `robust` preset's figures in the README, each a seeded, deterministic batch.
-/// d1, d3, d4 and d5 at full size, d2 off, 200 randomized flights on `mocap` sensors: 199
+/// d1, d3, d4 and d5 at full size, d2 off, 200 randomized flights on `mocap` sensors: all 200
 /// complete (`tuned`: 39). Exact: the batch is seeded.
 #[test]
 fn robust_flies_the_physical_disturbances_on_sensors() {
@@ -281,7 +281,7 @@ fn robust_flies_the_physical_disturbances_on_sensors() {
         "robust",
         "--json",
     ]);
-    assert_eq!(v["completed_fraction"], 0.995, "{v}");
+    assert_eq!(v["completed_fraction"], 1.0, "{v}");
     assert_eq!(v["panics"], 0);
     assert_eq!(v["commands_out_of_range"], 0);
 }
@@ -293,7 +293,7 @@ fn robust_completes_the_paper_flight() {
     assert_eq!(code, 0, "{v}");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
     // The README prints two decimals.
-    for (a, want) in [("x", 10.86), ("y", 16.47), ("z", 18.60)] {
+    for (a, want) in [("x", 9.09), ("y", 15.29), ("z", 16.79)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }
 }

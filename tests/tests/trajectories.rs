@@ -48,7 +48,7 @@ fn the_readme_examples_fly_with_their_figures() {
     };
     let step = ex("step.toml");
     assert!(
-        (step["step"]["overshoot"].as_f64().unwrap() - 0.206).abs() < 0.001,
+        (step["step"]["overshoot"].as_f64().unwrap() - 0.204).abs() < 0.001,
         "{step}"
     );
     assert!(
@@ -56,13 +56,13 @@ fn the_readme_examples_fly_with_their_figures() {
         "{step}"
     );
     assert!(
-        (step["step"]["settling_s"].as_f64().unwrap() - 6.27).abs() < 0.01,
+        (step["step"]["settling_s"].as_f64().unwrap() - 6.28).abs() < 0.01,
         "{step}"
     );
     for (f, x, y) in [
         ("circle.toml", 0.193, 0.074),
-        ("figure-eight.toml", 0.149, 0.133),
-        ("waypoints.toml", 0.033, 0.029),
+        ("figure-eight.toml", 0.148, 0.133),
+        ("waypoints.toml", 0.032, 0.028),
     ] {
         let v = ex(f);
         let rms = |a: &str| v["rms"][a].as_f64().unwrap();
@@ -139,7 +139,7 @@ fn five_waypoints_from_a_file_are_flown_and_their_error_printed() {
 #[test]
 fn setpoints_of_the_paper_curve_fly_as_the_curve_itself() {
     // The Section VI curve sampled at 50 Hz, interpolated by the not-a-knot cubic spline: the
-    // IAE within 5 % of the analytic curve's (measured with the default gains: within 1.3 %).
+    // IAE within 5 % of the analytic curve's (measured with the default gains: within 1.2 %).
     let mut csv = String::from("t,x,y,z,yaw\n");
     for k in 0..=100 * 50 {
         let t = f64::from(k) / 50.0;

@@ -207,13 +207,16 @@ impl DesignSpec {
     /// the processor-in-the-loop image fly: [`DesignSpec::tuned`] with the roll/pitch rate loop
     /// sized for a rate error of 2.75 rad/s instead of 2.03 (every stage above it 1.36 times
     /// slower), the reference fed forward (1 rad/s) and the observer on the propeller speeds
-    /// (20 1/s). Chosen on distributions, not on the paper flight: the survival matrix, the
+    /// (20 1/s), and a motor-loop integral corner at 1.5 times its bandwidth (`K_5 = 15 1/s`
+    /// instead of 3.5), so that an error of the nominal back-EMF constant is integrated out
+    /// within a take-off. Chosen on distributions, not on the paper flight: the survival matrix, the
     /// d2-off batches with and without sensors, the mismatch batch (see the errata, "A softer
     /// rate loop survives the disturbances"). The rate loop of `tuned` asks for rate changes
     /// faster than the rotors slew.
     pub const fn robust() -> Self {
         let mut s = Self::tuned();
         s.rate_error[0] = 2.75;
+        s.inner_integral[1] = 1.5;
         s.reference_feedforward = Some(1.0);
         s.prop_observer = Some(20.0);
         s
