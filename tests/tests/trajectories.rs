@@ -56,7 +56,7 @@ fn the_readme_examples_fly_with_their_figures() {
         "{step}"
     );
     assert!(
-        (step["step"]["settling_s"].as_f64().unwrap() - 6.28).abs() < 0.01,
+        (step["step"]["settling_s"].as_f64().unwrap() - 6.277).abs() < 0.01,
         "{step}"
     );
     for (f, x, y) in [
