@@ -15,7 +15,7 @@
 //! "paper74"`, `max_tilt`, `speed_guard`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
 //! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, with_thrust, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
-//! `yaw_reference_direct`, `yaw_robust`, `prop_observer` in 1/s, `reference_feedforward` in rad/s). The result is validated by `Config::try_new`; a refused value is
+//! `yaw_reference_direct`, `yaw_robust`, `prop_observer` and `force_observer` in 1/s, `reference_feedforward` in rad/s). The result is validated by `Config::try_new`; a refused value is
 //! reported with the file, line and field.
 
 use crate::fileerr::FileError;
@@ -160,6 +160,7 @@ struct OptionsFile {
     yaw_reference_direct: Option<bool>,
     yaw_robust: Option<bool>,
     prop_observer: Option<f32>,
+    force_observer: Option<f32>,
     reference_feedforward: Option<f32>,
     /// A table of `YawYield` fields, `true` for the defaults, or `false` to track yaw always.
     yaw_yield: Option<YieldFile>,
@@ -358,6 +359,9 @@ fn parse_full(
         }
         if let Some(l) = o.prop_observer {
             options.prop_observer = Some(l);
+        }
+        if let Some(l) = o.force_observer {
+            options.force_observer = Some(l);
         }
         if let Some(f) = o.reference_feedforward {
             options.reference_feedforward = Some(f);

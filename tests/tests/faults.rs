@@ -239,8 +239,8 @@ fn a_position_low_pass_rides_out_the_sensor_noise() {
     assert!(v["max_abs_after_20s"]["z"].as_f64().unwrap() < 0.2, "{v}");
 }
 
-/// The README's mismatch figure: 199 of 200 seeded draws (99.5 %) of a 20 % model mismatch
-/// complete without disturbances. A deterministic figure of the seeded batch; a change in the
+/// The README's mismatch figure: all 200 seeded draws of a 20 % model mismatch complete
+/// without disturbances. A deterministic figure of the seeded batch; a change in the
 /// controller or the draws that moves it must move the README with it.
 #[test]
 fn the_readme_mismatch_batch_figure_holds() {
@@ -255,9 +255,9 @@ fn the_readme_mismatch_batch_figure_holds() {
         "--no-disturbances",
         "--json",
     ]);
-    assert_eq!(code, 1, "not every flight completes");
+    assert_eq!(code, 0, "every flight completes: {v}");
     // Exact: the batch is seeded (the `tuned` gains: 0.715).
-    assert_eq!(v["completed_fraction"], 0.995, "{v}");
+    assert_eq!(v["completed_fraction"], 1.0, "{v}");
     assert_eq!(v["panics"], 0);
     assert_eq!(v["commands_out_of_range"], 0);
 }
@@ -293,7 +293,7 @@ fn robust_completes_the_paper_flight() {
     assert_eq!(code, 0, "{v}");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
     // The README prints two decimals.
-    for (a, want) in [("x", 9.09), ("y", 15.29), ("z", 16.79)] {
+    for (a, want) in [("x", 8.61), ("y", 14.52), ("z", 15.44)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }
 }

@@ -290,12 +290,14 @@ impl Bctt {
         let (g, opt) = (self.config.gains(), self.config.options());
         let yielded = s.yaw.yielded();
         let chi2 = V3::from(meas.euler);
-        let pos_in = position::Input::of(meas, reference, opt, self.config.model());
+        let tilt_sc = euler::tilt_sc(&chi2);
+        let pos_in = position::Input::of(meas, reference, opt, self.config.model(), &tilt_sc);
         let psi_sc = pos_in.psi_sc;
         let (a, position) = position::step(&k.position, g, lim, &s.position, &pos_in);
         let att = a.attitude;
         let euler_in = euler::Input {
             euler: chi2,
+            tilt_sc,
             tilt: [att.phi_d, att.theta_d],
             reference,
             yielded,

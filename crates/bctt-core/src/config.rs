@@ -150,9 +150,12 @@ pub struct Options {
     /// (the direction of `u_1d` is kept), and a large lateral demand tilts the vehicle until it
     /// sinks, while a large climb demand leaves nothing against a lateral disturbance.
     pub vertical_priority: Option<f32>,
-    /// Limit on the commanded yaw rate `psi'` inside (79), rad/s. When the vehicle is tilted
-    /// the inverse of (9) turns a yaw-rate command partly into a pitch or roll rate (by
-    /// `sin phi`), so a large one disturbs the axes that hold position.
+    /// Limit on the feedback part of the yaw-rate command `psi'` inside (79), rad/s: the
+    /// command stays within this much of the yaw command's own rate (`psi_d'`, or the
+    /// derivative of its filter), so a reference that turns fast still passes. When the
+    /// vehicle is tilted the inverse of (9) turns a yaw-rate command partly into a pitch or
+    /// roll rate (by `sin phi`), and a large yaw error (a recapture after a yield) otherwise
+    /// asks for a yaw rate whose torque takes the thrust the altitude needs.
     pub max_yaw_rate: Option<f32>,
     /// Use the reference's own yaw and yaw rate in the yaw row of (75)-(79) instead of filtering
     /// `psi_d`: the filter exists because `phi_d` and `theta_d` come out of (74) without
@@ -170,6 +173,15 @@ pub struct Options {
     /// speeds: on a propeller estimate integrated from the motor speeds through the nominal
     /// (14)-(16), `d_4` is invisible and the observer reads zero.
     pub prop_observer: Option<f32>,
+    /// A disturbance observer on the velocity (4)-(7), of this bandwidth, 1/s: it estimates
+    /// the acceleration the model does not explain (d1, and every error of the thrust, mass
+    /// and drag the model has) from the measured velocity against the model's acceleration
+    /// at the measured attitude and propeller speeds, and (69) cancels the estimate, so that
+    /// the adaptive terms of (70) and the integrals of (67) handle only what it leaves.
+    /// `None`: the paper's (69). On a state estimate the velocity is the accelerometer's,
+    /// integrated and corrected by the pose fixes, so the observer reads the specific force
+    /// against the thrust model, as INDI's outer loop does.
+    pub force_observer: Option<f32>,
     /// Feed the reference forward past the command filters (66) and (75), with the attitude
     /// rate fed forward limited to this many rad/s. (66) then adds the reference acceleration
     /// `chi_11d''` to its derivative, so that it filters only the feedback part of (68),
@@ -236,6 +248,7 @@ impl Options {
             yaw_reference_direct: false,
             yaw_robust: true,
             prop_observer: None,
+            force_observer: None,
             reference_feedforward: None,
         }
     }
@@ -451,6 +464,9 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     }
     if let Some(l) = options.prop_observer {
         positive("options.prop_observer", None, l)?;
+    }
+    if let Some(l) = options.force_observer {
+        positive("options.force_observer", None, l)?;
     }
     if let Some(y) = options.yaw_yield {
         positive("options.yaw_yield.after_s", None, y.after_s)?;

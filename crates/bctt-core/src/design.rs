@@ -115,6 +115,10 @@ pub struct DesignSpec {
     pub reference_feedforward: Option<f32>,
     /// [`Options::prop_observer`], 1/s.
     pub prop_observer: Option<f32>,
+    /// [`Options::force_observer`], 1/s.
+    pub force_observer: Option<f32>,
+    /// [`Options::max_yaw_rate`]: the feedback part of the yaw-rate command, rad/s.
+    pub max_yaw_rate: Option<f32>,
 }
 
 /// The bandwidths and authorities a design was built from.
@@ -200,6 +204,8 @@ impl DesignSpec {
             },
             reference_feedforward: None,
             prop_observer: None,
+            force_observer: None,
+            max_yaw_rate: None,
         }
     }
 
@@ -209,16 +215,20 @@ impl DesignSpec {
     /// slower), the reference fed forward (1 rad/s) and the observer on the propeller speeds
     /// (20 1/s), and a motor-loop integral corner at 1.5 times its bandwidth (`K_5 = 15 1/s`
     /// instead of 3.5), so that an error of the nominal back-EMF constant is integrated out
-    /// within a take-off. Chosen on distributions, not on the paper flight: the survival matrix, the
-    /// d2-off batches with and without sensors, the mismatch batch (see the errata, "A softer
-    /// rate loop survives the disturbances"). The rate loop of `tuned` asks for rate changes
-    /// faster than the rotors slew.
+    /// within a take-off, and the feedback part of the yaw-rate command held within 0.5 rad/s
+    /// of the yaw reference's own rate, so that a yaw error never asks for a yaw torque that
+    /// takes the thrust (the survival matrix's tracked fraction 51 -> 79 %). Chosen on
+    /// distributions, not on the paper flight: the survival matrix, the d2-off batches with and
+    /// without sensors, the mismatch batch (see the errata, "A softer rate loop survives the
+    /// disturbances" and "The yaw error takes the thrust"). The rate loop of `tuned` asks for
+    /// rate changes faster than the rotors slew.
     pub const fn robust() -> Self {
         let mut s = Self::tuned();
         s.rate_error[0] = 2.75;
         s.inner_integral[1] = 1.5;
         s.reference_feedforward = Some(1.0);
         s.prop_observer = Some(20.0);
+        s.max_yaw_rate = Some(0.5);
         s
     }
 
@@ -343,6 +353,21 @@ pub fn design(model: &NominalModel, spec: &DesignSpec) -> Result<Design, DesignE
     g.kappa_l[0] = spec.position_adaptation;
     g.kappa_rho[0] = spec.position_adaptation;
 
+    Ok(Design {
+        gains: g,
+        options: options_of(spec),
+        report: DesignReport {
+            motor_slew,
+            motor_range,
+            roll_pitch_authority: rp_authority,
+            yaw_authority,
+            bandwidths: [p11, attitude_bw, p2_rp, p3_rp, p4, p5],
+        },
+    })
+}
+
+/// The options every designed preset flies, with the choices of `spec`.
+fn options_of(spec: &DesignSpec) -> Options {
     let mut o = Options::paper();
     o.priority = Priority::RollPitchFirst;
     o.thrust_reserve = spec.thrust_reserve;
@@ -355,17 +380,9 @@ pub fn design(model: &NominalModel, spec: &DesignSpec) -> Result<Design, DesignE
     o.yaw_yield = Some(spec.yaw_yield);
     o.reference_feedforward = spec.reference_feedforward;
     o.prop_observer = spec.prop_observer;
-    Ok(Design {
-        gains: g,
-        options: o,
-        report: DesignReport {
-            motor_slew,
-            motor_range,
-            roll_pitch_authority: rp_authority,
-            yaw_authority,
-            bandwidths: [p11, attitude_bw, p2_rp, p3_rp, p4, p5],
-        },
-    })
+    o.force_observer = spec.force_observer;
+    o.max_yaw_rate = spec.max_yaw_rate;
+    o
 }
 
 #[cfg(test)]

@@ -115,6 +115,8 @@ pub(crate) struct Output {
 pub(crate) struct Input<'a> {
     /// `chi_2`, the measured attitude, rad.
     pub euler: V3,
+    /// `(sin, cos)` of the measured roll and pitch, for `G_2` of (9).
+    pub tilt_sc: [(f32, f32); 2],
     /// `phi_d`, `theta_d` from (74), rad.
     pub tilt: [f32; 2],
     /// `psi_d` and its derivative.
@@ -171,12 +173,14 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
     if !k.yaw_robust {
         th2[2] = 0.0;
     }
-    let (g2, g2_inv) = g2_and_inverse(chi2);
+    let (g2, g2_inv) = g2_and_inverse(&x.tilt_sc);
     // (79).
     let mut euler_rate_cmd =
         xbar2_dot - k2.component_mul(&e2) - p2.component_mul(&s2) + y2 * k.beta - th2 * s.l2;
     if let Some(limit) = k.max_yaw_rate {
-        euler_rate_cmd[2] = euler_rate_cmd[2].clamp(-limit, limit);
+        // The feedback part only: the yaw command's own rate passes.
+        let own = xbar2_dot[2];
+        euler_rate_cmd[2] = euler_rate_cmd[2].clamp(own - limit, own + limit);
     }
     let mut chi3d = g2_inv * euler_rate_cmd;
     let yaw_rate_demand = chi3d[2];
@@ -204,11 +208,16 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
     (out, next)
 }
 
-/// `G_2` of (9) at the attitude `chi2` and its inverse (no division: the inverse of (9) is
-/// polynomial in the sines and cosines).
-fn g2_and_inverse(chi2: &V3) -> (Matrix3<f32>, Matrix3<f32>) {
-    let (sphi, cphi) = libm::sincosf(chi2[0]);
-    let (sth, cth) = libm::sincosf(chi2[1]);
+/// `(sin, cos)` of the roll and pitch of `chi2`.
+#[inline(always)]
+pub(crate) fn tilt_sc(chi2: &V3) -> [(f32, f32); 2] {
+    [libm::sincosf(chi2[0]), libm::sincosf(chi2[1])]
+}
+
+/// `G_2` of (9) at the attitude whose roll and pitch have the sines and cosines `sc`, and its
+/// inverse (no division: the inverse of (9) is polynomial in the sines and cosines).
+fn g2_and_inverse(sc: &[(f32, f32); 2]) -> (Matrix3<f32>, Matrix3<f32>) {
+    let [(sphi, cphi), (sth, cth)] = *sc;
     let tth = sth / cth;
     #[rustfmt::skip]
     let g2 = Matrix3::new(
@@ -240,11 +249,33 @@ mod tests {
     fn input(euler: [f32; 3], r: &Reference, yielded: bool) -> Input<'_> {
         Input {
             euler: euler.into(),
+            tilt_sc: tilt_sc(&euler.into()),
             tilt: [0.0, 0.0],
             reference: r,
             yielded,
             tilt_rate_ff: None,
         }
+    }
+
+    #[test]
+    fn the_yaw_rate_bound_holds_the_feedback_and_passes_the_reference() {
+        // A yaw reference turning at 1 rad/s, tracked directly, with the vehicle 1 rad behind:
+        // unbounded, (79) asks for 1 + (K2 + P2) 1 = 3.01 rad/s; bounded at 0.5 rad/s around
+        // the reference's own rate, for 1.5 rad/s. Level, so the body yaw rate is psi'.
+        let mut o = Options::baseline();
+        o.yaw_reference_direct = true;
+        let mut r = Reference::hover([0.0; 3], 1.0);
+        r.yaw_rate = 1.0;
+        let (k, g) = stage(o);
+        let (free, _) = step(&k, &g, &State::default(), &input([0.0; 3], &r, false));
+        assert!(close(free.chi3d[2], 1.0 + (0.01 + 2.0) * 1.0, 1e-5), "{free:?}");
+        o.max_yaw_rate = Some(0.5);
+        let (k, g) = stage(o);
+        let (held, _) = step(&k, &g, &State::default(), &input([0.0; 3], &r, false));
+        assert!(close(held.chi3d[2], 1.5, 1e-6), "{held:?}");
+        // On the reference, the bound leaves its rate untouched: 1 rad/s, not 0.5.
+        let (on, _) = step(&k, &g, &State::default(), &input([0.0, 0.0, 1.0], &r, false));
+        assert!(close(on.chi3d[2], 1.0, 1e-6), "{on:?}");
     }
 
     #[test]
@@ -270,7 +301,7 @@ mod tests {
 
     #[test]
     fn g2_inverse_is_the_inverse() {
-        let (g2, inv) = g2_and_inverse(&V3::new(0.4, -0.7, 2.0));
+        let (g2, inv) = g2_and_inverse(&tilt_sc(&V3::new(0.4, -0.7, 2.0)));
         let id = g2 * inv;
         for i in 0..3 {
             for j in 0..3 {

@@ -38,6 +38,9 @@ pub(crate) struct Consts {
     extraction: Extraction,
     /// The largest desired roll or pitch, rad.
     max_tilt: f32,
+    /// The force observer's gains per period ([`Options::force_observer`] `w`):
+    /// `2 w dt` (1) and `w^2 dt` (1/s).
+    observer: Option<[f32; 2]>,
 }
 
 impl Consts {
@@ -54,6 +57,7 @@ impl Consts {
             vertical_priority: o.vertical_priority,
             extraction: o.extraction,
             max_tilt: o.max_tilt,
+            observer: o.force_observer.map(|w| [2.0 * w * dt, w * w * dt]),
         }
     }
 }
@@ -73,13 +77,18 @@ pub(crate) struct State {
     pub l1: f32,
     /// `rho_1` of (70).
     pub rho1: f32,
+    /// The force observer's velocity, m/s, and its estimate `d1_hat`, m/s^2.
+    pub v_hat: V3,
+    pub d1_hat: V3,
 }
 
 impl State {
-    /// At rest on the measured velocity `velocity` (m/s): `e_12` starts at zero.
+    /// At rest on the measured velocity `velocity` (m/s): `e_12` starts at zero, and the
+    /// force observer on the velocity with `d1_hat = 0`.
     pub fn at(velocity: V3) -> Self {
         Self {
             xbar12: velocity,
+            v_hat: velocity,
             ..Self::default()
         }
     }
@@ -95,7 +104,7 @@ impl State {
 
     /// Every value finite.
     pub fn is_finite(&self) -> bool {
-        [self.xbar12, self.mu1, self.int11, self.int12]
+        [self.xbar12, self.mu1, self.int11, self.int12, self.v_hat, self.d1_hat]
             .iter()
             .all(|v| finite(v.as_slice()))
             && finite(&[self.l1, self.rho1])
@@ -124,6 +133,9 @@ pub(crate) struct Input<'a> {
     pub psi: f32,
     /// `(sin psi, cos psi)`, for (74) and the attitude rate fed forward.
     pub psi_sc: (f32, f32),
+    /// What the force observer needs: the thrust acceleration `R e_3 b sum(chi_4^2) / m`
+    /// of the measured attitude and propeller speeds, m/s^2 (zero without the observer).
+    pub thrust_accel: V3,
     /// Feed the reference acceleration past (66) ([`Options::reference_feedforward`]).
     pub feedforward: bool,
     /// The model: `m` of (73)-(74), drag and gravity of (5).
@@ -133,18 +145,38 @@ pub(crate) struct Input<'a> {
 impl<'a> Input<'a> {
     /// The input of `meas` and `r` under the options `o`, with the yaw of the extraction
     /// chosen by [`Options::yaw_from_measurement`].
-    pub fn of(meas: &Measurement, r: &'a Reference, o: &Options, model: &'a NominalModel) -> Self {
+    /// `tilt_sc` holds the sines and cosines of the measured roll and pitch.
+    pub fn of(
+        meas: &Measurement,
+        r: &'a Reference,
+        o: &Options,
+        model: &'a NominalModel,
+        tilt_sc: &[(f32, f32); 2],
+    ) -> Self {
         let psi = if o.yaw_from_measurement {
             meas.euler[2]
         } else {
             r.yaw
+        };
+        let psi_sc = libm::sincosf(psi);
+        let thrust_accel = if o.force_observer.is_some() {
+            let yaw_sc = if o.yaw_from_measurement {
+                psi_sc
+            } else {
+                libm::sincosf(meas.euler[2])
+            };
+            let squares: f32 = meas.prop.iter().map(|w| w * w.abs()).sum();
+            thrust_direction(tilt_sc, yaw_sc) * (model.b * squares / model.m)
+        } else {
+            V3::zeros()
         };
         Self {
             position: meas.position.into(),
             velocity: meas.velocity.into(),
             reference: r,
             psi,
-            psi_sc: libm::sincosf(psi),
+            psi_sc,
+            thrust_accel,
             feedforward: o.reference_feedforward.is_some(),
             model,
         }
@@ -182,11 +214,19 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
         -k.inv_m * drag[2] * chi12[2] * chi12[2].abs() - x.model.g,
     );
     let th12 = s12.map(|v| smooth_sign(v, k.inv_width));
-    // (69).
+    let d1 = if k.observer.is_some() {
+        s.d1_hat
+    } else {
+        V3::zeros()
+    };
+    let a_model = x.thrust_accel + f1;
+    let (v_hat, d1_hat) = observe_force(k, (s.v_hat, d1), chi12, &a_model);
+    // (69), less the observed d1.
     let v1d = -p12.component_mul(&s12) - f1 + xbar12_dot
         - s.mu1
         - k12.component_mul(&e12)
-        - th12 * (s.l1 + s.rho1);
+        - th12 * (s.l1 + s.rho1)
+        - d1;
     // (51) and (58): saturated and smooth desired position control.
     let lv = lim.u1_level;
     let centres = V3::new(0.0, 0.0, 0.5 * lv);
@@ -205,6 +245,8 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
         xbar12,
         int11: s.int11 + e11 * k.dt,
         int12: s.int12 + e12 * k.dt,
+        v_hat,
+        d1_hat,
     };
     // (73)-(74).
     let yaw = (x.psi, x.psi_sc);
@@ -214,6 +256,40 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
         saturated: u1d != v1d,
     };
     (out, next)
+}
+
+/// The unit thrust direction `R e_3` of (4)-(7) at the roll and pitch of sines and cosines
+/// `tilt_sc` and the yaw of `yaw_sc`.
+#[inline(always)]
+fn thrust_direction(tilt_sc: &[(f32, f32); 2], (spsi, cpsi): (f32, f32)) -> V3 {
+    let [(sphi, cphi), (sth, cth)] = *tilt_sc;
+    V3::new(
+        cphi * sth * cpsi + sphi * spsi,
+        cphi * sth * spsi - sphi * cpsi,
+        cphi * cth,
+    )
+}
+
+/// The force observer ([`Options::force_observer`] `w`): an extended-state observer (the
+/// ADRC form) on the velocity (4)-(7), with the unknown acceleration as its second state:
+///
+/// `v_hat' = a_model + d1_hat + 2 w (chi_12 - v_hat)`, `d1_hat' = w^2 (chi_12 - v_hat)`,
+///
+/// where `a_model` is the model's acceleration, the thrust of the measured attitude and
+/// propeller speeds plus `f_1` of (5). The estimate follows whatever accelerates the vehicle
+/// beyond the model (d1, and every error of thrust, mass and drag) through two poles at `w`,
+/// critically damped, with no derivative of a measurement: velocity noise reaches `d1_hat`
+/// falling as `w^2 / s` above `w`. Stepped by Euler at the control period. Takes
+/// `(v_hat, d1_hat)` and returns the next; without the observer, the same.
+#[inline(always)]
+fn observe_force(k: &Consts, (v_hat, d1): (V3, V3), chi12: &V3, a_model: &V3) -> (V3, V3) {
+    match k.observer {
+        Some([g1, g2]) => {
+            let e = chi12 - v_hat;
+            (v_hat + (a_model + d1) * k.dt + e * g1, d1 + e * g2)
+        }
+        None => (v_hat, d1),
+    }
 }
 
 /// Share the acceleration `a_max` (m/s^2) the thrust cap allows in three tiers: the vertical
@@ -256,6 +332,7 @@ mod tests {
             reference: r,
             psi: r.yaw,
             psi_sc: libm::sincosf(r.yaw),
+            thrust_accel: V3::zeros(),
             feedforward: false,
             model: m,
         }
@@ -282,6 +359,39 @@ mod tests {
             "{b:?}"
         );
         assert!(close(next_b.xbar12[0] - next_a.xbar12[0], 2.0 * DT, 1e-6));
+    }
+
+    #[test]
+    fn the_force_observer_finds_an_unexplained_acceleration_and_cancels_it() {
+        // A vehicle at hover thrust whose velocity grows at 1 m/s^2 in x that the model does
+        // not explain: after 2 s, ten time constants of the observer's two poles at 10 1/s,
+        // d1_hat is within 1e-3 of it, and (69) asks for that much less acceleration.
+        let (mut k, g, lim, m) = stage();
+        k.observer = Some([2.0 * 10.0 * DT, 100.0 * DT]);
+        let r = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        let hover = V3::new(0.0, 0.0, m.g);
+        let mut s = State::at(V3::zeros());
+        let mut v = V3::zeros();
+        for _ in 0..2000 {
+            let x = Input {
+                velocity: v,
+                thrust_accel: hover,
+                ..input(&r, &m)
+            };
+            s = step(&k, &g, &lim, &s, &x).1;
+            v[0] += DT;
+        }
+        assert!((s.d1_hat[0] - 1.0).abs() < 1e-3, "{s:?}");
+        assert!(s.d1_hat[1].abs() < 1e-6 && s.d1_hat[2].abs() < 1e-3, "{s:?}");
+        // Without the observer the same state leaves (69) as the paper has it.
+        let at = State {
+            d1_hat: V3::new(1.0, 0.0, 0.0),
+            ..State::default()
+        };
+        let off = step(&stage().0, &g, &lim, &at, &input(&r, &m)).0;
+        let on = step(&k, &g, &lim, &at, &input(&r, &m)).0;
+        assert!(off.attitude.theta_d.abs() < 1e-6, "{off:?}");
+        assert!(close(on.attitude.theta_d, libm::atan2f(-1.0, m.g), 1e-4), "{on:?}");
     }
 
     #[test]
