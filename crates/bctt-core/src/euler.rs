@@ -268,13 +268,21 @@ mod tests {
         r.yaw_rate = 1.0;
         let (k, g) = stage(o);
         let (free, _) = step(&k, &g, &State::default(), &input([0.0; 3], &r, false));
-        assert!(close(free.chi3d[2], 1.0 + (0.01 + 2.0) * 1.0, 1e-5), "{free:?}");
+        assert!(
+            close(free.chi3d[2], 1.0 + (0.01 + 2.0) * 1.0, 1e-5),
+            "{free:?}"
+        );
         o.max_yaw_rate = Some(0.5);
         let (k, g) = stage(o);
         let (held, _) = step(&k, &g, &State::default(), &input([0.0; 3], &r, false));
         assert!(close(held.chi3d[2], 1.5, 1e-6), "{held:?}");
         // On the reference, the bound leaves its rate untouched: 1 rad/s, not 0.5.
-        let (on, _) = step(&k, &g, &State::default(), &input([0.0, 0.0, 1.0], &r, false));
+        let (on, _) = step(
+            &k,
+            &g,
+            &State::default(),
+            &input([0.0, 0.0, 1.0], &r, false),
+        );
         assert!(close(on.chi3d[2], 1.0, 1e-6), "{on:?}");
     }
 

@@ -104,9 +104,16 @@ impl State {
 
     /// Every value finite.
     pub fn is_finite(&self) -> bool {
-        [self.xbar12, self.mu1, self.int11, self.int12, self.v_hat, self.d1_hat]
-            .iter()
-            .all(|v| finite(v.as_slice()))
+        [
+            self.xbar12,
+            self.mu1,
+            self.int11,
+            self.int12,
+            self.v_hat,
+            self.d1_hat,
+        ]
+        .iter()
+        .all(|v| finite(v.as_slice()))
             && finite(&[self.l1, self.rho1])
     }
 }
@@ -382,7 +389,10 @@ mod tests {
             v[0] += DT;
         }
         assert!((s.d1_hat[0] - 1.0).abs() < 1e-3, "{s:?}");
-        assert!(s.d1_hat[1].abs() < 1e-6 && s.d1_hat[2].abs() < 1e-3, "{s:?}");
+        assert!(
+            s.d1_hat[1].abs() < 1e-6 && s.d1_hat[2].abs() < 1e-3,
+            "{s:?}"
+        );
         // Without the observer the same state leaves (69) as the paper has it.
         let at = State {
             d1_hat: V3::new(1.0, 0.0, 0.0),
@@ -391,7 +401,10 @@ mod tests {
         let off = step(&stage().0, &g, &lim, &at, &input(&r, &m)).0;
         let on = step(&k, &g, &lim, &at, &input(&r, &m)).0;
         assert!(off.attitude.theta_d.abs() < 1e-6, "{off:?}");
-        assert!(close(on.attitude.theta_d, libm::atan2f(-1.0, m.g), 1e-4), "{on:?}");
+        assert!(
+            close(on.attitude.theta_d, libm::atan2f(-1.0, m.g), 1e-4),
+            "{on:?}"
+        );
     }
 
     #[test]
