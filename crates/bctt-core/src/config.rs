@@ -148,7 +148,10 @@ pub struct Options {
     /// of `g`, then the horizontal demand, then the rest of the vertical demand, so that
     /// `m |u_1d|` never exceeds the cap. `None`: a saturated `T_d` scales every component alike
     /// (the direction of `u_1d` is kept), and a large lateral demand tilts the vehicle until it
-    /// sinks, while a large climb demand leaves nothing against a lateral disturbance.
+    /// sinks, while a large climb demand leaves nothing against a lateral disturbance. The
+    /// first tier never takes more than 95 % of the cap, so that the horizontal tier keeps at
+    /// least `sqrt(1 - 0.95^2)` = 31 % of it even when this multiple of `g` reaches the cap
+    /// (a lower battery, a heavier vehicle, a smaller thrust reserve).
     pub vertical_priority: Option<f32>,
     /// Limit on the feedback part of the yaw-rate command `psi'` inside (79), rad/s: the
     /// command stays within this much of the yaw command's own rate (`psi_d'`, or the

@@ -299,11 +299,15 @@ fn observe_force(k: &Consts, (v_hat, d1): (V3, V3), chi12: &V3, a_model: &V3) ->
     }
 }
 
+/// The largest share of the thrust cap the vertical tier of [`share_vertical_first`] takes:
+/// the horizontal tier keeps `sqrt(1 - 0.95^2)` = 31 % of the cap, about 18 degrees of tilt.
+const VERTICAL_TIER_MAX: f32 = 0.95;
+
 /// Share the acceleration `a_max` (m/s^2) the thrust cap allows in three tiers: the vertical
 /// demand up to `first` (m/s^2), then the horizontal demand, then the rest of the vertical.
 /// A climb then never takes the authority to steer, and steering never drops the vehicle.
 fn share_vertical_first(u1d: &mut V3, first: f32, a_max: f32) {
-    let first = u1d[2].min(first).min(a_max);
+    let first = u1d[2].min(first).min(VERTICAL_TIER_MAX * a_max);
     let lat_max = libm::sqrtf((a_max * a_max - first * first).max(0.0));
     let lat = libm::sqrtf(u1d[0] * u1d[0] + u1d[1] * u1d[1]);
     if lat > lat_max {
@@ -467,6 +471,20 @@ mod tests {
         let lateral = libm::sqrtf((cap / m.m).powi(2) - (1.1 * m.g).powi(2));
         let theta = libm::atan2f(lateral, 1.1 * m.g);
         assert!((out.attitude.theta_d - theta).abs() < 1e-3, "{out:?}");
+    }
+
+    #[test]
+    fn the_vertical_tier_leaves_room_to_steer_when_it_reaches_the_cap() {
+        // A vertical tier of 2 g against a cap of 1.5 g: the tier takes 95 % of the cap and
+        // the lateral demand gets the rest, sqrt(1 - 0.95^2) of it, instead of nothing.
+        let g = 9.81;
+        let a_max = 1.5 * g;
+        let mut u = V3::new(20.0, 0.0, 30.0);
+        share_vertical_first(&mut u, 2.0 * g, a_max);
+        assert!(close(u[2], 0.95 * a_max, 1e-5), "{u:?}");
+        let lateral = a_max * libm::sqrtf(1.0 - 0.95 * 0.95);
+        assert!(close(u[0], lateral, 1e-3), "{u:?}");
+        assert!(close(u.norm(), a_max, 1e-5), "{u:?}");
     }
 
     #[test]
