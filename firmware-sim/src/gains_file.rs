@@ -15,7 +15,8 @@
 //! "paper74"`, `max_tilt`, `speed_guard`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
 //! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, with_thrust, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
-//! `yaw_reference_direct`, `yaw_robust`, `prop_observer` and `force_observer` in 1/s, `reference_feedforward` in rad/s). The result is validated by `Config::try_new`; a refused value is
+//! `yaw_reference_direct`, `yaw_robust`, `prop_observer` and `force_observer` in 1/s, `reference_feedforward` in rad/s,
+//! `reference_shaping` in 1/s or `false`). The result is validated by `Config::try_new`; a refused value is
 //! reported with the file, line and field.
 
 use crate::fileerr::FileError;
@@ -162,6 +163,8 @@ struct OptionsFile {
     prop_observer: Option<f32>,
     force_observer: Option<f32>,
     reference_feedforward: Option<f32>,
+    /// Poles of the setpoint shaper, 1/s, or `false`.
+    reference_shaping: Option<toml::Value>,
     /// A table of `YawYield` fields, `true` for the defaults, or `false` to track yaw always.
     yaw_yield: Option<YieldFile>,
 }
@@ -367,21 +370,11 @@ fn parse_full(
             options.reference_feedforward = Some(f);
         }
 
-        match &o.vertical_priority {
-            Some(toml::Value::Boolean(false)) => options.vertical_priority = None,
-            Some(toml::Value::Float(k)) => options.vertical_priority = Some(*k as f32),
-            Some(toml::Value::Integer(k)) => options.vertical_priority = Some(*k as f32),
-            Some(other) => {
-                let off = find_key(src, "vertical_priority");
-                return Err(FileError::at(
-                    path,
-                    src,
-                    off,
-                    Some("vertical_priority"),
-                    format!("expected a multiple of g or false, found {other}"),
-                ));
-            }
-            None => {}
+        if let Some(v) = &o.vertical_priority {
+            options.vertical_priority = number_or_off(path, src, "vertical_priority", v)?;
+        }
+        if let Some(v) = &o.reference_shaping {
+            options.reference_shaping = number_or_off(path, src, "reference_shaping", v)?;
         }
         match &o.yaw_yield {
             Some(YieldFile::Off(false)) => options.yaw_yield = None,
@@ -410,6 +403,27 @@ fn parse_full(
         FileError::at(path, src, offset, Some(key), e.to_string())
     })?;
     Ok((gains, options, report))
+}
+
+/// An option that is a number or `false` (off): `Some(x)` or `None`, or an error at `key`.
+fn number_or_off(
+    path: &Path,
+    src: &str,
+    key: &'static str,
+    v: &toml::Value,
+) -> Result<Option<f32>, FileError> {
+    match v {
+        toml::Value::Boolean(false) => Ok(None),
+        toml::Value::Float(k) => Ok(Some(*k as f32)),
+        toml::Value::Integer(k) => Ok(Some(*k as f32)),
+        other => Err(FileError::at(
+            path,
+            src,
+            find_key(src, key),
+            Some(key),
+            format!("expected a number or false, found {other}"),
+        )),
+    }
 }
 
 /// Byte offset of `key = ..` at the start of a line, if present.

@@ -235,6 +235,40 @@ fn gains_files_are_validated_by_the_controller() {
 }
 
 #[test]
+fn the_setpoint_shaper_is_set_turned_off_or_refused_by_line_and_field() {
+    let model = bctt_core::NominalModel::consistent();
+    let resolve = |name: &str, text: &str| {
+        firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
+    };
+    // `robust` has it on; a file turns it off with `false`, or sets its poles.
+    let on = resolve("s0.toml", "base = \"robust\"\n").unwrap();
+    assert_eq!(
+        on.options.reference_shaping,
+        Some(bctt_core::design::ROBUST_SHAPING)
+    );
+    let off = resolve("s1.toml", "[options]\nreference_shaping = false\n").unwrap();
+    assert_eq!(off.options.reference_shaping, None);
+    let set = resolve("s2.toml", "[options]\nreference_shaping = 3\n").unwrap();
+    assert_eq!(set.options.reference_shaping, Some(3.0));
+    // A word, or poles that are not positive: refused at the line and the field.
+    for (text, why) in [
+        (
+            "[options]\n\nreference_shaping = \"fast\"\n",
+            "a number or false",
+        ),
+        ("[options]\n\nreference_shaping = -2.0\n", "positive"),
+    ] {
+        let err = resolve("s3.toml", text).unwrap_err();
+        assert_eq!(
+            (err.line, err.field.as_deref()),
+            (Some(3), Some("reference_shaping")),
+            "{err}"
+        );
+        assert!(err.to_string().contains(why), "{err}");
+    }
+}
+
+#[test]
 fn bad_flags_exit_2() {
     for args in [
         &["run", "--rate", "0"][..],

@@ -46,19 +46,17 @@ fn the_readme_examples_fly_with_their_figures() {
         assert_eq!(code, 0, "{f}: {out}");
         serde_json::from_str::<serde_json::Value>(&out).unwrap()
     };
+    // The step through `robust`'s setpoint shaper: the acceptance bounds (overshoot at most
+    // 15 %, settled to 2 cm within 5 s), and the figures the README prints.
     let step = ex("step.toml");
+    let figure = |k: &str| step["step"][k].as_f64().unwrap();
     assert!(
-        (step["step"]["overshoot"].as_f64().unwrap() - 0.204).abs() < 0.001,
+        figure("overshoot") <= 0.15 && figure("settling_s") <= 5.0,
         "{step}"
     );
-    assert!(
-        (step["step"]["rise_s"].as_f64().unwrap() - 1.30).abs() < 0.01,
-        "{step}"
-    );
-    assert!(
-        (step["step"]["settling_s"].as_f64().unwrap() - 6.277).abs() < 0.01,
-        "{step}"
-    );
+    assert!(figure("overshoot") < 0.001, "{step}");
+    assert!((figure("rise_s") - 2.26).abs() < 0.01, "{step}");
+    assert!((figure("settling_s") - 4.18).abs() < 0.01, "{step}");
     for (f, x, y) in [
         ("circle.toml", 0.193, 0.074),
         ("figure-eight.toml", 0.148, 0.133),

@@ -1,14 +1,15 @@
 //! The BCTTC: the five sub-controllers in cascade, as the paper's block diagram draws them.
 //!
 //! ```text
-//! reference ─> position (58)-(70) ─> extraction (73)-(74) ─> Euler angles (75)-(80)
+//! reference ─> shaper ─> position (58)-(70) ─> extraction (73)-(74) ─> Euler angles (75)-(80)
 //!          ─> body rates (83)-(93), levels (34)-(36) ─> propellers (95)-(106), allocation (100)
 //!          ─> motors (108)-(113) ─> armature voltages
 //! ```
 //!
 //! Each stage is a module with its own constants, state and a pure `step` that returns its
 //! output and its next state ([`crate::position`], [`crate::euler`], [`crate::rates`],
-//! [`crate::propeller`], [`crate::motor`]); the yaw supervisor is [`crate::yaw`]. The levels
+//! [`crate::propeller`], [`crate::motor`]); the yaw supervisor is [`crate::yaw`], and the
+//! setpoint shaper ahead of them, when on, [`crate::shaper`]. The levels
 //! every stage saturates to come from [`Limits`], recomputed from the measured supply:
 //! constraints travel backwards from the motors (Proposition 1).
 
@@ -18,7 +19,7 @@ use crate::io::{check, finite, Measurement, Reference, Signal, StepError};
 use crate::law::{wrap_pi, V3};
 use crate::limits::Limits;
 use crate::yaw::{self, YawMode, THRUST_AT_CAP};
-use crate::{euler, motor, position, propeller, rates};
+use crate::{euler, motor, position, propeller, rates, shaper};
 
 /// Which stages hit their saturation this step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -69,6 +70,7 @@ pub struct Command {
 /// The stages' constants, computed once from the configuration.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Consts {
+    shaper: Option<shaper::Consts>,
     position: position::Consts,
     euler: euler::Consts,
     rates: rates::Consts,
@@ -80,6 +82,7 @@ impl Consts {
     fn new(cfg: &Config) -> Self {
         let (g, o, m, dt) = (cfg.gains(), cfg.options(), cfg.model(), cfg.dt());
         Self {
+            shaper: shaper::Consts::new(o, dt),
             position: position::Consts::new(g, o, m, dt),
             euler: euler::Consts::new(g, o, dt),
             rates: rates::Consts::new(g, o, m, dt),
@@ -93,6 +96,7 @@ impl Consts {
 /// integrals, and the yaw supervisor.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct State {
+    shaper: shaper::State,
     position: position::State,
     euler: euler::State,
     rates: rates::State,
@@ -132,7 +136,8 @@ impl State {
     }
 
     fn is_finite(&self) -> bool {
-        self.position.is_finite()
+        self.shaper.is_finite()
+            && self.position.is_finite()
             && self.euler.is_finite()
             && self.rates.is_finite()
             && self.propeller.is_finite()
@@ -176,6 +181,7 @@ impl Bctt {
 
     fn start(config: &Config, initial: &Measurement) -> State {
         State {
+            shaper: shaper::State::default(),
             position: position::State::at(initial.velocity.into()),
             euler: euler::State::at(initial.euler.into()),
             rates: rates::State::at(initial.rates.into()),
@@ -285,8 +291,14 @@ impl Bctt {
     }
 
     /// The cascade; pure: reads `self`, returns the command and the next state.
-    fn compute(&self, meas: &Measurement, reference: &Reference) -> (Command, State) {
+    fn compute(&self, meas: &Measurement, raw: &Reference) -> (Command, State) {
         let (k, lim, s) = (&self.k, &self.lim, &self.s);
+        // The setpoint shaper, when on, ahead of the cascade.
+        let (shaped, shaper) = match &k.shaper {
+            Some(ks) => shaper::step(ks, &s.shaper, raw),
+            None => (None, s.shaper),
+        };
+        let reference = shaped.as_ref().unwrap_or(raw);
         let (g, opt) = (self.config.gains(), self.config.options());
         let yielded = s.yaw.yielded();
         let chi2 = V3::from(meas.euler);
@@ -326,6 +338,7 @@ impl Bctt {
             voltage: e.saturated,
         };
         let mut next = State {
+            shaper,
             position,
             euler,
             rates,
@@ -443,6 +456,37 @@ mod tests {
         // Back to 1: the nominal constants exactly.
         c.set_thrust_factor(1.0).unwrap();
         assert_eq!(c.config().model(), ctrl_at(&meas).config().model());
+    }
+
+    #[test]
+    fn a_jump_of_the_reference_reaches_the_stages_shaped() {
+        let meas = hover_meas();
+        let mut o = Options::baseline();
+        o.reference_shaping = Some(2.0);
+        let cfg = Config::try_new(model(), Gains::baseline(), o, DT).unwrap();
+        let mut shaped = Bctt::new(cfg, &meas);
+        let mut plain = ctrl_at(&meas);
+        let here = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        let there = Reference::hover([1.0, 0.0, 2.0], 0.0);
+        let same = shaped.step(&meas, &here).unwrap();
+        assert_eq!(same, plain.step(&meas, &here).unwrap());
+        // At the jump the shaped reference is still `here`, with every derivative zero: the
+        // command is exactly the one for `here`. The paper's law pitches at once toward the
+        // new setpoint: (68)-(69) ask for 2.02 m/s^2 (baseline gains), theta_d = 0.2 rad.
+        let held = plain.clone().step(&meas, &here).unwrap();
+        assert_eq!(shaped.step(&meas, &there).unwrap(), held);
+        let jumped = plain.step(&meas, &there).unwrap();
+        assert!(
+            close(jumped.chi2d[1], libm::atan2f(2.02, model().g), 1e-3),
+            "{jumped:?}"
+        );
+        // Then the shaped reference leaves `here` smoothly: after 0.1 s (w t = 0.2) it has
+        // moved 6e-5 m ((w t)^4 / 24), and asks for a tilt of a few milliradians.
+        for _ in 0..100 {
+            shaped.step(&meas, &there).unwrap();
+        }
+        let later = shaped.step(&meas, &there).unwrap();
+        assert!(later.chi2d[1] > 0.0 && later.chi2d[1] < 0.02, "{later:?}");
     }
 
     #[test]

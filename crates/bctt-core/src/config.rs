@@ -198,6 +198,17 @@ pub struct Options {
     /// without, and can be lost where the paper's law only lags (the project's errata,
     /// "Tracking references of one's own"). `None`: the paper's (66) and (75).
     pub reference_feedforward: Option<f32>,
+    /// Shape jumps of the position reference through a critically damped fourth-order
+    /// reference model with its four poles at this many 1/s, ahead of the position stage: a
+    /// step or a new setpoint reaches (63) as the step response of `w^4 / (s + w)^4`,
+    /// continuous up to its jerk, with its velocity, acceleration and jerk fed to the loop like
+    /// any trajectory's, instead of as a jump the loop answers with its overshoot. A jump is
+    /// what neither the previous nor the present reference velocity explains of one period's
+    /// motion, beyond 1e-4 m; a reference that moves as its own velocity says passes unchanged,
+    /// bit for bit, and the first reference after a start or a reset is no jump. Disturbances
+    /// meet the loop as without it. `None`: the paper's law, which sees every jump of
+    /// `chi_11d` whole.
+    pub reference_shaping: Option<f32>,
 }
 
 /// When the yaw torque is saturated and the yaw error beyond `capture_rad` (or the error beyond
@@ -253,6 +264,7 @@ impl Options {
             prop_observer: None,
             force_observer: None,
             reference_feedforward: None,
+            reference_shaping: None,
         }
     }
 
@@ -464,6 +476,9 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     }
     if let Some(r) = options.reference_feedforward {
         positive("options.reference_feedforward", None, r)?;
+    }
+    if let Some(w) = options.reference_shaping {
+        positive("options.reference_shaping", None, w)?;
     }
     if let Some(l) = options.prop_observer {
         positive("options.prop_observer", None, l)?;

@@ -119,7 +119,16 @@ pub struct DesignSpec {
     pub force_observer: Option<f32>,
     /// [`Options::max_yaw_rate`]: the feedback part of the yaw-rate command, rad/s.
     pub max_yaw_rate: Option<f32>,
+    /// [`Options::reference_shaping`]: the poles of the setpoint shaper, 1/s.
+    pub reference_shaping: Option<f32>,
 }
+
+/// The poles of `robust`'s setpoint shaper ([`Options::reference_shaping`]), 1/s: a 1 m step
+/// is then met in 2.26 s (10-90 %), without overshoot, and settles to 2 cm 4.2 s after it.
+/// The loop's own tracking error is what bounds it from above: at 2.7 1/s and more the
+/// vehicle runs past the shaped reference by more than 2 cm (the errata, "A step through a
+/// reference model").
+pub const ROBUST_SHAPING: f32 = 2.2;
 
 /// The bandwidths and authorities a design was built from.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -206,6 +215,7 @@ impl DesignSpec {
             prop_observer: None,
             force_observer: None,
             max_yaw_rate: None,
+            reference_shaping: None,
         }
     }
 
@@ -217,7 +227,8 @@ impl DesignSpec {
     /// instead of 3.5), so that an error of the nominal back-EMF constant is integrated out
     /// within a take-off, and the feedback part of the yaw-rate command held within 0.5 rad/s
     /// of the yaw reference's own rate, so that a yaw error never asks for a yaw torque that
-    /// takes the thrust (the survival matrix's tracked fraction 51 -> 79 %). Chosen on
+    /// takes the thrust (the survival matrix's tracked fraction 51 -> 79 %), and a setpoint
+    /// shaper for jumps of the reference ([`ROBUST_SHAPING`]). Chosen on
     /// distributions, not on the paper flight: the survival matrix, the d2-off batches with and
     /// without sensors, the mismatch batch (see the errata, "A softer rate loop survives the
     /// disturbances" and "The yaw error takes the thrust"). The rate loop of `tuned` asks for
@@ -229,6 +240,7 @@ impl DesignSpec {
         s.reference_feedforward = Some(1.0);
         s.prop_observer = Some(20.0);
         s.max_yaw_rate = Some(0.5);
+        s.reference_shaping = Some(ROBUST_SHAPING);
         s
     }
 
@@ -382,6 +394,7 @@ fn options_of(spec: &DesignSpec) -> Options {
     o.prop_observer = spec.prop_observer;
     o.force_observer = spec.force_observer;
     o.max_yaw_rate = spec.max_yaw_rate;
+    o.reference_shaping = spec.reference_shaping;
     o
 }
 

@@ -18,6 +18,7 @@ mod motor;
 mod position;
 mod propeller;
 mod rates;
+mod shaper;
 mod yaw;
 
 // Around the controller: the gain design, the Theorem 1 certificate, the PD baseline, references.

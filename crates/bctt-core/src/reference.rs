@@ -110,8 +110,10 @@ fn positive(name: &'static str, v: f32) -> Result<(), TrajectoryError> {
     }
 }
 
-/// A position step: hold `from` until `at_s`, then `to` (a jump of the reference; the command
-/// filters of the BCTTC smooth it). Velocity and acceleration are zero.
+/// A position step: hold `from` until `at_s`, then `to`. Velocity and acceleration are zero:
+/// the reference jumps, and the BCTTC's setpoint shaper ([`crate::Options::reference_shaping`])
+/// turns the jump into a smooth approach, or, without it, the loop meets it whole. A step at
+/// `at_s = 0` is no jump: the first reference is `to`, and the vehicle starts away from it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Step {
     /// Before the step, m.
