@@ -85,7 +85,7 @@ impl Traj {
                 "Lissajous about {:?} m, amplitudes {:?} m, frequencies {:?} rad/s, phases {:?} rad",
                 l.center, l.amplitude, l.omega, l.phase
             ),
-            Traj::Waypoints(w) => format!("{} waypoints, minimum jerk between them", w.points().len()),
+            Traj::Waypoints(w) => format!("{} waypoints, minimum snap between them", w.points().len()),
             Traj::Setpoints(s) => format!("{} setpoints from {}", s.len(), s.source()),
         }
     }

@@ -57,17 +57,24 @@ fn the_readme_examples_fly_with_their_figures() {
     assert!(figure("overshoot") < 0.001, "{step}");
     assert!((figure("rise_s") - 2.26).abs() < 0.01, "{step}");
     assert!((figure("settling_s") - 4.18).abs() < 0.01, "{step}");
-    for (f, x, y) in [
-        ("circle.toml", 0.193, 0.074),
-        ("figure-eight.toml", 0.148, 0.133),
-        ("waypoints.toml", 0.032, 0.028),
+    // RMS per axis, m, within the README's last printed digit.
+    for (f, x, y, digit) in [
+        ("circle.toml", 0.193, 0.074, 1e-3),
+        ("figure-eight.toml", 0.148, 0.133, 1e-3),
+        ("waypoints.toml", 0.0007, 0.0007, 1e-4),
     ] {
         let v = ex(f);
         let rms = |a: &str| v["rms"][a].as_f64().unwrap();
         assert!(
-            (rms("x") - x).abs() < 0.001 && (rms("y") - y).abs() < 0.001,
+            (rms("x") - x).abs() < digit && (rms("y") - y).abs() < digit,
             "{f}: {v}"
         );
+        // No voltage bangs: segments whose jerk jumped at a waypoint (quintics) asked the rate
+        // loop for a step of the body rate there, and the voltages swung by up to 14 V within a
+        // tick (chatter 0.240 V); the figure-eight's 0.001 V and the waypoints' 0.020 V are
+        // what tracking alone leaves.
+        let chatter = v["voltage_chatter_v"].as_f64().unwrap();
+        assert!(chatter < 0.05, "{f}: {chatter}");
     }
 }
 

@@ -266,13 +266,15 @@ pub struct Waypoint {
     pub yaw: f32,
 }
 
-/// Piecewise polynomials through up to `N` waypoints, with continuous position, velocity and
-/// acceleration: between two waypoints each axis (and yaw) is the quintic of minimum jerk for
-/// the boundary values at both ends, with the velocity at an interior waypoint the Catmull-Rom
-/// slope `(p_(i+1) - p_(i-1)) / (t_(i+1) - t_(i-1))`, zero velocity at the ends and zero
-/// acceleration at every waypoint. (Minimum jerk segment by segment, not the global
-/// minimum-snap optimum, which needs a linear solve over all segments.) Before the first
-/// waypoint it holds the first, after the last the last.
+/// Piecewise polynomials through up to `N` waypoints, with continuous position, velocity,
+/// acceleration and jerk: between two waypoints each axis (and yaw) is the septic of minimum
+/// snap for the boundary values at both ends, with the velocity at an interior waypoint the
+/// Catmull-Rom slope `(p_(i+1) - p_(i-1)) / (t_(i+1) - t_(i-1))`, zero velocity at the ends
+/// and zero acceleration and jerk at every waypoint. (Minimum snap segment by segment, not the
+/// global minimum-snap optimum, which needs a linear solve over all segments.) The jerk is
+/// continuous because the attitude the reference asks for turns at a rate set by it (74):
+/// a jerk that jumps at a waypoint asks the rate loop for a step of the body rate. Before the
+/// first waypoint it holds the first, after the last the last.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Waypoints<const N: usize> {
     points: [Waypoint; N],
@@ -321,30 +323,36 @@ impl<const N: usize> Waypoints<N> {
     }
 }
 
-/// Position, velocity, acceleration and jerk at `s` in [0, 1] of the quintic from `(p0, v0, 0)`
-/// to `(p1, v1, 0)` over a segment of `h` s.
-fn quintic(p0: f32, v0: f32, p1: f32, v1: f32, h: f32, s: f32) -> [f32; 4] {
-    // Hermite basis of the quintic with zero end accelerations, in the normalized time s.
-    let (s2, s3) = (s * s, s * s * s);
-    let (s4, s5) = (s3 * s, s3 * s2);
-    let h00 = 1.0 - 10.0 * s3 + 15.0 * s4 - 6.0 * s5;
-    let h10 = s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5;
-    let h01 = 10.0 * s3 - 15.0 * s4 + 6.0 * s5;
-    let h11 = -4.0 * s3 + 7.0 * s4 - 3.0 * s5;
-    let d00 = -30.0 * s2 + 60.0 * s3 - 30.0 * s4;
-    let d10 = 1.0 - 18.0 * s2 + 32.0 * s3 - 15.0 * s4;
-    let d11 = -12.0 * s2 + 28.0 * s3 - 15.0 * s4;
-    let a00 = -60.0 * s + 180.0 * s2 - 120.0 * s3;
-    let a10 = -36.0 * s + 96.0 * s2 - 60.0 * s3;
-    let a11 = -24.0 * s + 84.0 * s2 - 60.0 * s3;
-    let p = h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1;
-    let v = (d00 * p0 + d10 * h * v0 - d00 * p1 + d11 * h * v1) / h;
-    let a = (a00 * p0 + a10 * h * v0 - a00 * p1 + a11 * h * v1) / (h * h);
-    let j00 = -60.0 + 360.0 * s - 360.0 * s2;
-    let j10 = -36.0 + 192.0 * s - 180.0 * s2;
-    let j11 = -24.0 + 168.0 * s - 180.0 * s2;
-    let j = (j00 * p0 + j10 * h * v0 - j00 * p1 + j11 * h * v1) / (h * h * h);
-    [p, v, a, j]
+/// `c_4 s^4 + c_5 s^5 + c_6 s^6 + c_7 s^7` and its first three derivatives in `s`.
+fn quartic_to_septic(c: [f32; 4], s: f32) -> [f32; 4] {
+    let [c4, c5, c6, c7] = c;
+    let s2 = s * s;
+    [
+        s2 * s2 * (c4 + s * (c5 + s * (c6 + s * c7))),
+        s2 * s * (4.0 * c4 + s * (5.0 * c5 + s * (6.0 * c6 + s * 7.0 * c7))),
+        s2 * (12.0 * c4 + s * (20.0 * c5 + s * (30.0 * c6 + s * 42.0 * c7))),
+        s * (24.0 * c4 + s * (60.0 * c5 + s * (120.0 * c6 + s * 210.0 * c7))),
+    ]
+}
+
+/// Position, velocity, acceleration and jerk at `s` in [0, 1] of the septic from
+/// `(p0, v0, 0, 0)` to `(p1, v1, 0, 0)` (position, velocity, acceleration, jerk) over a
+/// segment of `h` s: the polynomial of minimum snap for those end values.
+fn septic(p0: f32, v0: f32, p1: f32, v1: f32, h: f32, s: f32) -> [f32; 4] {
+    // Hermite basis with zero end accelerations and jerks, in the normalized time s:
+    // p = p0 + (p1 - p0) H(s) + h v0 G0(s) + h v1 G1(s).
+    let hp = quartic_to_septic([35.0, -84.0, 70.0, -20.0], s);
+    let mut g0 = quartic_to_septic([-20.0, 45.0, -36.0, 10.0], s);
+    g0[0] += s;
+    g0[1] += 1.0;
+    let g1 = quartic_to_septic([-15.0, 39.0, -34.0, 10.0], s);
+    let mut scale = 1.0;
+    core::array::from_fn(|n| {
+        let d = (p1 - p0) * hp[n] + h * (v0 * g0[n] + v1 * g1[n]);
+        let out = if n == 0 { p0 + d } else { d * scale };
+        scale /= h;
+        out
+    })
 }
 
 impl<const N: usize> Trajectory for Waypoints<N> {
@@ -365,7 +373,7 @@ impl<const N: usize> Trajectory for Waypoints<N> {
         let s = ((t - a.t_s) / h).clamp(0.0, 1.0);
         let mut r = Reference::default();
         for k in 0..3 {
-            let [p, v, acc, jerk] = quintic(
+            let [p, v, acc, jerk] = septic(
                 a.position[k],
                 self.vel[i][k],
                 b.position[k],
@@ -378,7 +386,7 @@ impl<const N: usize> Trajectory for Waypoints<N> {
             r.acceleration[k] = acc;
             r.jerk[k] = jerk;
         }
-        let [yaw, yaw_rate, _, _] = quintic(a.yaw, self.vel[i][3], b.yaw, self.vel[i + 1][3], h, s);
+        let [yaw, yaw_rate, _, _] = septic(a.yaw, self.vel[i][3], b.yaw, self.vel[i + 1][3], h, s);
         r.yaw = yaw;
         r.yaw_rate = yaw_rate;
         r
@@ -487,11 +495,15 @@ mod tests {
                 assert!((r.position[k] - p.position[k]).abs() < 1e-5);
             }
         }
-        // Across a joint, velocity and acceleration do not jump.
+        // Across a joint, velocity, acceleration and jerk do not jump: 1e-4 s either side of
+        // it each moves by no more than its next derivative allows (the jerk, zero at the
+        // joint on both sides, by less than 1e-2 m/s^3; the quintics' jumped by the full
+        // jerk at the joint, some m/s^3).
         let (a, b) = (w.sample(2.0 - 1e-4), w.sample(2.0 + 1e-4));
         for k in 0..3 {
             assert!((a.velocity[k] - b.velocity[k]).abs() < 1e-3);
             assert!((a.acceleration[k] - b.acceleration[k]).abs() < 1e-2);
+            assert!((a.jerk[k] - b.jerk[k]).abs() < 1e-2, "{a:?} {b:?}");
         }
         for t in [0.7, 3.3, 5.5] {
             derivatives_match(&w, t, 2e-3);
