@@ -346,13 +346,9 @@ fn septic(p0: f32, v0: f32, p1: f32, v1: f32, h: f32, s: f32) -> [f32; 4] {
     g0[0] += s;
     g0[1] += 1.0;
     let g1 = quartic_to_septic([-15.0, 39.0, -34.0, 10.0], s);
-    let mut scale = 1.0;
-    core::array::from_fn(|n| {
-        let d = (p1 - p0) * hp[n] + h * (v0 * g0[n] + v1 * g1[n]);
-        let out = if n == 0 { p0 + d } else { d * scale };
-        scale /= h;
-        out
-    })
+    // The n-th derivative in s, divided by h^n for the derivative in time.
+    let d = |n: usize| (p1 - p0) * hp[n] + h * (v0 * g0[n] + v1 * g1[n]);
+    [p0 + d(0), d(1) / h, d(2) / (h * h), d(3) / (h * h * h)]
 }
 
 impl<const N: usize> Trajectory for Waypoints<N> {

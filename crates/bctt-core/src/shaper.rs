@@ -21,10 +21,10 @@
 //! the attitude of (74) follows the acceleration and its rate the jerk, so a jerk that jumps
 //! asks the rate loop for a step of the body rate that the rotors cannot slew (a third-order
 //! model at 3 1/s saturates the pitch torque for 0.4 s on a 1 m step and loses 0.4 m of
-//! height); with four, the body rate starts from zero and the torque stays finite. A reference that moves as
-//! its own velocity says (every trajectory of [`crate::reference`]) has no jump: the offset
-//! stays zero and the reference passes unchanged, bit for bit. The response to disturbances
-//! is the loop's own either way.
+//! height); with four, the body rate starts from zero and the torque stays finite. A
+//! reference that moves as its own velocity says (every trajectory of [`crate::reference`])
+//! has no jump: the offset stays zero and the reference passes unchanged, bit for bit. The
+//! response to disturbances is the loop's own either way.
 //!
 //! A jump is the part of one period's motion of `chi_11d` that neither its previous nor its
 //! present velocity explains. Per axis, with `a = p_k - p_(k-1) - v_(k-1) dt` and
@@ -37,7 +37,7 @@
 //! close, as in the paper.
 
 use crate::config::Options;
-use crate::io::Reference;
+use crate::io::{finite, Reference};
 use crate::law::V3;
 
 /// The least unexplained motion of the reference in one period taken as a jump, m.
@@ -50,8 +50,8 @@ const IDLE: f32 = 1e-7;
 /// The shaper's constants.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Consts {
-    /// `w`, 1/s.
-    w: f32,
+    /// `[w, w^2, w^3]`: the lags' differences to the offset's derivatives.
+    w: [f32; 3],
     /// `e^(-w dt)`.
     decay: f32,
     /// `e^(-w dt) (w dt)^n / n!` for n = 1, 2, 3: what each lag takes from the lags before it
@@ -67,7 +67,7 @@ impl Consts {
         o.reference_shaping.map(|w| {
             let (h, decay) = (w * dt, libm::expf(-w * dt));
             Self {
-                w,
+                w: [w, w * w, w * w * w],
                 decay,
                 spill: [decay * h, decay * h * h / 2.0, decay * h * h * h / 6.0],
                 dt,
@@ -91,7 +91,9 @@ pub(crate) struct State {
 impl State {
     /// Every value finite.
     pub fn is_finite(&self) -> bool {
-        self.z.iter().all(|v| v.iter().all(|x| x.is_finite()))
+        finite(&core::array::from_fn::<f32, 12, _>(|i| {
+            self.z[i / 3][i % 3]
+        }))
     }
 }
 
@@ -133,13 +135,13 @@ pub(crate) fn step(k: &Consts, s: &State, r: &Reference) -> (Option<Reference>, 
         return (None, next);
     }
     let [z1, z2, z3, z4] = next.z;
-    let w = k.w;
+    let [w, w2, w3] = k.w;
     let shaped = |a: [f32; 3], d: V3| -> [f32; 3] { (V3::from(a) + d).into() };
     let out = Reference {
         position: shaped(r.position, z4),
         velocity: shaped(r.velocity, (z3 - z4) * w),
-        acceleration: shaped(r.acceleration, (z2 - z3 * 2.0 + z4) * (w * w)),
-        jerk: shaped(r.jerk, (z1 - z2 * 3.0 + z3 * 3.0 - z4) * (w * w * w)),
+        acceleration: shaped(r.acceleration, (z2 - z3 * 2.0 + z4) * w2),
+        jerk: shaped(r.jerk, (z1 - z2 * 3.0 + z3 * 3.0 - z4) * w3),
         ..*r
     };
     let (e, [h1, h2, h3]) = (k.decay, k.spill);
