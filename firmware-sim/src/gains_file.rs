@@ -12,7 +12,7 @@
 //! (`p11, p12, p2, p3, p4, p5, k11, k12, k2, k4, k5, beta, gamma_l, gamma_rho, kappa_l,
 //! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =
 //! "yaw-first" | "roll-pitch-first"`, `thrust_reserve`, `extraction = "nonsingular" |
-//! "paper74"`, `max_tilt`, `speed_guard`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
+//! "paper74"`, `max_tilt`, `speed_guard`, `dead_zone_inverse`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
 //! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, with_thrust, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
 //! `yaw_reference_direct`, `yaw_robust`, `prop_observer` and `force_observer` in 1/s, `reference_feedforward` in rad/s,
@@ -153,6 +153,7 @@ struct OptionsFile {
     extraction: Option<Spanned<String>>,
     max_tilt: Option<f32>,
     speed_guard: Option<bool>,
+    dead_zone_inverse: Option<bool>,
     yaw_from_measurement: Option<bool>,
     anti_windup: Option<bool>,
     /// A multiple of g, or `false`.
@@ -344,6 +345,9 @@ fn parse_full(
         }
         if let Some(g) = o.speed_guard {
             options.speed_guard = g;
+        }
+        if let Some(g) = o.dead_zone_inverse {
+            options.dead_zone_inverse = g;
         }
         if let Some(g) = o.yaw_from_measurement {
             options.yaw_from_measurement = g;

@@ -269,6 +269,31 @@ fn the_setpoint_shaper_is_set_turned_off_or_refused_by_line_and_field() {
 }
 
 #[test]
+fn the_dead_zone_inverse_is_robusts_and_a_file_sets_it() {
+    let model = bctt_core::NominalModel::consistent();
+    let resolve = |name: &str, text: &str| {
+        firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
+    };
+    assert!(
+        resolve("z0.toml", "base = \"robust\"\n")
+            .unwrap()
+            .options
+            .dead_zone_inverse
+    );
+    assert!(
+        !resolve("z1.toml", "base = \"tuned\"\n")
+            .unwrap()
+            .options
+            .dead_zone_inverse
+    );
+    let off = resolve("z2.toml", "[options]\ndead_zone_inverse = false\n").unwrap();
+    assert!(!off.options.dead_zone_inverse);
+    let err = resolve("z3.toml", "[options]\n\ndead_zone_inverse = 1\n").unwrap_err();
+    assert_eq!(err.line, Some(3), "{err}");
+    assert!(err.to_string().contains("dead_zone_inverse"), "{err}");
+}
+
+#[test]
 fn bad_flags_exit_2() {
     for args in [
         &["run", "--rate", "0"][..],

@@ -135,6 +135,15 @@ pub struct Options {
     /// but nothing in (108)-(113) enforces it: after a full-voltage climb the literal
     /// `mu_5` has wound up and the motor overshoots `w_e^m` by about 0.6 %.
     pub speed_guard: bool,
+    /// Invert the ESC's dead zone in the command: send `v_5 + u_5^0`, so that the motor gets
+    /// the `v_5` of (112) and (113)'s `mu_5` learns only what the ESC's saturation takes.
+    /// The literal (112) treats `v_5` as the applied voltage; the ESC (18)-(19) subtracts
+    /// `u_5^0` from it, and `mu_5`, which (109) subtracts from a speed, settles at `-u_5^0`:
+    /// the motors track 0.2 rad/s low, and every stage above learns that offset in its
+    /// integral. From the exact hover point the literal law starts 0.2 V low and the vehicle
+    /// sags 2.4 cm over 3 s, then overshoots 1.5 cm, while the propeller integral catches up
+    /// (the project's errata, "The ESC dead zone inverted").
+    pub dead_zone_inverse: bool,
     /// Extract the attitude (74) with the measured yaw instead of `psi_d`: when yaw lags or
     /// yields, the thrust still points where the position loop asks.
     pub yaw_from_measurement: bool,
@@ -254,6 +263,7 @@ impl Options {
             extraction: Extraction::Nonsingular,
             max_tilt: DEFAULT_MAX_TILT,
             speed_guard: false,
+            dead_zone_inverse: false,
             yaw_from_measurement: false,
             anti_windup: false,
             yaw_yield: None,

@@ -121,6 +121,8 @@ pub struct DesignSpec {
     pub max_yaw_rate: Option<f32>,
     /// [`Options::reference_shaping`]: the poles of the setpoint shaper, 1/s.
     pub reference_shaping: Option<f32>,
+    /// [`Options::dead_zone_inverse`].
+    pub dead_zone_inverse: bool,
 }
 
 /// The poles of `robust`'s setpoint shaper ([`Options::reference_shaping`]), 1/s: a 1 m step
@@ -216,6 +218,7 @@ impl DesignSpec {
             force_observer: None,
             max_yaw_rate: None,
             reference_shaping: None,
+            dead_zone_inverse: false,
         }
     }
 
@@ -228,7 +231,9 @@ impl DesignSpec {
     /// within a take-off, and the feedback part of the yaw-rate command held within 0.5 rad/s
     /// of the yaw reference's own rate, so that a yaw error never asks for a yaw torque that
     /// takes the thrust (the survival matrix's tracked fraction 51 -> 79 %), and a setpoint
-    /// shaper for jumps of the reference ([`ROBUST_SHAPING`]). Chosen on
+    /// shaper for jumps of the reference ([`ROBUST_SHAPING`]), and the ESC dead zone inverted
+    /// in the motor command ([`Options::dead_zone_inverse`]), so that a start at the hover
+    /// point holds it. Chosen on
     /// distributions, not on the paper flight: the survival matrix, the d2-off batches with and
     /// without sensors, the mismatch batch (see the errata, "A softer rate loop survives the
     /// disturbances" and "The yaw error takes the thrust"). The rate loop of `tuned` asks for
@@ -241,6 +246,7 @@ impl DesignSpec {
         s.prop_observer = Some(20.0);
         s.max_yaw_rate = Some(0.5);
         s.reference_shaping = Some(ROBUST_SHAPING);
+        s.dead_zone_inverse = true;
         s
     }
 
@@ -395,6 +401,7 @@ fn options_of(spec: &DesignSpec) -> Options {
     o.force_observer = spec.force_observer;
     o.max_yaw_rate = spec.max_yaw_rate;
     o.reference_shaping = spec.reference_shaping;
+    o.dead_zone_inverse = spec.dead_zone_inverse;
     o
 }
 

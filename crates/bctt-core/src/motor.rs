@@ -41,6 +41,9 @@ pub(crate) struct Consts {
     inv_g5_dt: f32,
     /// ESC dead zone `u_5^0`, V.
     u_dead: f32,
+    /// What is added to `v_5` before the ESC: `u_5^0` with [`Options::dead_zone_inverse`],
+    /// else 0, V.
+    dead_zone_offset: f32,
     /// Control period, s.
     dt: f32,
     /// [`Options::speed_guard`]: enforce (28) on the command.
@@ -63,6 +66,7 @@ impl Consts {
             g5: m.g5(),
             inv_g5_dt: 1.0 / (m.g5() * dt),
             u_dead: m.u_dead,
+            dead_zone_offset: if o.dead_zone_inverse { m.u_dead } else { 0.0 },
             dt,
             speed_guard: o.speed_guard,
         }
@@ -136,14 +140,18 @@ pub(crate) fn step(
     let s5 = e5 + k5.component_mul(&s.int5); // (111)
     let xbar5_dot = (chi5d - s.xbar5) * k.filter.inv_eps; // (108)
     let th5 = s5.map(|v| smooth_sign(v, k.inv_width));
-    let f5 = chi5.map(|we| -(k.back_emf * we + k.nr * we * we.abs()) * k.inv_jeq); // (20)
-                                                                                   // (112).
+    // (20).
+    let f5 = chi5.map(|we| -(k.back_emf * we + k.nr * we * we.abs()) * k.inv_jeq);
+    // (112).
     let v5 = (xbar5_dot - f5 - k5.component_mul(&e5) - p5.component_mul(&s5) - s.mu5 * k.g5
         + y5 * k.beta
         - th5 * s.l5)
         / k.g5;
-    // (113): mu_5' = G_5 (u_5(v_5) - v_5 - mu_5), with u_5 the ESC model (18)-(19).
-    let u5 = v5.map(|v| esc(v, k.u_dead, lim.u_top));
+    // The command the ESC is sent: v_5, or v_5 + u_5^0 with the dead zone inverted.
+    let command = v5.add_scalar(k.dead_zone_offset);
+    // (113): mu_5' = G_5 (u_5(v_5) - v_5 - mu_5), with u_5 the ESC model (18)-(19) applied
+    // to the command: with the dead zone inverted, u_5 - v_5 is what the saturation cuts.
+    let u5 = command.map(|v| esc(v, k.u_dead, lim.u_top));
     let next = State {
         mu5: zoh4(&s.mu5, k.mu_decay, &(u5 - v5)),
         l5: k.l.next(s.l5, s5.dot(&th5)),
@@ -151,7 +159,7 @@ pub(crate) fn step(
         int5: s.int5 + e5 * k.dt,
     };
     let voltages = V4::from_fn(|i, _| {
-        let mut v = v5[i];
+        let mut v = command[i];
         if k.speed_guard {
             // (28) enforced: the applied voltage that holds w_e^m, plus what closes the
             // remaining gap in one tick, plus the dead zone the ESC will subtract.
@@ -163,7 +171,7 @@ pub(crate) fn step(
     let out = Output {
         chi5d,
         voltages,
-        saturated: voltages != v5,
+        saturated: voltages != command,
     };
     (out, next)
 }
@@ -208,6 +216,49 @@ mod tests {
             );
         }
         assert!(!out.saturated);
+    }
+
+    #[test]
+    fn the_dead_zone_inverted_holds_hover_from_the_first_tick() {
+        let (_, g, lim, m) = stage();
+        let mut o = Options::baseline();
+        o.dead_zone_inverse = true;
+        let k = Consts::new(&g, &o, &m, DT);
+        let h = m.hover();
+        let mut s = State::at(V4::repeat(h.we));
+        let u4 = V4::repeat(u4_for(&m, h.we));
+        for _ in 0..100 {
+            let (out, next) = step(&k, &g, &lim, &s, &V4::repeat(h.we), &u4);
+            for i in 0..4 {
+                // The ESC is sent v_5 + u_5^0 and applies v_5, the hover voltage of (112):
+                // u_5(v_5 + u_5^0) - v_5 = 0, so mu_5 of (113) stays at zero.
+                assert!(
+                    close(out.voltages[i], h.voltage + m.u_dead, 1e-4),
+                    "{out:?}"
+                );
+                assert!(next.mu5[i].abs() < 1e-4, "{next:?}");
+            }
+            assert!(!out.saturated);
+            s = next;
+        }
+    }
+
+    #[test]
+    fn at_full_voltage_the_inverted_dead_zone_leaves_mu5_the_saturation_only() {
+        let (_, g, lim, m) = stage();
+        let mut o = Options::baseline();
+        o.dead_zone_inverse = true;
+        o.speed_guard = false;
+        let k = Consts::new(&g, &o, &m, DT);
+        let s = State::at(V4::repeat(100.0));
+        let (out, next) = step(&k, &g, &lim, &s, &V4::repeat(100.0), &V4::repeat(10.0));
+        // Asked far past the supply: the command is clipped to u_top, the ESC applies
+        // u_top - u_5^0, and mu_5 moves towards that minus v_5, the part the saturation cut.
+        for i in 0..4 {
+            assert!(close(out.voltages[i], lim.u_top, 1e-6), "{out:?}");
+            assert!(next.mu5[i] < 0.0, "{next:?}");
+        }
+        assert!(out.saturated);
     }
 
     #[test]
