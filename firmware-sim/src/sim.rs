@@ -215,11 +215,13 @@ pub fn build_source(spec: &FlightSpec, dt: f64) -> Result<SimSource, SimError> {
         crate::sensors::rotor_model(&spec.nominal),
     );
     cfg.pose_delay_ticks = profile.pose_ticks(dt).1;
-    // The filter is told the profile's own figures: the pose latency and noise, and the
-    // accelerometer's white noise as its process noise (floored so that a noiseless profile
-    // still gives a well-conditioned filter).
+    // The filter is told the profile's own figures: the pose latency and noise (position and
+    // attitude), the accelerometer's white noise as its process noise and the gyro's as the
+    // tilt's walk (floored so that a noiseless profile still gives a well-conditioned filter).
     cfg.position_noise = (profile.pose_position_noise as f32).max(1e-4);
     cfg.accel_noise = (profile.accel_noise as f32).max(0.01);
+    cfg.attitude_noise = (profile.pose_attitude_noise as f32).max(1e-4);
+    cfg.gyro_noise = profile.gyro_noise as f32;
     if spec.identify {
         cfg.thrust_per_square = spec.nominal.b / spec.nominal.m;
     }

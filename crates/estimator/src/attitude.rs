@@ -76,7 +76,8 @@ impl<const D: usize> Attitude<D> {
     }
 
     /// Correct with an attitude `measured` `ago` ticks ago; `interval_s` since the last fix;
-    /// the step is spread over `spread` ticks.
+    /// the step is spread over `spread` ticks. Returns the innovation (the rotation from the
+    /// estimate of that time to the measurement) and the turn applied, both body axes, rad.
     pub fn correct(
         &mut self,
         measured: &Q,
@@ -84,7 +85,7 @@ impl<const D: usize> Attitude<D> {
         gains: (f32, f32),
         interval_s: f32,
         spread: u16,
-    ) {
+    ) -> (V3, V3) {
         let (kp, ki) = gains;
         // The rotation, in body axes, that takes the estimate of that time to the measurement.
         let e = (self.at(ago).inverse() * measured).scaled_axis();
@@ -102,5 +103,6 @@ impl<const D: usize> Attitude<D> {
         // A gyro reading high makes the estimate run ahead (e against the motion): the bias
         // follows -e.
         self.bias -= e * (ki * interval_s);
+        (e, turn)
     }
 }

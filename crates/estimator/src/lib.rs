@@ -171,6 +171,15 @@ pub struct Config {
     pub spread_ticks: u16,
     /// Pose-fix position noise, m.
     pub position_noise: f32,
+    /// Pose-fix attitude noise, rad: with the specific force, the noise of the tilt the
+    /// position filter takes from each fix (`position.rs`).
+    pub attitude_noise: f32,
+    /// Gyro white noise per sample, rad/s: the random walk it gives the attitude's tilt error
+    /// between fixes.
+    pub gyro_noise: f32,
+    /// Random walk of the attitude filter's tilt error beyond the gyro's noise (its bias not
+    /// yet learnt), rad per square-root second.
+    pub tilt_walk: f32,
     /// How many ticks old a pose fix is when it arrives.
     pub pose_delay_ticks: usize,
     /// The rotor constants of (14)-(16).
@@ -202,6 +211,9 @@ impl Config {
             accel_bias_initial: 0.1,
             spread_ticks: libm::roundf(0.01 / dt_s).max(1.0) as u16,
             position_noise: 0.01,
+            attitude_noise: 0.005,
+            gyro_noise: 0.01,
+            tilt_walk: 0.001,
             pose_delay_ticks: libm::roundf(0.01 / dt_s) as usize,
             rotor,
             thrust_per_square: 0.0,
@@ -267,6 +279,7 @@ impl<const D: usize> Estimator<D> {
             ("kp", cfg.kp),
             ("accel_noise", cfg.accel_noise),
             ("position_noise", cfg.position_noise),
+            ("attitude_noise", cfg.attitude_noise),
             ("accel_bias_walk", cfg.accel_bias_walk),
             ("accel_bias_initial", cfg.accel_bias_initial),
             ("rotor.n", r.n),
@@ -280,8 +293,14 @@ impl<const D: usize> Estimator<D> {
                 return Err(ConfigError { field });
             }
         }
-        if !(cfg.ki.is_finite() && cfg.ki >= 0.0) {
-            return Err(ConfigError { field: "ki" });
+        for (field, v) in [
+            ("ki", cfg.ki),
+            ("gyro_noise", cfg.gyro_noise),
+            ("tilt_walk", cfg.tilt_walk),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ConfigError { field });
+            }
         }
         if !(cfg.thrust_per_square.is_finite() && cfg.thrust_per_square >= 0.0) {
             return Err(ConfigError {
@@ -333,6 +352,7 @@ impl<const D: usize> Estimator<D> {
                 start.velocity.into(),
                 cfg.position_noise,
                 cfg.accel_bias_initial,
+                cfg.gravity * cfg.attitude_noise,
             ),
             prop,
             thrust,
@@ -361,12 +381,18 @@ impl<const D: usize> Estimator<D> {
             spread: c.spread_ticks,
             qa: c.accel_noise * c.accel_noise,
             qb: c.accel_bias_walk * c.accel_bias_walk * c.dt_s,
+            // The tilt's walk per tick, as an input error at hover (|f| = g).
+            qc: c.gravity
+                * c.gravity
+                * (c.gyro_noise * c.gyro_noise * c.dt_s * c.dt_s
+                    + c.tilt_walk * c.tilt_walk * c.dt_s),
         }
     }
 
     fn estimate(&self, rates: &V3, motor: [f32; 4], specific_force: [f32; 3]) -> Estimate {
         let (p, v) = self.pos.output(&self.model);
-        let (roll, pitch, yaw) = self.att.output(self.cfg.spread_ticks).euler_angles();
+        let q = self.att.output(self.cfg.spread_ticks);
+        let (roll, pitch, yaw) = (q * self.tilt_fix(&q, &specific_force)).euler_angles();
         Estimate {
             position: p.into(),
             velocity: v.into(),
@@ -378,6 +404,36 @@ impl<const D: usize> Estimator<D> {
             gyro_bias: self.att.bias.into(),
             accel_bias: self.pos.bias().into(),
             thrust_factor: self.thrust.as_ref().map_or(1.0, Thrust::factor),
+        }
+    }
+
+    /// The rotation (body axes) that takes the attitude filter's `q` to the estimate: its
+    /// tilt error `delta` makes the input error `c = R (delta x f)` for the specific force `f`
+    /// (body), so `delta`'s part across `f` is `f x (R^T c) / |f|^2`, turned back here. Below
+    /// a quarter of gravity the tilt is not observable through the force, and nothing is
+    /// turned.
+    fn tilt_fix(&self, q: &UnitQuaternion<f32>, specific_force: &[f32; 3]) -> UnitQuaternion<f32> {
+        let f = V3::from(*specific_force);
+        let f2 = f.norm_squared();
+        let floor = 0.0625 * self.cfg.gravity * self.cfg.gravity;
+        if f2 < floor {
+            return UnitQuaternion::identity();
+        }
+        let c = q.inverse_transform_vector(&self.pos.tilt(&self.model));
+        UnitQuaternion::from_scaled_axis(-f.cross(&c) / f2)
+    }
+
+    /// What the attitude filter's innovation `e` and turn (body axes, rad) at a fix, at the
+    /// attitude `q` of the fix's time, tell the position filter of the tilt term.
+    fn tilt_of(&self, q: &UnitQuaternion<f32>, e: &V3, turn: &V3, f: &V3) -> position::Tilt {
+        let c = |d: &V3| {
+            let v = q.transform_vector(&d.cross(f));
+            nalgebra::Vector2::new(v[0], v[1])
+        };
+        position::Tilt {
+            measured: c(&-e),
+            sigma: f.norm() * self.cfg.attitude_noise,
+            shift: c(turn),
         }
     }
 
@@ -412,9 +468,13 @@ impl<const D: usize> Estimator<D> {
             let ago = c.pose_delay_ticks;
             let gains = (c.kp, c.ki);
             let spread = c.spread_ticks;
-            self.att
+            let then = self.att.at(ago);
+            let (e, turn) = self
+                .att
                 .correct(&quaternion(&p.euler), ago, gains, interval, spread);
-            self.pos.correct(&p.position.into(), c.position_noise, &m);
+            let tilt = self.tilt_of(&then, &e, &turn, &V3::from(specific_force));
+            self.pos
+                .correct(&p.position.into(), c.position_noise, &tilt, &m);
             self.since_fix = 0;
         }
         if let Some(t) = &mut self.thrust {

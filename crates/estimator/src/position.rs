@@ -1,13 +1,27 @@
-//! Position, velocity and the accelerometer's bias: a Kalman filter per axis on a delayed
-//! horizon, the scheme of PX4's EKF2.
+//! Position, velocity, the accelerometer's bias and the attitude's tilt error: a Kalman filter
+//! per axis on a delayed horizon, the scheme of PX4's EKF2.
 //!
-//! State per axis `[p, v, b]`: position (m), velocity (m/s) and the bias of the earth-frame
-//! acceleration input (m/s^2). With the input `a` (the rotated specific force minus gravity):
-//! `p+ = p + v dt + (a - b) dt^2 / 2`, `v+ = v + (a - b) dt`, `b+ = b`. Process noise: the
-//! input's white noise `sigma_a` (m/s^2 per sample) and a random walk of the bias,
-//! `sigma_b` (m/s^2 per square-root second; a body-axis bias turns in the earth frame as the
-//! vehicle yaws). Measurement: a pose fix's position, noise `sigma_p` (m). The three axes
-//! share one covariance (same noise, same timing).
+//! State per horizontal axis `[p, v, b, c]`: position (m), velocity (m/s), the bias of the
+//! earth-frame acceleration input (m/s^2), and `c`, the error the attitude estimate's tilt
+//! makes in that input (m/s^2). The vertical axis has `[p, v, b]` (a tilt error of a few
+//! milliradians moves the vertical input by its square). With the input `a` (the specific
+//! force rotated by the attitude estimate, minus gravity): `p+ = p + v dt + (a - b - c)
+//! dt^2 / 2`, `v+ = v + (a - b - c) dt`, `b+ = b`, `c+ = c`. Process noise: the input's white
+//! noise `sigma_a` (m/s^2 per sample), a random walk of the bias, `sigma_b` (m/s^2 per
+//! square-root second; a body-axis bias turns in the earth frame as the vehicle yaws), and a
+//! random walk of `c`, the gyro's noise turning the attitude. Measurements: a pose fix's
+//! position, noise `sigma_p` (m), and the attitude filter's innovation at the same fix, which
+//! measures `c` directly (the pose's attitude noise times the specific force).
+//!
+//! Why the tilt is a state: a tilt error `delta` of the attitude estimate is also an error of
+//! the force the controller points, so the vehicle accelerates by `|f| delta` where the input
+//! says it does not. The pose's attitude alone knows `delta` to its own noise at every
+//! frequency (the attitude filter follows it below its gain); the position fixes know the
+//! acceleration better below about 0.35 Hz (position noise differentiated twice), and there
+//! the pose's attitude noise was the largest cause of a hovering vehicle's wander. Both are
+//! fused here, and the estimate's attitude is the attitude filter's turned by the `c` found.
+//! A constant `c` and a constant `b` look alike to the position fixes; the attitude's own
+//! measurement of `c` tells them apart.
 //!
 //! A fix arrives `delay` ticks after the instant it describes. The filter itself runs at that
 //! instant, the *delayed horizon*: every tick it is advanced with the input of `delay` ticks
@@ -17,11 +31,13 @@
 //! Each fix moves the present estimate by a step, and a step in the velocity the controller
 //! feeds back is a step in thrust. The estimate handed out is therefore the present one minus
 //! the last step, which decays linearly to nothing over `spread` ticks: the same correction,
-//! spread out, as EKF2's output predictor does with its time constant.
+//! spread out, as EKF2's output predictor does with its time constant. The tilt term's step
+//! is spread with the attitude filter's.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix4, SMatrix, Vector2, Vector3, Vector4};
 
 type V3 = Vector3<f32>;
+type V2 = Vector2<f32>;
 
 /// The filter.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -29,18 +45,23 @@ pub(crate) struct Position<const D: usize> {
     /// Inputs of the last `D` ticks, the newest at `head`.
     inputs: [V3; D],
     head: usize,
-    /// At the delayed horizon: position, velocity, bias and the shared covariance
-    /// (upper triangle, `[pp, pv, pb, vv, vb, bb]`).
+    /// At the delayed horizon: position, velocity, bias, the tilt term (its z is 0), the
+    /// covariance the two horizontal axes share (upper triangle of `[p, v, b, c]`) and the
+    /// vertical axis's (upper triangle of `[p, v, b]`).
     p: V3,
     v: V3,
     b: V3,
-    cov: [f32; 6],
+    c: V3,
+    cov_h: [f32; 10],
+    cov_v: [f32; 6],
     /// The present: position and velocity.
     now_p: V3,
     now_v: V3,
-    /// The last fix's step of the present estimate, still to be spread, and the ticks left.
+    /// The last fix's step of the present estimate and of the tilt term, still to be spread,
+    /// and the ticks left.
     step_p: V3,
     step_v: V3,
+    step_c: V3,
     left: u16,
 }
 
@@ -50,44 +71,109 @@ pub(crate) struct Model {
     pub dt: f32,
     pub delay: usize,
     pub spread: u16,
-    /// Per-tick process noise: input variance and bias random-walk variance.
+    /// Per-tick process noise: input variance, bias random-walk variance and tilt-term
+    /// random-walk variance.
     pub qa: f32,
     pub qb: f32,
+    pub qc: f32,
 }
 
-fn sym(c: &[f32; 6]) -> Matrix3<f32> {
+/// The attitude filter's view of one fix, for the tilt term (earth frame, m/s^2; x, y).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Tilt {
+    /// What the fix's attitude says `c` is.
+    pub measured: V2,
+    /// Its noise, m/s^2.
+    pub sigma: f32,
+    /// How much the attitude filter turned its estimate at this fix, as a change of `c`.
+    pub shift: V2,
+}
+
+fn sym3(c: &[f32; 6]) -> Matrix3<f32> {
     Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5])
 }
 
-fn upper(m: &Matrix3<f32>) -> [f32; 6] {
+fn upper3(m: &Matrix3<f32>) -> [f32; 6] {
     let h = |i: usize, j: usize| 0.5 * (m[(i, j)] + m[(j, i)]);
     [m[(0, 0)], h(0, 1), h(0, 2), m[(1, 1)], h(1, 2), m[(2, 2)]]
 }
 
+fn sym4(c: &[f32; 10]) -> Matrix4<f32> {
+    #[rustfmt::skip]
+    let m = Matrix4::new(
+        c[0], c[1], c[2], c[3],
+        c[1], c[4], c[5], c[6],
+        c[2], c[5], c[7], c[8],
+        c[3], c[6], c[8], c[9],
+    );
+    m
+}
+
+fn upper4(m: &Matrix4<f32>) -> [f32; 10] {
+    let h = |i: usize, j: usize| 0.5 * (m[(i, j)] + m[(j, i)]);
+    [
+        m[(0, 0)],
+        h(0, 1),
+        h(0, 2),
+        h(0, 3),
+        m[(1, 1)],
+        h(1, 2),
+        h(1, 3),
+        m[(2, 2)],
+        h(2, 3),
+        m[(3, 3)],
+    ]
+}
+
+/// The input's noise `(pp, pv, vv)` on position and velocity, and the bias's walk `qb`, added
+/// to a predicted covariance whose first three states are `[p, v, b]`.
+fn add_noise<const N: usize>(p: &mut SMatrix<f32, N, N>, (pp, pv, vv): (f32, f32, f32), qb: f32) {
+    p[(0, 0)] += pp;
+    p[(0, 1)] += pv;
+    p[(1, 0)] += pv;
+    p[(1, 1)] += vv;
+    p[(2, 2)] += qb;
+}
+
 impl<const D: usize> Position<D> {
     /// At `p` (m) moving at `v` (m/s), with a position uncertainty of `sigma0` (m, and m/s
-    /// for the velocity) and a bias uncertainty of `bias0` (m/s^2).
-    pub fn new(p: V3, v: V3, sigma0: f32, bias0: f32) -> Self {
+    /// for the velocity), a bias uncertainty of `bias0` (m/s^2) and a tilt-term uncertainty
+    /// of `tilt0` (m/s^2).
+    pub fn new(p: V3, v: V3, sigma0: f32, bias0: f32, tilt0: f32) -> Self {
         let s2 = sigma0 * sigma0;
+        let b2 = bias0 * bias0;
         Self {
             inputs: [V3::zeros(); D],
             head: 0,
             p,
             v,
             b: V3::zeros(),
-            cov: [s2, 0.0, 0.0, s2, 0.0, bias0 * bias0],
+            c: V3::zeros(),
+            cov_h: [s2, 0.0, 0.0, 0.0, s2, 0.0, 0.0, b2, 0.0, tilt0 * tilt0],
+            cov_v: [s2, 0.0, 0.0, s2, 0.0, b2],
             now_p: p,
             now_v: v,
             step_p: V3::zeros(),
             step_v: V3::zeros(),
+            step_c: V3::zeros(),
             left: 0,
         }
     }
 
+    fn spread_left(&self, m: &Model) -> f32 {
+        f32::from(self.left) / f32::from(m.spread.max(1))
+    }
+
     /// Position and velocity handed out now (the present, with the last step spread).
     pub fn output(&self, m: &Model) -> (V3, V3) {
-        let w = f32::from(self.left) / f32::from(m.spread.max(1));
+        let w = self.spread_left(m);
         (self.now_p - self.step_p * w, self.now_v - self.step_v * w)
+    }
+
+    /// The tilt term handed out now, earth frame, m/s^2 (its last step spread as the
+    /// attitude filter spreads its own).
+    pub fn tilt(&self, m: &Model) -> V3 {
+        self.c - self.step_c * self.spread_left(m)
     }
 
     /// The bias estimate, earth frame, m/s^2.
@@ -105,51 +191,83 @@ impl<const D: usize> Position<D> {
     /// the instant `delay` ticks back, and `a` is kept for the next tick.
     pub fn propagate(&mut self, a: V3, m: &Model) {
         let dt = m.dt;
+        let error = self.b + self.c;
         let last = self.inputs[self.head];
-        Self::advance(&mut self.now_p, &mut self.now_v, last - self.b, dt);
+        Self::advance(&mut self.now_p, &mut self.now_v, last - error, dt);
         let old = self.inputs[(self.head + D - m.delay) % D];
-        Self::advance(&mut self.p, &mut self.v, old - self.b, dt);
+        Self::advance(&mut self.p, &mut self.v, old - error, dt);
         self.head = (self.head + 1) % D;
         self.inputs[self.head] = a;
         let h = 0.5 * dt * dt;
-        let f = Matrix3::new(1.0, dt, -h, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
-        let q = Matrix3::new(
-            h * h * m.qa,
-            h * dt * m.qa,
-            0.0,
-            h * dt * m.qa,
-            dt * dt * m.qa,
-            0.0,
-            0.0,
-            0.0,
-            m.qb,
+        let (qpp, qpv, qvv) = (h * h * m.qa, h * dt * m.qa, dt * dt * m.qa);
+        #[rustfmt::skip]
+        let f4 = Matrix4::new(
+            1.0, dt, -h, -h,
+            0.0, 1.0, -dt, -dt,
+            0.0, 0.0, 1.0, 0.0,
+            0.0, 0.0, 0.0, 1.0,
         );
-        self.cov = upper(&(f * sym(&self.cov) * f.transpose() + q));
+        let mut p4 = f4 * sym4(&self.cov_h) * f4.transpose();
+        add_noise(&mut p4, (qpp, qpv, qvv), m.qb);
+        p4[(3, 3)] += m.qc;
+        self.cov_h = upper4(&p4);
+        let f3 = Matrix3::new(1.0, dt, -h, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
+        let mut p3 = f3 * sym3(&self.cov_v) * f3.transpose();
+        add_noise(&mut p3, (qpp, qpv, qvv), m.qb);
+        self.cov_v = upper3(&p3);
         self.left = self.left.saturating_sub(1);
     }
 
-    /// Fuse a position `z` (m) measured `m.delay` ticks back, noise `sigma_p` (m); predict the
-    /// present again and start spreading the step it makes.
-    pub fn correct(&mut self, z: &V3, sigma_p: f32, m: &Model) {
-        let c = sym(&self.cov);
-        let k = c.column(0) / (c[(0, 0)] + sigma_p * sigma_p);
-        let innov = z - self.p;
-        self.p += innov * k[0];
-        self.v += innov * k[1];
-        self.b += innov * k[2];
-        // P <- (I - K H) P with H = [1 0 0]: subtract K times P's first row.
-        let kh = k * c.row(0);
-        self.cov = upper(&(c - kh));
+    /// Add the gain `k` (of `[p, v, b, c]`) times each horizontal axis's innovation, and
+    /// `shift` to its tilt term.
+    fn gain_h(&mut self, k: &Vector4<f32>, innov: V2, shift: V2) {
+        for i in 0..2 {
+            self.p[i] += innov[i] * k[0];
+            self.v[i] += innov[i] * k[1];
+            self.b[i] += innov[i] * k[2];
+            self.c[i] += innov[i] * k[3] + shift[i];
+        }
+    }
+
+    /// Fuse a position `z` (m) measured `m.delay` ticks back, noise `sigma_p` (m), and the
+    /// attitude filter's `tilt` at the same fix; predict the present again and start
+    /// spreading the step it makes.
+    pub fn correct(&mut self, z: &V3, sigma_p: f32, tilt: &Tilt, m: &Model) {
         let (before_p, before_v) = self.output(m);
+        let before_c = self.tilt(m);
+        let r = sigma_p * sigma_p;
+        // The horizontal axes: the position (H = [1 0 0 0]), then the tilt term
+        // (H = [0 0 0 1]); P <- (I - K H) P subtracts K times the row H picks.
+        let mut c4 = sym4(&self.cov_h);
+        let k = c4.column(0) / (c4[(0, 0)] + r);
+        let innov = V2::new(z[0] - self.p[0], z[1] - self.p[1]);
+        self.gain_h(&k, innov, V2::zeros());
+        c4 -= k * c4.row(0);
+        // In free fall the tilt moves no force: `sigma` is zero, and so may the variance be
+        // (no process noise configured); the floor keeps the gain finite (it is then zero).
+        let k = c4.column(3) / (c4[(3, 3)] + tilt.sigma * tilt.sigma).max(f32::MIN_POSITIVE);
+        self.gain_h(&k, tilt.measured - self.c.xy(), tilt.shift);
+        c4 -= k * c4.row(3);
+        self.cov_h = upper4(&c4);
+        // The vertical axis: the position.
+        let c3 = sym3(&self.cov_v);
+        let k = c3.column(0) / (c3[(0, 0)] + r);
+        let innov = z[2] - self.p[2];
+        self.p[2] += innov * k[0];
+        self.v[2] += innov * k[1];
+        self.b[2] += innov * k[2];
+        self.cov_v = upper3(&(c3 - k * c3.row(0)));
         let (mut p, mut v) = (self.p, self.v);
+        let error = self.b + self.c;
         for j in (1..=m.delay).rev() {
             let a = self.inputs[(self.head + D - j) % D];
-            Self::advance(&mut p, &mut v, a - self.b, m.dt);
+            Self::advance(&mut p, &mut v, a - error, m.dt);
         }
         self.now_p = p;
         self.now_v = v;
         self.step_p = p - before_p;
         self.step_v = v - before_v;
+        self.step_c = self.c - before_c;
         self.left = m.spread;
     }
 }

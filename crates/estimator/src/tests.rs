@@ -356,3 +356,65 @@ fn the_ground_teaches_the_thrust_factor_nothing() {
     let last = (0..2000).fold(e.last, |_, _| e.step(&imu, None, &[0.0; 4]).unwrap());
     assert_eq!(last.thrust_factor, 1.0);
 }
+
+/// Uniform noise in `[-a, a]` from a fixed xorshift sequence (standard deviation `a / sqrt 3`).
+struct Noise(u64);
+
+impl Noise {
+    fn next(&mut self, a: f32) -> f32 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        let u = (self.0 >> 40) as f32 / (1u64 << 24) as f32;
+        a * (2.0 * u - 1.0)
+    }
+}
+
+/// RMS of the roll and pitch of the estimate and of the attitude filter alone over 20 s of
+/// hover after 5 s, with the pose's attitude noisy (5 mrad per axis) and every other sample
+/// ideal, plus position noise of `sigma_p` m.
+fn tilt_errors(sigma_p: f32, accel_noise: f32) -> (f32, f32) {
+    let (p, plant, x, u, e0) = hover();
+    let mut cfg = e0.cfg;
+    cfg.accel_noise = accel_noise;
+    cfg.position_noise = sigma_p.max(1e-4);
+    let start = Start {
+        position: e0.last.position,
+        velocity: [0.0; 3],
+        euler: [0.0; 3],
+        motor: e0.last.motor,
+    };
+    let mut e = Estimator::<D>::new(cfg, &start).unwrap();
+    let (imu, pose, tel) = samples(&plant, &p, &x, &u);
+    let mut n = Noise(0x2545_F491_4F6C_DD1D);
+    let a = 0.005 * 3f32.sqrt();
+    let (mut fused, mut alone, mut count) = (0.0, 0.0, 0);
+    for k in 0..25_000 {
+        let fix = (k % 10 == 0).then(|| PoseFix {
+            position: pose.position.map(|v| v + n.next(sigma_p * 3f32.sqrt())),
+            euler: [n.next(a), n.next(a), n.next(a)],
+        });
+        let est = e.step(&imu, fix.as_ref(), &tel).unwrap();
+        if k >= 5_000 {
+            let (r, pt, _) = e.att.output(e.cfg.spread_ticks).euler_angles();
+            fused += est.euler[0].powi(2) + est.euler[1].powi(2);
+            alone += r * r + pt * pt;
+            count += 2;
+        }
+    }
+    ((fused / count as f32).sqrt(), (alone / count as f32).sqrt())
+}
+
+#[test]
+fn the_position_fixes_take_part_of_the_pose_attitude_noise_out_of_the_tilt() {
+    // The position fixes know the tilt better than the pose's attitude below about 0.35 Hz;
+    // the accelerometer bias, which walks, takes part of what they tell. Measured (a fixed
+    // noise sequence, so the figures are exact): 0.44 against 0.63 mrad with exact position
+    // fixes and an accelerometer modelled nearly exact (0.01 m/s^2), 0.51 against 0.63 mrad
+    // with the `mocap` position noise of 1 cm and the accelerometer noise the harness's
+    // `mocap` profile tells the filter (0.15 m/s^2). The bounds keep most of each gain.
+    for (sigma_p, accel_noise, most) in [(0.0, 0.01, 0.75), (0.01, 0.15, 0.9)] {
+        let (fused, alone) = tilt_errors(sigma_p, accel_noise);
+        assert!(alone > 5e-4 && fused < most * alone, "{fused} vs {alone}");
+    }
+}
