@@ -46,8 +46,8 @@ fn ideal_sensors_estimate_the_truth_exactly() {
 /// no violation, each axis's IAE within 15 % of the `ideal` flight's, the position within
 /// 0.1 m after 20 s, the voltage chatter within 0.3 V, and the estimate within 0.01 m,
 /// 0.05 m/s and 0.005 rad RMS after 2 s. Measured with the default (`robust`) gains: IAE
-/// +13 %, +9 %, -2 %; 0.051 m; 0.139 V; 3.9 mm, 0.012 m/s, 1.2 mrad (`tuned`: +14 %, +4 %,
-/// +2 %; 0.072 m; 0.15 V).
+/// +11 %, +7 %, -2 %; 0.051 m; 0.139 V; 3.9 mm, 0.012 m/s, 1.1 mrad (`tuned`: +13 %, +4 %,
+/// +2 %; 0.070 m; 0.15 V).
 #[test]
 fn the_clean_flight_on_mocap_sensors_meets_its_figures() {
     let (_, ideal) = json(&["run", "--no-disturbances"]);
@@ -102,7 +102,7 @@ fn take_off_and_hover_on_mocap_sensors() {
     let (code, v) = json(&["run", "--scenario", "hover", "--sensors", "mocap"]);
     assert_eq!(code, 0, "{v}");
     // The hover flight's RMS per axis (m) over the whole flight, as a vector norm: within
-    // 0.02 m. Measured 0.0163 m (`tuned`: 0.0112 m).
+    // 0.02 m. Measured 0.0119 m (`tuned`: 0.0114 m).
     let n = ["x", "y", "z"]
         .iter()
         .map(|a| f(&v, &["rms", a]).powi(2))

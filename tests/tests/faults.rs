@@ -293,7 +293,7 @@ fn robust_completes_the_paper_flight() {
     assert_eq!(code, 0, "{v}");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
     // The README prints two decimals.
-    for (a, want) in [("x", 8.61), ("y", 14.52), ("z", 15.44)] {
+    for (a, want) in [("x", 9.39), ("y", 14.78), ("z", 15.41)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }
 }

@@ -56,12 +56,12 @@ fn the_readme_examples_fly_with_their_figures() {
     );
     assert!(figure("overshoot") < 0.001, "{step}");
     assert!((figure("rise_s") - 2.26).abs() < 0.01, "{step}");
-    assert!((figure("settling_s") - 4.18).abs() < 0.01, "{step}");
+    assert!((figure("settling_s") - 4.15).abs() < 0.01, "{step}");
     // RMS per axis, m, within the README's last printed digit.
     for (f, x, y, digit) in [
-        ("circle.toml", 0.193, 0.074, 1e-3),
-        ("figure-eight.toml", 0.148, 0.133, 1e-3),
-        ("waypoints.toml", 0.0007, 0.0007, 1e-4),
+        ("circle.toml", 0.193, 0.073, 1e-3),
+        ("figure-eight.toml", 0.148, 0.134, 1e-3),
+        ("waypoints.toml", 0.0006, 0.0006, 1e-4),
     ] {
         let v = ex(f);
         let rms = |a: &str| v["rms"][a].as_f64().unwrap();
@@ -78,6 +78,41 @@ fn the_readme_examples_fly_with_their_figures() {
     }
 }
 
+/// The step on `mocap`, over the sensor seeds 1 to 20: the overshoot bound holds for every
+/// seed (measured at most 2.3 %), and the 2 cm band (3-D) is reached within 5 s for 16 of the
+/// 20 (the others meet an excursion of the hover's own wander after settling: errata, "The
+/// ESC dead zone inverted, and the tilt from the position fixes"). Deterministic: the count is
+/// pinned as measured.
+#[test]
+fn the_step_on_mocap_over_twenty_sensor_seeds() {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples/step.toml");
+    let mut settled = 0;
+    for seed in 1..=20 {
+        let s = seed.to_string();
+        let (code, out) = run(&[
+            "run",
+            "--scenario",
+            p.to_str().unwrap(),
+            "--sensors",
+            "mocap",
+            "--fault-seed",
+            &s,
+            "--json",
+        ]);
+        assert_eq!(code, 0, "seed {seed}: {out}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        let step = &v["step"];
+        assert!(
+            step["overshoot"].as_f64().unwrap() <= 0.15,
+            "seed {seed}: {step}"
+        );
+        if step["settling_s"].as_f64().is_some_and(|t| t <= 5.0) {
+            settled += 1;
+        }
+    }
+    assert_eq!(settled, 16);
+}
+
 #[test]
 fn the_readme_setpoint_example_flies_with_its_figures() {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples/setpoints.csv");
@@ -92,7 +127,7 @@ fn the_readme_setpoint_example_flies_with_its_figures() {
     ]);
     assert_eq!(code, 0, "{out}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    for (axis, want) in [("x", 0.010), ("y", 0.051), ("z", 0.208)] {
+    for (axis, want) in [("x", 0.010), ("y", 0.051), ("z", 0.206)] {
         let rms = v["rms"][axis].as_f64().unwrap();
         assert!((rms - want).abs() < 0.001, "{axis}: {rms}");
     }
