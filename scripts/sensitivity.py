@@ -2,7 +2,8 @@
 """Sensitivity of the default design (issue "Robust flight", acceptance "Sensitivity").
 
 Draws N seeded perturbations of `DesignSpec::robust`: every scalar design ratio (the 18 of the
-`[design]` table) and the yaw-rate bound, each scaled by its own factor uniform in
+`[design]` table), the yaw-rate bound, the attitude observer's bandwidth and the yaw supervisor's
+`drift_lost`, each scaled by its own factor uniform in
 [1 - S, 1 + S] (Python's `random`, seeded). For each draw it writes a gains file, flies the
 paper flight with every disturbance (`run --json`) and the survival matrix
 (`matrix --runs R --seed 1 --json`, ideal sensors), and prints one line per draw as it goes,
@@ -42,6 +43,8 @@ ROBUST = {
     "inner_integral": [0.3535823, 1.5],
 }
 MAX_YAW_RATE = 0.5
+ATTITUDE_OBSERVER = 1.0  # ROBUST_ATTITUDE_OBSERVER, 1/s
+DRIFT_LOST = 0.05  # ROBUST_DRIFT_LOST, rad/s
 
 
 def draw_file(rng, spread):
@@ -59,7 +62,12 @@ def draw_file(rng, spread):
             lines.append(f"{key} = [{', '.join(repr(scale(v)) for v in value)}]")
         else:
             lines.append(f"{key} = {scale(value)!r}")
-    lines += ["[options]", f"max_yaw_rate = {scale(MAX_YAW_RATE)!r}"]
+    lines += [
+        "[options]",
+        f"max_yaw_rate = {scale(MAX_YAW_RATE)!r}",
+        f"attitude_observer = {scale(ATTITUDE_OBSERVER)!r}",
+        f"yaw_yield = {{ drift_lost = {scale(DRIFT_LOST)!r} }}",
+    ]
     return "\n".join(lines) + "\n", factors
 
 

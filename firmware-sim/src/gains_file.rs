@@ -13,9 +13,9 @@
 //! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =
 //! "yaw-first" | "roll-pitch-first"`, `thrust_reserve`, `extraction = "nonsingular" |
 //! "paper74"`, `max_tilt`, `speed_guard`, `dead_zone_inverse`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
-//! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, with_thrust, from_start }` or
+//! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, drift_lost, with_thrust, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
-//! `yaw_reference_direct`, `yaw_robust`, `prop_observer` and `force_observer` in 1/s, `reference_feedforward` in rad/s,
+//! `yaw_reference_direct`, `yaw_robust`, `prop_observer`, `force_observer` and `attitude_observer` in 1/s, `reference_feedforward` in rad/s,
 //! `reference_shaping` in 1/s or `false`). The result is validated by `Config::try_new`; a refused value is
 //! reported with the file, line and field.
 
@@ -32,6 +32,7 @@ pub const DEFAULT_YAW_YIELD: YawYield = YawYield {
     capture_rad: 0.2,
     lost_rad: 0.5,
     rate_lost: f32::MAX,
+    drift_lost: f32::MAX,
     with_thrust: false,
     from_start: false,
 };
@@ -163,6 +164,7 @@ struct OptionsFile {
     yaw_robust: Option<bool>,
     prop_observer: Option<f32>,
     force_observer: Option<f32>,
+    attitude_observer: Option<f32>,
     reference_feedforward: Option<f32>,
     /// Poles of the setpoint shaper, 1/s, or `false`.
     reference_shaping: Option<toml::Value>,
@@ -236,6 +238,7 @@ struct YieldTable {
     capture_rad: Option<f32>,
     lost_rad: Option<f32>,
     rate_lost: Option<f32>,
+    drift_lost: Option<f32>,
     with_thrust: Option<bool>,
     from_start: Option<bool>,
 }
@@ -370,6 +373,9 @@ fn parse_full(
         if let Some(l) = o.force_observer {
             options.force_observer = Some(l);
         }
+        if let Some(l) = o.attitude_observer {
+            options.attitude_observer = Some(l);
+        }
         if let Some(f) = o.reference_feedforward {
             options.reference_feedforward = Some(f);
         }
@@ -393,6 +399,7 @@ fn parse_full(
                     capture_rad: t.capture_rad.unwrap_or(d.capture_rad),
                     lost_rad: t.lost_rad.unwrap_or(d.lost_rad),
                     rate_lost: t.rate_lost.unwrap_or(d.rate_lost),
+                    drift_lost: t.drift_lost.unwrap_or(d.drift_lost),
                     with_thrust: t.with_thrust.unwrap_or(d.with_thrust),
                     from_start: t.from_start.unwrap_or(d.from_start),
                 });

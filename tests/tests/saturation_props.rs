@@ -172,6 +172,7 @@ fn config_strategy() -> impl Strategy<Value = Config> {
                         capture_rad,
                         lost_rad,
                         rate_lost: 2.0,
+                        drift_lost: f32::MAX,
                         with_thrust: from_start,
                         from_start,
                     }

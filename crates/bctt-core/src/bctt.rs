@@ -183,7 +183,7 @@ impl Bctt {
         State {
             shaper: shaper::State::default(),
             position: position::State::at(initial.velocity.into()),
-            euler: euler::State::at(initial.euler.into()),
+            euler: euler::State::at(initial.euler.into(), initial.rates.into()),
             rates: rates::State::at(initial.rates.into()),
             propeller: propeller::State::at(initial.prop.into(), config.options().prop_observer),
             motor: motor::State::at(initial.motor.into()),
@@ -309,6 +309,7 @@ impl Bctt {
         let att = a.attitude;
         let euler_in = euler::Input {
             euler: chi2,
+            rates: meas.rates.into(),
             tilt_sc,
             tilt: [att.phi_d, att.theta_d],
             reference,
@@ -354,12 +355,8 @@ impl Bctt {
             next.euler.clear_yaw_integral();
         }
         if let Some(y) = &opt.yaw_yield {
-            let signals = yaw::Signals {
-                yaw_saturated: c.saturated[2],
-                thrust_at_cap: att.t_d >= THRUST_AT_CAP * lim.t_cap,
-                yaw_error: wrap_pi(chi2[2] - reference.yaw),
-                yaw_rate_demand: b.yaw_rate_demand,
-            };
+            let at_cap = att.t_d >= THRUST_AT_CAP * lim.t_cap;
+            let signals = yaw_signals(&b, &c, at_cap, wrap_pi(chi2[2] - reference.yaw));
             next.supervise_yaw(y, &signals, self.config.dt());
         }
         let outputs = Outputs {
@@ -370,6 +367,18 @@ impl Bctt {
             motor: e,
         };
         (outputs.command(saturation, next.yaw.mode()), next)
+    }
+}
+
+/// What the yaw supervisor watches this period: the Euler-angle and body-rate stages'
+/// outputs, whether the thrust is at its cap, and the yaw error (rad).
+fn yaw_signals(b: &euler::Output, c: &rates::Output, at_cap: bool, yaw_error: f32) -> yaw::Signals {
+    yaw::Signals {
+        yaw_saturated: c.saturated[2],
+        thrust_at_cap: at_cap,
+        yaw_error,
+        yaw_rate_demand: b.yaw_rate_demand,
+        yaw_drift: b.yaw_drift,
     }
 }
 
@@ -644,6 +653,7 @@ mod tests {
         capture_rad: 0.1,
         lost_rad: 0.3,
         rate_lost: f32::MAX,
+        drift_lost: f32::MAX,
         with_thrust: false,
         from_start: false,
     };

@@ -194,6 +194,16 @@ pub struct Options {
     /// integrated and corrected by the pose fixes, so the observer reads the specific force
     /// against the thrust model, as INDI's outer loop does.
     pub force_observer: Option<f32>,
+    /// A disturbance observer on the Euler angles (8)-(10), of this bandwidth, 1/s: it
+    /// estimates the attitude rate that the body rates do not explain, `d_2` of (8), from the
+    /// measured angles against `G_2` of (9) times the measured body rates, and (79) cancels the
+    /// estimate on roll and pitch, so that the integral of (78) and the robust term of (80)
+    /// handle only what it leaves (yaw's share is left to the yaw supervisor,
+    /// [`YawYield::drift_lost`]). `None`: the paper's (79). On a vehicle the attitude is the
+    /// body's rotation and there is no `d_2` (docs/ERRATA.md): fed an estimate integrated from
+    /// the gyro, the observer reads what the estimator's fixes correct. `lambda dt` must stay
+    /// below 1.
+    pub attitude_observer: Option<f32>,
     /// Feed the reference forward past the command filters (66) and (75), with the attitude
     /// rate fed forward limited to this many rad/s. (66) then adds the reference acceleration
     /// `chi_11d''` to its derivative, so that it filters only the feedback part of (68),
@@ -244,6 +254,14 @@ pub struct YawYield {
     /// a yaw-rate disturbance can call for a spin the rate loop cannot hold (with d3 of
     /// Section VI, 2.5 sin(2 r), any `|r|` past pi is unstable whatever the torque).
     pub rate_lost: f32,
+    /// The body yaw rate, rad/s, that cancelling the attitude observer's whole `d_2` would ask
+    /// for (the third row of `G_2^-1` on the estimate, [`Options::attitude_observer`]), beyond
+    /// which yaw counts as lost at once. `d_2` turns the angles with no rotation; holding them
+    /// against it asks the body for rates, and at a tilt the roll and pitch share reaches the
+    /// body yaw rate through `G_2^-1`, at a fifth of the roll and pitch torque authority.
+    /// Yielded, the body yaw rate is held at zero and yaw's torque leaves the thrust alone.
+    /// `f32::MAX`: never; without the observer the estimate is zero.
+    pub drift_lost: f32,
     /// Yield while the thrust is at its cap (a climb that takes all the margin leaves yaw no
     /// torque), and take yaw back as soon as the thrust is below the cap and the reference
     /// within `capture_rad`, without the `retry_s` wait.
@@ -273,6 +291,7 @@ impl Options {
             yaw_robust: true,
             prop_observer: None,
             force_observer: None,
+            attitude_observer: None,
             reference_feedforward: None,
             reference_shaping: None,
         }
@@ -329,6 +348,7 @@ impl Options {
             capture_rad: 0.15,
             lost_rad: 0.4,
             rate_lost: f32::MAX,
+            drift_lost: f32::MAX,
             with_thrust: false,
             from_start: true,
         });
@@ -496,12 +516,16 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     if let Some(l) = options.force_observer {
         positive("options.force_observer", None, l)?;
     }
+    if let Some(l) = options.attitude_observer {
+        positive("options.attitude_observer", None, l)?;
+    }
     if let Some(y) = options.yaw_yield {
         positive("options.yaw_yield.after_s", None, y.after_s)?;
         positive("options.yaw_yield.retry_s", None, y.retry_s)?;
         positive("options.yaw_yield.capture_rad", None, y.capture_rad)?;
         positive("options.yaw_yield.lost_rad", None, y.lost_rad)?;
         positive("options.yaw_yield.rate_lost", None, y.rate_lost)?;
+        positive("options.yaw_yield.drift_lost", None, y.drift_lost)?;
     }
     Ok(())
 }
@@ -531,6 +555,10 @@ impl Config {
         check_gains(&gains)?;
         check_options(&options)?;
         positive("dt", None, dt_s)?;
+        if options.attitude_observer.is_some_and(|l| l * dt_s >= 1.0) {
+            // The observer's discrete update overshoots from lambda dt = 1 on.
+            return Err(out_of_range("options.attitude_observer"));
+        }
         Ok(Self {
             model,
             gains,
@@ -557,5 +585,39 @@ impl Config {
     /// The control period, s.
     pub fn dt(&self) -> f32 {
         self.dt
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_observer(lambda: f32, dt: f32) -> Result<Config, ConfigError> {
+        let mut o = Options::baseline();
+        o.attitude_observer = Some(lambda);
+        Config::try_new(NominalModel::consistent(), Gains::baseline(), o, dt)
+    }
+
+    #[test]
+    fn the_attitude_observer_is_refused_where_its_update_would_overshoot() {
+        assert!(with_observer(999.0, 1e-3).is_ok());
+        let kind = |r: Result<Config, ConfigError>| r.map(drop).map_err(|e| (e.field, e.kind));
+        let field = "options.attitude_observer";
+        assert_eq!(
+            kind(with_observer(1000.0, 1e-3)),
+            Err((field, ConfigErrorKind::OutOfRange))
+        );
+        assert_eq!(
+            kind(with_observer(20.0, 0.05)),
+            Err((field, ConfigErrorKind::OutOfRange))
+        );
+        assert_eq!(
+            kind(with_observer(-1.0, 1e-3)),
+            Err((field, ConfigErrorKind::NonPositive))
+        );
+        assert_eq!(
+            kind(with_observer(f32::NAN, 1e-3)),
+            Err((field, ConfigErrorKind::NonFinite))
+        );
     }
 }

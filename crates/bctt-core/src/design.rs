@@ -117,6 +117,8 @@ pub struct DesignSpec {
     pub prop_observer: Option<f32>,
     /// [`Options::force_observer`], 1/s.
     pub force_observer: Option<f32>,
+    /// [`Options::attitude_observer`], 1/s.
+    pub attitude_observer: Option<f32>,
     /// [`Options::max_yaw_rate`]: the feedback part of the yaw-rate command, rad/s.
     pub max_yaw_rate: Option<f32>,
     /// [`Options::reference_shaping`]: the poles of the setpoint shaper, 1/s.
@@ -131,6 +133,20 @@ pub struct DesignSpec {
 /// vehicle runs past the shaped reference by more than 2 cm (the errata, "A step through a
 /// reference model").
 pub const ROBUST_SHAPING: f32 = 2.2;
+
+/// `robust`'s [`YawYield::drift_lost`], rad/s. On the survival matrix (seed 1 / seed 2,
+/// completed and tracked): 0.05 rad/s 99.7 / 96.0 % and 99.7 / 97.1 %, 0.1 rad/s 99.5 / 94.8 %
+/// and 99.0 / 96.0 %, against 96.6 / 83.7 % and 96.5 / 85.6 % without. Without `d_2` the
+/// estimate stays below it: the flights without `d_2` keep their yaw.
+pub const ROBUST_DRIFT_LOST: f32 = 0.05;
+
+/// The bandwidth of `robust`'s attitude observer ([`Options::attitude_observer`]), 1/s. Slow
+/// against the angle loop (6.4 1/s): it takes over the share of `d_2` that the integral of
+/// (78) would learn, and leaves the fast part to the loop. With the yaw supervisor of `tuned`,
+/// the survival matrix (`matrix --runs 20`, seed 1 / seed 2, completed) gave 98.1 / 96.5 % at
+/// 0.5 1/s, 97.3 / 96.3 % at 0.7, 96.6 / 96.5 % at 1, 96.1 % at 2 and 92.7 % at 3 (seed 1),
+/// against 95.8 / 95.3 % without; 1 1/s tracked the most (83.7 / 85.6 %).
+pub const ROBUST_ATTITUDE_OBSERVER: f32 = 1.0;
 
 /// The bandwidths and authorities a design was built from.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -210,12 +226,14 @@ impl DesignSpec {
                 capture_rad: 0.1433324,
                 lost_rad: 0.27772,
                 rate_lost: 2.081228,
+                drift_lost: f32::MAX,
                 with_thrust: true,
                 from_start: false,
             },
             reference_feedforward: None,
             prop_observer: None,
             force_observer: None,
+            attitude_observer: None,
             max_yaw_rate: None,
             reference_shaping: None,
             dead_zone_inverse: false,
@@ -233,7 +251,13 @@ impl DesignSpec {
     /// takes the thrust (the survival matrix's tracked fraction 51 -> 79 %), and a setpoint
     /// shaper for jumps of the reference ([`ROBUST_SHAPING`]), and the ESC dead zone inverted
     /// in the motor command ([`Options::dead_zone_inverse`]), so that a start at the hover
-    /// point holds it. Chosen on
+    /// point holds it. Two more for `d_2`, which moves the attitude with no body rotation: the
+    /// attitude observer at [`ROBUST_ATTITUDE_OBSERVER`] on roll and pitch
+    /// ([`Options::attitude_observer`]), and yaw let go at once when cancelling its estimate
+    /// would ask the body for a yaw rate beyond [`ROBUST_DRIFT_LOST`] ([`YawYield::drift_lost`]):
+    /// at a tilt, the roll and pitch rates that hold the angles against `d_2` call for a yaw
+    /// rate through `G_2^-1`, and the yaw torque it takes is the thrust's (the errata, "An
+    /// observer for d2, and yaw let go on its drift"). Chosen on
     /// distributions, not on the paper flight: the survival matrix, the d2-off batches with and
     /// without sensors, the mismatch batch (see the errata, "A softer rate loop survives the
     /// disturbances" and "The yaw error takes the thrust"). The rate loop of `tuned` asks for
@@ -247,6 +271,8 @@ impl DesignSpec {
         s.max_yaw_rate = Some(0.5);
         s.reference_shaping = Some(ROBUST_SHAPING);
         s.dead_zone_inverse = true;
+        s.attitude_observer = Some(ROBUST_ATTITUDE_OBSERVER);
+        s.yaw_yield.drift_lost = ROBUST_DRIFT_LOST;
         s
     }
 
@@ -399,6 +425,7 @@ fn options_of(spec: &DesignSpec) -> Options {
     o.reference_feedforward = spec.reference_feedforward;
     o.prop_observer = spec.prop_observer;
     o.force_observer = spec.force_observer;
+    o.attitude_observer = spec.attitude_observer;
     o.max_yaw_rate = spec.max_yaw_rate;
     o.reference_shaping = spec.reference_shaping;
     o.dead_zone_inverse = spec.dead_zone_inverse;

@@ -35,6 +35,8 @@ pub(crate) struct Consts {
     yaw_robust: bool,
     /// [`Options::max_yaw_rate`], rad/s.
     max_yaw_rate: Option<f32>,
+    /// [`Options::attitude_observer`] `lambda`, 1/s.
+    observer: Option<f32>,
 }
 
 impl Consts {
@@ -49,6 +51,7 @@ impl Consts {
             yaw_reference_direct: o.yaw_reference_direct,
             yaw_robust: o.yaw_robust,
             max_yaw_rate: o.max_yaw_rate,
+            observer: o.attitude_observer,
         }
     }
 }
@@ -62,13 +65,20 @@ pub(crate) struct State {
     pub int2: V3,
     /// `L_2` of (80).
     pub l2: f32,
+    /// The attitude observer's estimate of `d_2`, rad/s ([`Options::attitude_observer`]).
+    pub d2: V3,
+    /// The measured attitude of the last period, rad, and `G_2 chi_3` there, rad/s.
+    pub last: (V3, V3),
 }
 
 impl State {
-    /// At the measured attitude `euler` (rad): `e_2` starts at zero.
-    pub fn at(euler: V3) -> Self {
+    /// At the measured attitude `euler` (rad) and body rates `rates` (rad/s): `e_2` starts at
+    /// zero, and the attitude observer at `d_2 = 0`.
+    pub fn at(euler: V3, rates: V3) -> Self {
+        let (g2, _) = g2_and_inverse(&tilt_sc(&euler));
         Self {
             xbar2: euler,
+            last: (euler, g2 * rates),
             ..Self::default()
         }
     }
@@ -94,7 +104,12 @@ impl State {
 
     /// Every value finite.
     pub fn is_finite(&self) -> bool {
-        finite(self.xbar2.as_slice()) && finite(self.int2.as_slice()) && self.l2.is_finite()
+        finite(self.xbar2.as_slice())
+            && finite(self.int2.as_slice())
+            && self.l2.is_finite()
+            && finite(self.d2.as_slice())
+            && finite(self.last.0.as_slice())
+            && finite(self.last.1.as_slice())
     }
 }
 
@@ -107,6 +122,9 @@ pub(crate) struct Output {
     pub chi3d: V3,
     /// The body yaw rate (79) asked for before a yield zeroed it, rad/s.
     pub yaw_rate_demand: f32,
+    /// The body yaw rate that cancelling the whole of the attitude observer's `d_2` would ask
+    /// for, the third row of `G_2^-1` on it, rad/s (zero without the observer).
+    pub yaw_drift: f32,
     /// `G_2^T s_2`, the cross term the body-rate law (92) cancels, rad/s.
     pub coupling: V3,
 }
@@ -115,6 +133,8 @@ pub(crate) struct Output {
 pub(crate) struct Input<'a> {
     /// `chi_2`, the measured attitude, rad.
     pub euler: V3,
+    /// `chi_3`, the measured body rates, rad/s (for the attitude observer).
+    pub rates: V3,
     /// `(sin, cos)` of the measured roll and pitch, for `G_2` of (9).
     pub tilt_sc: [(f32, f32); 2],
     /// `phi_d`, `theta_d` from (74), rad.
@@ -174,15 +194,10 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
         th2[2] = 0.0;
     }
     let (g2, g2_inv) = g2_and_inverse(&x.tilt_sc);
+    let d2 = observe(k, s, chi2);
     // (79).
-    let mut euler_rate_cmd =
-        xbar2_dot - k2.component_mul(&e2) - p2.component_mul(&s2) + y2 * k.beta - th2 * s.l2;
-    if let Some(limit) = k.max_yaw_rate {
-        // The feedback part only: the yaw command's own rate passes.
-        let own = xbar2_dot[2];
-        euler_rate_cmd[2] = euler_rate_cmd[2].clamp(own - limit, own + limit);
-    }
-    let mut chi3d = g2_inv * euler_rate_cmd;
+    let law = xbar2_dot - k2.component_mul(&e2) - p2.component_mul(&s2) + y2 * k.beta - th2 * s.l2;
+    let mut chi3d = g2_inv * bound_and_cancel(k, law, xbar2_dot[2], &d2);
     let yaw_rate_demand = chi3d[2];
     if yielded {
         // Body yaw rate held at zero.
@@ -192,6 +207,8 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
         l2: k.l.next(s.l2, s2.dot(&th2)), // (80)
         xbar2,
         int2: s.int2 + e2 * k.dt,
+        d2,
+        last: (*chi2, g2 * x.rates),
     };
     if yielded {
         // Keep the yaw filter on the measured yaw, so tracking resumes without a jump.
@@ -203,9 +220,38 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
         chi2d,
         chi3d,
         yaw_rate_demand,
+        yaw_drift: (g2_inv * d2)[2],
         coupling: g2.transpose() * s2,
     };
     (out, next)
+}
+
+/// (79)'s Euler-rate command `law` with its yaw feedback bounded ([`Options::max_yaw_rate`]:
+/// the yaw command's own rate `own` passes) and the attitude observer's `d2` cancelled on roll
+/// and pitch. Not on yaw: holding a heading against `d_2` asks for a body yaw rate whose torque
+/// takes the thrust (docs/ERRATA.md); the yaw supervisor lets yaw go instead.
+#[inline(always)]
+fn bound_and_cancel(k: &Consts, mut law: V3, own: f32, d2: &V3) -> V3 {
+    if let Some(limit) = k.max_yaw_rate {
+        law[2] = law[2].clamp(own - limit, own + limit);
+    }
+    law - V3::new(d2[0], d2[1], 0.0)
+}
+
+/// The attitude observer ([`Options::attitude_observer`] `lambda`), Chen's form as on the
+/// propellers, in discrete time: `d2_hat += lambda (chi_2 - chi_2,last - dt (G_2 chi_3 +
+/// d2_hat)_last)`, the yaw's step wrapped into [-pi, pi]. It is a first-order lag of bandwidth
+/// `lambda` on what (8) adds to `G_2 chi_3`, with no derivative of a measurement. Without the
+/// observer, zero.
+#[inline(always)]
+fn observe(k: &Consts, s: &State, chi2: &V3) -> V3 {
+    let Some(lambda) = k.observer else {
+        return V3::zeros();
+    };
+    let (chi2_last, rate_last) = &s.last;
+    let mut moved = chi2 - chi2_last;
+    moved[2] = wrap_pi(moved[2]);
+    s.d2 + (moved - (rate_last + s.d2) * k.dt) * lambda
 }
 
 /// `(sin, cos)` of the roll and pitch of `chi2`.
@@ -249,6 +295,7 @@ mod tests {
     fn input(euler: [f32; 3], r: &Reference, yielded: bool) -> Input<'_> {
         Input {
             euler: euler.into(),
+            rates: V3::zeros(),
             tilt_sc: tilt_sc(&euler.into()),
             tilt: [0.0, 0.0],
             reference: r,
@@ -305,6 +352,45 @@ mod tests {
         assert!(close(next.l2, (1.0 - libm::expf(-DT)) * sigma, 1e-4));
         // G_2 is the identity's first row at phi = 0.05, theta = 0: G_2^T s_2 = s_2 there.
         assert!(close(out.coupling[0], 0.05, 1e-6), "{out:?}");
+    }
+
+    #[test]
+    fn the_attitude_observer_finds_what_the_body_rates_do_not_explain_and_cancels_it() {
+        // Body rates zero and the attitude moving at d_2 = [0.3, -0.2, 0.5] rad/s, the yaw
+        // through the wrap at pi: (8) with G_2 chi_3 = 0. After 2 s, ten time constants of an
+        // observer at 5 1/s, e^-10 = 4.5e-5 of the step is left: the estimate is d_2 within
+        // 1e-4 rad/s (the rest is f32 round-off of 2000 angle differences near 3 rad).
+        let mut o = Options::baseline();
+        o.attitude_observer = Some(5.0);
+        let (k, g) = stage(o);
+        let r = Reference::hover([0.0; 3], 0.0);
+        let d = V3::new(0.3, -0.2, 0.5);
+        let mut chi = V3::new(0.0, 0.0, 3.0);
+        let mut s = State::at(chi, V3::zeros());
+        for _ in 0..2000 {
+            chi += d * DT;
+            chi[2] = wrap_pi(chi[2]);
+            s = step(&k, &g, &s, &input(chi.into(), &r, false)).1;
+        }
+        assert!(chi[2] < 0.0, "the yaw wrapped: {chi}");
+        assert!((s.d2 - d).amax() < 1e-4, "{:?}", s.d2);
+        // (79) cancels it on roll and pitch, not on yaw: against the same state without the
+        // observer, the body rates differ by G_2^-1 [-d2_hat_phi, -d2_hat_theta, 0].
+        let plain = Consts::new(&g, &Options::baseline(), DT);
+        let at = input(chi.into(), &r, false);
+        let (with, next) = step(&k, &g, &s, &at);
+        let (without, _) = step(&plain, &g, &s, &at);
+        let (_, g2_inv) = g2_and_inverse(&at.tilt_sc);
+        let want = g2_inv * V3::new(-next.d2[0], -next.d2[1], 0.0);
+        assert!(
+            (with.chi3d - without.chi3d - want).amax() < 1e-5,
+            "{with:?} {without:?} {want}"
+        );
+        // Without the observer the estimate stays at zero.
+        assert_eq!(
+            step(&plain, &g, &State::at(chi, V3::zeros()), &at).1.d2,
+            V3::zeros()
+        );
     }
 
     #[test]

@@ -3,10 +3,10 @@
 //!
 //! Yaw yields after `after_s` of being lost (its torque saturated with the error beyond
 //! `capture_rad`, or the error beyond `lost_rad`), at once on a body yaw-rate demand beyond
-//! `rate_lost`, and, with `with_thrust`, while the thrust sits at its cap. A lost yaw is
-//! retried once the current wait is over and the reference is within `capture_rad`; a retry
-//! that is lost again before it has held for eight base waits doubles the wait (up to 16 base
-//! waits). A thrust yield is taken back as soon as the thrust leaves its cap at a capture.
+//! `rate_lost` or on a `d_2` drift beyond `drift_lost`, and, with `with_thrust`, while the
+//! thrust sits at its cap. A lost yaw is retried once the current wait is over and the
+//! reference is within `capture_rad`; a retry that is lost again before it has held for eight
+//! base waits doubles the wait (up to 16 base waits). A thrust yield is taken back as soon as the thrust leaves its cap at a capture.
 //!
 //! The state is a [`Phase`]: tracking, or yielded for one [`Cause`]. A mix such as "yielded
 //! for the thrust while tracking" cannot be represented.
@@ -77,6 +77,9 @@ pub(crate) struct Signals {
     pub yaw_error: f32,
     /// The body yaw rate the Euler-angle stage asked for, rad/s.
     pub yaw_rate_demand: f32,
+    /// The body yaw rate that cancelling the attitude observer's `d_2` would ask for, rad/s
+    /// (zero without the observer).
+    pub yaw_drift: f32,
 }
 
 const TRACKING: Phase = Phase::Tracking {
@@ -149,8 +152,9 @@ impl Supervisor {
         let losing = (x.yaw_saturated && x.yaw_error.abs() >= y.capture_rad)
             || x.yaw_error.abs() >= y.lost_rad;
         let mut losing_s = if losing { losing_s + dt } else { 0.0 };
-        // A demanded spin beyond `rate_lost` is lost at once.
-        if x.yaw_rate_demand.abs() >= y.rate_lost {
+        // A demanded spin beyond `rate_lost`, or a d_2 drift beyond `drift_lost`, is lost at
+        // once.
+        if x.yaw_rate_demand.abs() >= y.rate_lost || x.yaw_drift.abs() >= y.drift_lost {
             losing_s = y.after_s;
         }
         if retry.is_some_and(|t| t >= 8.0 * y.retry_s) {
@@ -190,6 +194,7 @@ mod tests {
         capture_rad: 0.1,
         lost_rad: 0.3,
         rate_lost: 2.0,
+        drift_lost: f32::MAX,
         with_thrust: true,
         from_start: false,
     };
@@ -200,6 +205,7 @@ mod tests {
             thrust_at_cap: false,
             yaw_error,
             yaw_rate_demand: 0.0,
+            yaw_drift: 0.0,
         }
     }
 
@@ -282,6 +288,24 @@ mod tests {
         let mut x = signals(0.0);
         x.yaw_rate_demand = 2.5;
         s.update(&Y, &x, DT);
+        assert_eq!(s.mode(), YawMode::Yielded);
+    }
+
+    #[test]
+    fn a_drift_beyond_drift_lost_yields_at_once() {
+        let y = YawYield {
+            drift_lost: 0.05,
+            ..Y
+        };
+        let mut s = Supervisor::new(Some(&y));
+        let mut x = signals(0.0);
+        x.yaw_drift = 0.04;
+        for _ in 0..1000 {
+            s.update(&y, &x, DT);
+            assert_eq!(s.mode(), YawMode::Tracking, "below drift_lost");
+        }
+        x.yaw_drift = -0.05;
+        s.update(&y, &x, DT);
         assert_eq!(s.mode(), YawMode::Yielded);
     }
 

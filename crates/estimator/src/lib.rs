@@ -420,7 +420,12 @@ impl<const D: usize> Estimator<D> {
             return UnitQuaternion::identity();
         }
         let c = q.inverse_transform_vector(&self.pos.tilt(&self.model));
-        UnitQuaternion::from_scaled_axis(-f.cross(&c) / f2)
+        // The rotation vector `v` as the normalized quaternion `(1, v/2)`, as the attitude
+        // filter turns by one tick's rate: no sine or cosine on the tick. It turns by
+        // `2 atan(|v|/2)` instead of `|v|`, 0.3 % short at 0.2 rad and below f32's resolution
+        // at the milliradians the tilt state holds.
+        let half = f.cross(&c) * (-0.5 / f2);
+        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(1.0, half[0], half[1], half[2]))
     }
 
     /// What the attitude filter's innovation `e` and turn (body axes, rad) at a fix, at the
