@@ -294,6 +294,38 @@ fn the_dead_zone_inverse_is_robusts_and_a_file_sets_it() {
 }
 
 #[test]
+fn the_attitude_observer_and_drift_lost_are_robusts_and_a_file_sets_them() {
+    let model = bctt_core::NominalModel::consistent();
+    let resolve = |name: &str, text: &str| {
+        firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
+    };
+    let robust = resolve("o0.toml", "base = \"robust\"\n").unwrap().options;
+    assert_eq!(
+        robust.attitude_observer,
+        Some(bctt_core::design::ROBUST_ATTITUDE_OBSERVER)
+    );
+    let drift = |o: &bctt_core::Options| o.yaw_yield.unwrap().drift_lost;
+    assert_eq!(drift(&robust), bctt_core::design::ROBUST_DRIFT_LOST);
+    let tuned = resolve("o1.toml", "base = \"tuned\"\n").unwrap().options;
+    assert_eq!(tuned.attitude_observer, None);
+    assert_eq!(drift(&tuned), f32::MAX);
+    // A partial yaw_yield table keeps the base's other fields.
+    let text = "[options]\nattitude_observer = 2.5\nyaw_yield = { drift_lost = 0.3 }\n";
+    let set = resolve("o2.toml", text).unwrap().options;
+    assert_eq!(set.attitude_observer, Some(2.5));
+    assert_eq!(drift(&set), 0.3);
+    assert_eq!(
+        set.yaw_yield.unwrap().rate_lost,
+        robust.yaw_yield.unwrap().rate_lost
+    );
+    // lambda dt >= 1 at the 1 kHz the file is validated at is refused, with its line.
+    let err = resolve("o3.toml", "[options]\n\nattitude_observer = 1000.0\n").unwrap_err();
+    assert!(err.to_string().contains("attitude_observer"), "{err}");
+    let err = resolve("o4.toml", "[options]\nyaw_yield = { drift_lost = -1.0 }\n").unwrap_err();
+    assert!(err.to_string().contains("drift_lost"), "{err}");
+}
+
+#[test]
 fn bad_flags_exit_2() {
     for args in [
         &["run", "--rate", "0"][..],
