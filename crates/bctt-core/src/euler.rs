@@ -220,7 +220,7 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
         chi2d,
         chi3d,
         yaw_rate_demand,
-        yaw_drift: (g2_inv * d2)[2],
+        yaw_drift: g2_inv.row(2).transpose().dot(&d2),
         coupling: g2.transpose() * s2,
     };
     (out, next)
