@@ -31,7 +31,7 @@ ROBUST = {
     "vertical_priority": 1.404645,
     "motor_headroom": 0.4693182,
     "propeller_ratio": 10.0,
-    "rate_error": [2.75, 1.23247],
+    "rate_error": [2.75, 1.0],
     "angle_ratio": [1.206803, 2.420965],
     "angle_integral": 0.125059,
     "attitude_filter_ratio": 1.784297,

@@ -263,11 +263,10 @@ fn the_readme_mismatch_batch_figure_holds() {
 }
 
 /// The `robust` preset's figures in the README, each a seeded, deterministic batch.
-/// d1, d3, d4 and d5 at full size, d2 off, 200 randomized flights on `mocap` sensors: 198 of
-/// 200 complete and 177 track (`tuned`: 39 complete). Exact: the batch is seeded. The two lost
-/// (flight 84, 10 m off at 8.7 s, and flight 40, its tilt past 1.5 rad at 39.8 s) are about
-/// the rate the batch of 1000 showed (99.1 % complete): which flights are lost moves with the
-/// last bits of the estimate.
+/// d1, d3, d4 and d5 at full size, d2 off, 200 randomized flights on `mocap` sensors: every
+/// one completes and 191 track (`tuned`: 39 complete; with the yaw-rate loop below d3's
+/// anti-damping, 198 complete and 177 track). Exact: the batch is seeded, and which flights
+/// fail to track moves with the last bits of the estimate.
 #[test]
 fn robust_flies_the_physical_disturbances_on_sensors() {
     let (_, v) = json(&[
@@ -284,8 +283,8 @@ fn robust_flies_the_physical_disturbances_on_sensors() {
         "robust",
         "--json",
     ]);
-    assert_eq!(v["completed_fraction"], 0.99, "{v}");
-    assert_eq!(v["tracked_fraction"], 0.885, "{v}");
+    assert_eq!(v["completed_fraction"], 1.0, "{v}");
+    assert_eq!(v["tracked_fraction"], 0.955, "{v}");
     assert_eq!(v["panics"], 0);
     assert_eq!(v["commands_out_of_range"], 0);
 }
@@ -297,7 +296,7 @@ fn robust_completes_the_paper_flight() {
     assert_eq!(code, 0, "{v}");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
     // The README prints two decimals.
-    for (a, want) in [("x", 5.24), ("y", 10.48), ("z", 11.16)] {
+    for (a, want) in [("x", 5.40), ("y", 10.71), ("z", 11.94)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }
 }

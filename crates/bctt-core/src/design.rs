@@ -23,7 +23,11 @@
 //!    for a rate error of `rate_error`: `P_3 = A / E_3`. Roll and pitch claim the margin first,
 //!    so their authority is taken at the thrust cap,
 //!    `A_rp = (l/2)(T_max - T_cap) / J_x` (34)-(36); yaw comes last and gets, at best, the
-//!    hover margin, `A_y = (k/b) min(T_h, T_max - T_h) / J_z`.
+//!    hover margin, `A_y = (k/b) min(T_h, T_max - T_h) / J_z`. A rate loop holds a rate only
+//!    if it is stiffer than the disturbance's anti-damping there, as the angle loop below:
+//!    d3's yaw part, `2.5 sin(2 r)`, has slope 5 1/s at `r = 0`, and a yielded yaw keeps no
+//!    robust or adaptive term, so `P_3` alone must hold the body yaw rate at zero
+//!    ([`ROBUST_YAW_RATE_ERROR`]).
 //! 4. **Euler angles, (75)-(80).** `angle_ratio` slower than the rates: `P_2 = P_3 / sigma_2`,
 //!    with integral action `K_2 = angle_integral * P_2(roll)` against steady Euler-rate
 //!    disturbances (d2 at a held tilt is one). An angle loop holds an angle only if it is
@@ -148,6 +152,16 @@ pub const ROBUST_DRIFT_LOST: f32 = 0.05;
 /// against 95.8 / 95.3 % without; 1 1/s tracked the most (83.7 / 85.6 %).
 pub const ROBUST_ATTITUDE_OBSERVER: f32 = 1.0;
 
+/// `robust`'s yaw `rate_error`, rad/s: `P_3` on yaw is `A_y / E_3 = 5.51 1/s` on the
+/// consistent model, above the 5 1/s of d3's yaw anti-damping at `r = 0`. With `tuned`'s
+/// 1.23247 rad/s it was 4.47 1/s, and a yielded yaw on sensors ran off to a body yaw rate of
+/// about 0.3 rad/s, its rotor pairs 50 rad/s apart and the height up to 1.8 m off. On `mocap`
+/// sensors, the survival matrix's 15 subsets without d2 (`matrix --runs 20 --seed 1 --sensors
+/// mocap`) tracked 87.7 % at 1.23247 and 98.0 % at 1.0 (97.3 % at 0.95); with the truth
+/// (`matrix --runs 20 --seed 1`) 96.0 and 93.2 %, every subset completed in 95 % of its
+/// flights or more at both.
+pub const ROBUST_YAW_RATE_ERROR: f32 = 1.0;
+
 /// The bandwidths and authorities a design was built from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -265,6 +279,7 @@ impl DesignSpec {
     pub const fn robust() -> Self {
         let mut s = Self::tuned();
         s.rate_error[0] = 2.75;
+        s.rate_error[1] = ROBUST_YAW_RATE_ERROR;
         s.inner_integral[1] = 1.5;
         s.reference_feedforward = Some(1.0);
         s.prop_observer = Some(20.0);
