@@ -79,7 +79,7 @@ fn the_readme_examples_fly_with_their_figures() {
 }
 
 /// The step on `mocap`, over the sensor seeds 1 to 20: the overshoot bound holds for every
-/// seed (measured at most 2.2 %), and the 2 cm band (3-D) is reached within 5 s for 16 of the
+/// seed (measured at most 2.0 %), and the 2 cm band (3-D) is reached within 5 s for 16 of the
 /// 20 (the others meet an excursion of the hover's own wander after settling: errata, "The
 /// ESC dead zone inverted, and the tilt from the position fixes"). Deterministic: the count is
 /// pinned as measured.
