@@ -139,7 +139,8 @@ pub struct DesignSpec {
 pub const ROBUST_SHAPING: f32 = 2.2;
 
 /// `robust`'s [`YawYield::drift_lost`], rad/s. On the survival matrix (seed 1 / seed 2,
-/// completed and tracked): 0.05 rad/s 99.7 / 96.0 % and 99.7 / 97.1 %, 0.1 rad/s 99.5 / 94.8 %
+/// completed and tracked; with `tuned`'s yaw `rate_error`, before [`ROBUST_YAW_RATE_ERROR`]):
+/// 0.05 rad/s 99.7 / 96.0 % and 99.7 / 97.1 %, 0.1 rad/s 99.5 / 94.8 %
 /// and 99.0 / 96.0 %, against 96.6 / 83.7 % and 96.5 / 85.6 % without. Without `d_2` the
 /// estimate stays below it: the flights without `d_2` keep their yaw.
 pub const ROBUST_DRIFT_LOST: f32 = 0.05;
