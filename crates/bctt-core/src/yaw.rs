@@ -6,7 +6,8 @@
 //! `rate_lost` or on a `d_2` drift beyond `drift_lost`, and, with `with_thrust`, while the
 //! thrust sits at its cap. A lost yaw is retried once the current wait is over and the
 //! reference is within `capture_rad`; a retry that is lost again before it has held for eight
-//! base waits doubles the wait (up to 16 base waits). A thrust yield is taken back as soon as the thrust leaves its cap at a capture.
+//! base waits doubles the wait (up to 16 base waits). A thrust yield is taken back as soon as
+//! the thrust leaves its cap at a capture.
 //!
 //! The state is a [`Phase`]: tracking, or yielded for one [`Cause`]. A mix such as "yielded
 //! for the thrust while tracking" cannot be represented.
