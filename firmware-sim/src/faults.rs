@@ -188,18 +188,29 @@ impl WithGusts {
         }
         g
     }
+
+    /// Add the gusts blowing at `t_s` to `d1` (m/s^2).
+    fn blow(&self, t_s: f64, d1: &mut nalgebra::Vector3<f64>) {
+        for (start, cx, cy) in &self.gusts[..self.n] {
+            if t_s >= *start && t_s < start + 1.0 {
+                d1[0] += self.amplitude * cx;
+                d1[1] += self.amplitude * cy;
+            }
+        }
+    }
 }
 
 impl Disturbance for WithGusts {
     fn eval(&self, t_s: f64, x: &State) -> DisturbanceValue {
         let mut d = self.paper.eval(t_s, x);
-        for (start, cx, cy) in &self.gusts[..self.n] {
-            if t_s >= *start && t_s < start + 1.0 {
-                d.d1[0] += self.amplitude * cx;
-                d.d1[1] += self.amplitude * cy;
-            }
-        }
+        self.blow(t_s, &mut d.d1);
         d
+    }
+
+    fn d1(&self, t_s: f64, x: &State) -> nalgebra::Vector3<f64> {
+        let mut d1 = self.paper.d1(t_s, x);
+        self.blow(t_s, &mut d1);
+        d1
     }
 }
 
@@ -221,4 +232,27 @@ pub fn mismatch(nominal: &NominalModel, fraction: f64, seed: u64) -> NominalMode
     m.ra = s(m.ra);
     m.ir = s(m.ir);
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The accelerometer's `d1` alone is the derivative's, bit for bit, in and out of a gust.
+    #[test]
+    fn gusts_reach_d1_alone_as_they_reach_eval() {
+        let g = WithGusts::new(PaperDisturbances::FULL, Some((2.0, 5.0)), 100.0, 7);
+        assert!(g.n > 3, "{} gusts", g.n);
+        let mut x = State::at_rest(nalgebra::Vector3::new(1.0, 2.0, 3.0), 600.0, 700.0);
+        x.velocity = nalgebra::Vector3::new(0.3, -0.2, 0.1);
+        let start = g.gusts[0].0;
+        for t in [0.0, start, start + 0.5, start + 1.0, 50.0] {
+            assert_eq!(g.d1(t, &x), g.eval(t, &x).d1, "t = {t}");
+        }
+        // Before the first gust d1 is the paper's; inside it, horizontal gust on top.
+        let paper = |t: f64| PaperDisturbances::FULL.d1(t, &x);
+        assert_eq!(g.d1(0.5 * start, &x), paper(0.5 * start));
+        let blown = g.d1(start + 0.5, &x) - paper(start + 0.5);
+        assert!(blown.z == 0.0 && blown.xy().norm() > 0.0, "{blown:?}");
+    }
 }

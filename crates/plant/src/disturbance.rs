@@ -36,6 +36,14 @@ pub struct DisturbanceValue {
 pub trait Disturbance {
     /// The disturbances at time `t_s` (s) and state `x`.
     fn eval(&self, t_s: f64, x: &State) -> DisturbanceValue;
+
+    /// `d_1` alone (m/s^2), what an accelerometer feels of the disturbances
+    /// ([`crate::Plant::specific_force`]): `eval(t_s, x).d1`, bit for bit. Models whose other
+    /// terms cost override it.
+    #[inline]
+    fn d1(&self, t_s: f64, x: &State) -> Vector3<f64> {
+        self.eval(t_s, x).d1
+    }
 }
 
 /// No disturbance at all.
@@ -87,19 +95,13 @@ impl Default for PaperDisturbances {
 }
 
 impl Disturbance for PaperDisturbances {
-    fn eval(&self, _t_s: f64, x: &State) -> DisturbanceValue {
-        let [k1, k2, k3, k4, k5] = self.scale;
-        let [f1, f2, f3, f4, f5] = self.phase;
-        let mut d = DisturbanceValue::default();
-        if k1 != 0.0 {
-            let s = x.position.dot(&x.velocity);
-            let a = k1 * D1_AMPLITUDE;
-            d.d1 = Vector3::new(
-                a * libm::sin(0.01 * s + f1),
-                a * libm::cos(0.02 * s + f1),
-                a * libm::sin(0.05 * s + f1) * libm::cos(0.03 * s + f1),
-            );
-        }
+    fn eval(&self, t_s: f64, x: &State) -> DisturbanceValue {
+        let [_, k2, k3, k4, k5] = self.scale;
+        let [_, f2, f3, f4, f5] = self.phase;
+        let mut d = DisturbanceValue {
+            d1: self.d1(t_s, x),
+            ..DisturbanceValue::default()
+        };
         // 5 sin x cos x = 2.5 sin 2x: one transcendental instead of two.
         if k2 != 0.0 {
             let a = 0.5 * k2 * D23_AMPLITUDE;
@@ -121,5 +123,20 @@ impl Disturbance for PaperDisturbances {
             d.d5 = x.motor.map(|v| a * libm::cos(D5_FREQUENCY * v + f5));
         }
         d
+    }
+
+    #[inline]
+    fn d1(&self, _t_s: f64, x: &State) -> Vector3<f64> {
+        let (k1, f1) = (self.scale[0], self.phase[0]);
+        if k1 == 0.0 {
+            return Vector3::zeros();
+        }
+        let s = x.position.dot(&x.velocity);
+        let a = k1 * D1_AMPLITUDE;
+        Vector3::new(
+            a * libm::sin(0.01 * s + f1),
+            a * libm::cos(0.02 * s + f1),
+            a * libm::sin(0.05 * s + f1) * libm::cos(0.03 * s + f1),
+        )
     }
 }

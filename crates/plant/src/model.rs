@@ -67,7 +67,7 @@ impl<D: Disturbance> Plant<D> {
     /// thrust along the body z axis, drag and d1 turned into body axes.
     pub fn specific_force(&self, t_s: f64, x: &State) -> Vector3<f64> {
         let p = &self.params;
-        let d1 = self.disturbance.eval(t_s, x).d1;
+        let d1 = self.disturbance.d1(t_s, x);
         let v = &x.velocity;
         let drag = Vector3::new(
             -p.dx * v[0] * v[0].abs(),

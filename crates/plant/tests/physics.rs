@@ -223,7 +223,16 @@ fn each_disturbance_equals_its_section_vi_formula() {
             core::array::from_fn(|_| rng.range(-3.2, 3.2))
         };
         let [f1, f2, f3, f4, f5] = phase;
-        let d = PaperDisturbances { scale, phase }.eval(0.0, &x);
+        let paper = PaperDisturbances { scale, phase };
+        let d = paper.eval(0.0, &x);
+        // What the accelerometer path evaluates alone is the same d1, bit for bit; with every
+        // other scale off as well.
+        assert_eq!(paper.d1(0.0, &x), d.d1);
+        let only_d1 = PaperDisturbances {
+            scale: [scale[0], 0.0, 0.0, 0.0, 0.0],
+            phase,
+        };
+        assert_eq!(only_d1.eval(0.0, &x).d1, d.d1);
         let s = x.position.dot(&x.velocity);
         let d1 = Vector3::new(
             (0.01 * s + f1).sin(),
