@@ -78,7 +78,10 @@ pub fn run_with(
 ) -> Vec<FlightOutcome> {
     let done = AtomicU64::new(0);
     (0..runs)
+        .collect::<Vec<u64>>()
         .into_par_iter()
+        // One flight per job, so that no core waits on another's run of flights.
+        .with_max_len(1)
         .map(|i| {
             let out = fly_one(&randomize(base, seed, i, mismatch));
             progress(done.fetch_add(1, Ordering::Relaxed) + 1);

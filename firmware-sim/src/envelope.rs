@@ -148,6 +148,7 @@ pub fn envelope(base: &FlightSpec) -> Result<Envelope, SimError> {
     use rayon::prelude::*;
     let points = SPEEDS
         .par_iter()
+        .with_max_len(1)
         .map(|v| point(base, *v))
         .collect::<Result<Vec<_>, _>>()?;
     let p = &base.params;

@@ -55,8 +55,9 @@ pub struct Margin {
 /// independent, so the results do not depend on the thread count).
 pub fn grid(base: &FlightSpec) -> Result<Vec<(f64, FlightResult)>, SimError> {
     use rayon::prelude::*;
-    (0..=GRID)
+    (0..GRID + 1)
         .into_par_iter()
+        .with_max_len(1)
         .map(|k| {
             let s = f64::from(k) / f64::from(GRID);
             fly_at(base, s).map(|r| (s, r))

@@ -65,6 +65,10 @@ pub fn matrix(
         .collect();
     let outcomes: Vec<(u32, bool, bool, bool)> = flights
         .par_iter()
+        // One flight per job: flights last from a fraction of a second (lost at the start)
+        // to the whole flight, and rayon's default hands a core runs of them, the last of
+        // which leaves the other core idle (`RAYON_NUM_THREADS` changes no result).
+        .with_max_len(1)
         .map(|&(mask, i)| {
             let mut spec = randomize(base, seed, i, mismatch);
             spec.disturbances = scales(mask);
