@@ -3,7 +3,7 @@
 
 use crate::metrics::AXES;
 use crate::rng::Rng;
-use crate::sim::{self, FlightResult, Outcome};
+use crate::sim::{self, FlightResult, Loss, Outcome};
 use crate::spec::FlightSpec;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -158,6 +158,38 @@ pub struct Percentiles {
     pub max: f64,
 }
 
+/// How the flights that failed failed: each lost flight once, by what ended it
+/// ([`crate::sim::Loss`]), and the completed flights that did not track.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct FailureModes {
+    /// Lost with roll or pitch past 1.5 rad.
+    pub tilt: u64,
+    /// Lost with the position error past 10 m.
+    pub position: u64,
+    /// Lost with a non-finite plant state.
+    pub non_finite: u64,
+    /// Lost to a latched firmware fault.
+    pub firmware_fault: u64,
+    /// Lost to a silent link.
+    pub link: u64,
+    /// Completed, with a position error after 20 s at or above [`TRACK_LIMIT_M`].
+    pub untracked: u64,
+    /// When the lost flights were lost, s (nearest rank); `None` (JSON `null`) when none was.
+    pub lost_at_s: Option<Percentiles>,
+}
+
+impl FailureModes {
+    fn lose(&mut self, loss: Loss) {
+        *match loss {
+            Loss::Tilt => &mut self.tilt,
+            Loss::Position => &mut self.position,
+            Loss::NonFinite => &mut self.non_finite,
+            Loss::FirmwareFault => &mut self.firmware_fault,
+            Loss::Link => &mut self.link,
+        } += 1;
+    }
+}
+
 /// The IAE percentiles of each axis; `None` (JSON `null`) when no flight completed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct IaePercentiles {
@@ -218,6 +250,8 @@ pub struct Summary {
     pub worst_violation: Option<WorstViolation>,
     /// The first 20 failures.
     pub failures: Vec<Failure>,
+    /// Every failure, counted by kind.
+    pub failure_modes: FailureModes,
     /// Ticks flown, over every flight.
     pub ticks: u64,
     /// Ticks of a flight that completes.
@@ -257,15 +291,23 @@ impl Summary {
     }
 
     /// Count one flown flight; its completed IAE go to `iae`.
-    fn flown(&mut self, i: usize, r: &FlightResult, iae: &mut [Vec<f64>; 4]) {
+    fn flown(
+        &mut self,
+        i: usize,
+        r: &FlightResult,
+        iae: &mut [Vec<f64>; 4],
+        lost_at: &mut Vec<f64>,
+    ) {
         self.ticks += r.ticks;
         let v = &r.metrics.violations;
         self.non_finite_commands += v.non_finite;
         self.commands_out_of_range += v.voltage;
-        if let Outcome::Diverged { reason, t_s } = &r.outcome {
-            if reason.starts_with("firmware fault") {
+        if let Outcome::Diverged { reason, t_s, loss } = &r.outcome {
+            if *loss == Loss::FirmwareFault {
                 self.faults_latched += 1;
             }
+            self.failure_modes.lose(*loss);
+            lost_at.push(*t_s);
             self.fail(i, Some(*t_s), reason.clone());
         } else {
             for (a, list) in iae.iter_mut().enumerate() {
@@ -285,6 +327,7 @@ impl Summary {
                 ),
                 None => "completed, but shorter than 20 s: no tracking figure".to_owned(),
             };
+            self.failure_modes.untracked += 1;
             self.fail(i, None, why);
         }
         for (kind, n) in [
@@ -333,14 +376,16 @@ pub fn summary(
         iae_percentiles: IaePercentiles::default(),
         worst_violation: None,
         failures: Vec::new(),
+        failure_modes: FailureModes::default(),
         ticks: 0,
         ticks_per_flight,
         timing: Timing::default(),
     };
     let mut iae: [Vec<f64>; 4] = Default::default();
+    let mut lost_at = Vec::new();
     for (i, o) in outcomes.iter().enumerate() {
         match o {
-            FlightOutcome::Flown(r) => s.flown(i, r, &mut iae),
+            FlightOutcome::Flown(r) => s.flown(i, r, &mut iae, &mut lost_at),
             FlightOutcome::Panicked(msg) => {
                 s.panics += 1;
                 s.fail(i, None, format!("panic: {msg}"));
@@ -360,6 +405,7 @@ pub fn summary(
             max: *max,
         })
     };
+    s.failure_modes.lost_at_s = pct(&mut lost_at);
     let [x, y, z, psi] = &mut iae;
     s.iae_percentiles = IaePercentiles {
         x: pct(x),
@@ -420,6 +466,19 @@ pub fn table(v: &Summary) -> String {
             None => writeln!(s, "  {a:<4} {:>10} {:>10} {:>10}", "—", "—", "—"),
         };
     }
+    let f = &v.failure_modes;
+    let lost = f.tilt + f.position + f.non_finite + f.firmware_fault + f.link;
+    let when = f.lost_at_s.map_or(String::new(), |p| {
+        format!(
+            " (at p50 {:.2} s, p95 {:.2} s, latest {:.2} s)",
+            p.p50, p.p95, p.max
+        )
+    });
+    let _ = writeln!(
+        s,
+        "lost {lost}{when}: tilt {}, position {}, non-finite {}, firmware fault {}, link {}; completed but not tracked {}",
+        f.tilt, f.position, f.non_finite, f.firmware_fault, f.link, f.untracked
+    );
     let worst = serde_json::to_value(&v.worst_violation).unwrap_or(Value::Null);
     let _ = writeln!(s, "worst violation: {worst}");
     if !v.failures.is_empty() {

@@ -129,7 +129,7 @@ pub fn point(base: &FlightSpec, speed: f64) -> Result<Point, SimError> {
     let flown = t.n > 0;
     let (lost_s, lost_reason) = match r.outcome {
         Outcome::Completed => (None, None),
-        Outcome::Diverged { t_s, reason } => (Some(t_s), Some(reason)),
+        Outcome::Diverged { t_s, reason, .. } => (Some(t_s), Some(reason)),
     };
     Ok(Point {
         peak_speed_mps: speed,

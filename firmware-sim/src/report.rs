@@ -25,7 +25,7 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
     let m = &r.metrics;
     let (diverged_at, reason) = match &r.outcome {
         Outcome::Completed => (Value::Null, Value::Null),
-        Outcome::Diverged { t_s, reason } => (json!(t_s), json!(reason)),
+        Outcome::Diverged { t_s, reason, .. } => (json!(t_s), json!(reason)),
     };
     json!({
         "controller": spec.controller.kind(),
@@ -97,7 +97,7 @@ fn headline(spec: &FlightSpec, r: &FlightResult) -> String {
     };
     let outcome = match &r.outcome {
         Outcome::Completed => "completed".to_owned(),
-        Outcome::Diverged { t_s, reason } => format!("DIVERGED at t = {t_s:.3} s ({reason})"),
+        Outcome::Diverged { t_s, reason, .. } => format!("DIVERGED at t = {t_s:.3} s ({reason})"),
     };
     format!(
         "{} (gains {}) on `{}`, params {}, {} Hz, {} s, {}: {}",

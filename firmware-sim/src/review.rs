@@ -76,7 +76,7 @@ fn outcome_html(label: &str, r: &FlightResult) -> String {
             escape(label),
             r.ticks
         ),
-        Outcome::Diverged { t_s, reason } => format!(
+        Outcome::Diverged { t_s, reason, .. } => format!(
             "<p class=\"outcome lost\">{}: lost at t = {t_s:.3} s, because {}</p>\n",
             escape(label),
             escape(reason)

@@ -97,7 +97,24 @@ pub enum Outcome {
         t_s: f64,
         /// What happened.
         reason: String,
+        /// Which of the ways to lose a flight it was.
+        loss: Loss,
     },
+}
+
+/// The ways a flight is lost, as a batch counts them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Loss {
+    /// Roll or pitch past [`DIVERGED_TILT_RAD`].
+    Tilt,
+    /// Position error past [`DIVERGED_POSITION_ERROR_M`].
+    Position,
+    /// The plant's state stopped being finite.
+    NonFinite,
+    /// The firmware latched a fault (and commanded zero throttle).
+    FirmwareFault,
+    /// The firmware stopped answering for the link timeout; the ESCs cut the throttle.
+    Link,
 }
 
 /// Build the controller of a spec.
@@ -506,6 +523,7 @@ pub fn fly_with(
             outcome = Outcome::Diverged {
                 t_s: t,
                 reason: format!("firmware fault latched: {f:?}"),
+                loss: Loss::FirmwareFault,
             };
             break;
         }
@@ -518,14 +536,16 @@ pub fn fly_with(
                     "no answer from the firmware for {} periods: link lost, zero throttle",
                     inputs.unanswered
                 ),
+                loss: Loss::Link,
             };
             break;
         }
         x = plant.step(t, &x, &Vector4::from(u), dt, spec.substeps);
-        if let Some(reason) = lost(&x, &reference) {
+        if let Some((loss, reason)) = lost(&x, &reference) {
             outcome = Outcome::Diverged {
                 t_s: t + dt,
                 reason,
+                loss,
             };
             break;
         }
@@ -544,9 +564,9 @@ pub fn fly_with(
     })
 }
 
-fn lost(x: &State, r: &Reference) -> Option<String> {
+fn lost(x: &State, r: &Reference) -> Option<(Loss, String)> {
     if !x.is_finite() {
-        return Some("plant state not finite".into());
+        return Some((Loss::NonFinite, "plant state not finite".into()));
     }
     let e = [
         x.position[0] - f64::from(r.position[0]),
@@ -555,13 +575,17 @@ fn lost(x: &State, r: &Reference) -> Option<String> {
     ];
     let err = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
     if err > DIVERGED_POSITION_ERROR_M {
-        return Some(format!(
-            "position error {err:.1} m above {DIVERGED_POSITION_ERROR_M} m"
+        return Some((
+            Loss::Position,
+            format!("position error {err:.1} m above {DIVERGED_POSITION_ERROR_M} m"),
         ));
     }
     let tilt = x.euler[0].abs().max(x.euler[1].abs());
     if tilt > DIVERGED_TILT_RAD {
-        return Some(format!("tilt {tilt:.2} rad above {DIVERGED_TILT_RAD} rad"));
+        return Some((
+            Loss::Tilt,
+            format!("tilt {tilt:.2} rad above {DIVERGED_TILT_RAD} rad"),
+        ));
     }
     None
 }

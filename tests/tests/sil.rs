@@ -427,6 +427,64 @@ fn same_summary_on_one_and_two_threads(sensors: &str) {
     assert!(one.contains("\"runs\":12"), "{one}");
 }
 
+/// Every failed flight of a batch is counted once in `failure_modes`: a lost flight by what
+/// ended it, a completed one that did not track as `untracked`. The paper's gains are unstable
+/// at hover (every flight lost), 2 m/s^2 gusts leave the default gains completed but off by
+/// more than 0.5 m (README, "Faults and bad input"), and the default gains on a clean start fly
+/// and track every flight.
+#[test]
+fn batch_failure_modes_count_every_failed_flight_once() {
+    for (args, lost_all, untracked) in [
+        (
+            &["--gains", "paper", "--no-disturbances", "--duration", "5"][..],
+            true,
+            false,
+        ),
+        (
+            &["--faults", "gust", "--no-disturbances", "--duration", "30"][..],
+            false,
+            true,
+        ),
+        (&["--no-disturbances", "--duration", "25"][..], false, false),
+    ] {
+        let runs = 6.0;
+        let mut cmd = vec!["batch", "--runs", "6", "--seed", "1", "--json"];
+        cmd.extend_from_slice(args);
+        let (_, v) = json(&cmd);
+        let f = &v["failure_modes"];
+        let n = |k: &str| f[k].as_u64().unwrap_or_else(|| panic!("{k}: {f}")) as f64;
+        let lost = n("tilt") + n("position") + n("non_finite") + n("firmware_fault") + n("link");
+        let completed = v["completed_fraction"].as_f64().unwrap() * runs;
+        let tracked = v["tracked_fraction"].as_f64().unwrap() * runs;
+        assert_eq!(lost, runs - completed, "{args:?}: {v}");
+        assert_eq!(n("untracked"), completed - tracked, "{args:?}: {v}");
+        assert_eq!(lost == runs, lost_all, "{args:?}: {v}");
+        assert_eq!(n("untracked") > 0.0, untracked, "{args:?}: {v}");
+        let when = &f["lost_at_s"];
+        if lost == 0.0 {
+            assert!(when.is_null(), "{v}");
+        } else {
+            let t = |k: &str| when[k].as_f64().unwrap();
+            let duration: f64 = args[args.len() - 1].parse().unwrap();
+            assert!(0.0 < t("p50") && t("p50") <= t("p95"), "{v}");
+            assert!(t("p95") <= t("max") && t("max") <= duration, "{v}");
+        }
+    }
+    let (_, text) = text_of(&[
+        "batch",
+        "--runs",
+        "2",
+        "--seed",
+        "1",
+        "--gains",
+        "paper",
+        "--no-disturbances",
+        "--duration",
+        "5",
+    ]);
+    assert!(text.contains("lost 2 (at p50 "), "{text}");
+}
+
 /// The margin is the largest scale at and below which every flown scale passes: `yaw-last`
 /// survives full size and most of the grid, but is lost at 0.15 (and 0.6, 0.75, 0.85), so its
 /// survive margin lies in [0.1, 0.15), found by bisection between those two grid points.
