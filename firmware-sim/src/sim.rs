@@ -70,6 +70,13 @@ impl FlightController for AnyController {
     }
 
     #[inline]
+    fn observe(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
+        if let Self::Bctt(c) = self {
+            FlightController::observe(&mut **c, motor, voltages);
+        }
+    }
+
+    #[inline]
     fn control(
         &mut self,
         meas: &Measurement,

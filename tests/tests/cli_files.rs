@@ -269,6 +269,27 @@ fn the_setpoint_shaper_is_set_turned_off_or_refused_by_line_and_field() {
 }
 
 #[test]
+fn the_back_emf_identification_is_off_by_default_and_a_file_sets_or_refuses_it() {
+    let model = bctt_core::NominalModel::consistent();
+    let resolve = |name: &str, text: &str| {
+        firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
+    };
+    let robust = resolve("e0.toml", "base = \"robust\"\n").unwrap();
+    assert_eq!(robust.options.back_emf_identification, None);
+    let set = resolve("e1.toml", "[options]\nback_emf_identification = 1.5\n").unwrap();
+    assert_eq!(set.options.back_emf_identification, Some(1.5));
+    let off = resolve("e2.toml", "[options]\nback_emf_identification = false\n").unwrap();
+    assert_eq!(off.options.back_emf_identification, None);
+    let err = resolve("e3.toml", "[options]\n\nback_emf_identification = 0\n").unwrap_err();
+    assert_eq!(
+        (err.line, err.field.as_deref()),
+        (Some(3), Some("back_emf_identification")),
+        "{err}"
+    );
+    assert!(err.to_string().contains("positive"), "{err}");
+}
+
+#[test]
 fn the_dead_zone_inverse_is_robusts_and_a_file_sets_it() {
     let model = bctt_core::NominalModel::consistent();
     let resolve = |name: &str, text: &str| {

@@ -94,6 +94,12 @@ impl<C: FlightController> FlightController for Timed<C> {
     fn set_supply(&mut self, volts: f32) -> Result<(), bctt_core::StepError> {
         self.inner.set_supply(volts)
     }
+
+    fn observe(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
+        let t0 = SYST::get_current();
+        self.inner.observe(motor, voltages);
+        self.counts += u64::from(elapsed(t0, SYST::get_current()));
+    }
 }
 
 struct NoDelay;

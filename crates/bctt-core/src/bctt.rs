@@ -18,8 +18,9 @@ use crate::constraints::reference_tilt_rate;
 use crate::io::{check, finite, Measurement, Reference, Signal, StepError};
 use crate::law::{wrap_pi, V3};
 use crate::limits::Limits;
+use crate::model::NominalModel;
 use crate::yaw::{self, YawMode, THRUST_AT_CAP};
-use crate::{euler, motor, position, propeller, rates, shaper};
+use crate::{emf, euler, motor, position, propeller, rates, shaper};
 
 /// Which stages hit their saturation this step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -157,6 +158,11 @@ pub struct Bctt {
     /// which [`Bctt::set_thrust_factor`] scales it now.
     b_nominal: f32,
     thrust_factor: f32,
+    /// The back-EMF constant `C_e` of (17) the configuration was given, V s, the factor by
+    /// which [`Bctt::set_back_emf_factor`] scales it now, and its identification when on.
+    ce_nominal: f32,
+    back_emf_factor: f32,
+    emf: Option<emf::Identifier>,
 }
 
 /// The least change of the thrust factor that rebuilds the constants, relative: finer steps
@@ -175,8 +181,19 @@ impl Bctt {
             lim,
             b_nominal: config.model().b,
             thrust_factor: 1.0,
+            ce_nominal: config.model().ce,
+            back_emf_factor: 1.0,
+            emf: Self::identifier(&config, initial),
             config,
         }
+    }
+
+    fn identifier(config: &Config, initial: &Measurement) -> Option<emf::Identifier> {
+        let m = config.model();
+        config
+            .options()
+            .back_emf_identification
+            .map(|tau| emf::Identifier::new(tau, config.dt(), m.ce * m.eta, &initial.motor))
     }
 
     fn start(config: &Config, initial: &Measurement) -> State {
@@ -191,9 +208,11 @@ impl Bctt {
         }
     }
 
-    /// Restart from `initial` as [`Bctt::new`] does.
+    /// Restart from `initial` as [`Bctt::new`] does. An identified `C_e` is kept; its
+    /// identification restarts from it.
     pub fn reset(&mut self, initial: &Measurement) {
         self.s = Self::start(&self.config, initial);
+        self.emf = Self::identifier(&self.config, initial);
     }
 
     /// The configuration.
@@ -228,26 +247,69 @@ impl Bctt {
     /// [`THRUST_FACTOR_STEP`] are ignored. A non-finite or non-positive factor, or one that
     /// makes the configuration invalid, is refused and nothing changes.
     pub fn set_thrust_factor(&mut self, factor: f32) -> Result<(), StepError> {
+        let b = self.b_nominal * factor;
+        if self.rescale(factor, self.thrust_factor, Signal::ThrustFactor, |m| {
+            m.b = b
+        })? {
+            self.thrust_factor = factor;
+        }
+        Ok(())
+    }
+
+    /// Follow the vehicle's identified back-EMF constant: scale `C_e` of (17) by `factor` and
+    /// recompute every constant and level built on it: the motor stage's feed-forward `f_5`
+    /// and, through the top motor speed each supply holds, every level of Proposition 1.
+    /// [`Bctt::identify_back_emf`] calls it; a caller with an identification of its own may
+    /// call it before any step. Changes below [`THRUST_FACTOR_STEP`] are ignored. A
+    /// non-finite or non-positive factor, or one that makes the configuration invalid, is
+    /// refused and nothing changes.
+    pub fn set_back_emf_factor(&mut self, factor: f32) -> Result<(), StepError> {
+        let ce = self.ce_nominal * factor;
+        if self.rescale(factor, self.back_emf_factor, Signal::BackEmfFactor, |m| {
+            m.ce = ce
+        })? {
+            self.back_emf_factor = factor;
+        }
+        Ok(())
+    }
+
+    /// A model parameter moved to `factor` of its nominal value (`now` applied): refused for a
+    /// non-finite or non-positive factor (as `signal`), ignored below [`THRUST_FACTOR_STEP`]
+    /// (false), else every constant and level rebuilt from the model `set` changes, the gains
+    /// and options kept (true). A configuration that turns invalid is refused and nothing
+    /// changes.
+    #[inline(never)]
+    fn rescale(
+        &mut self,
+        factor: f32,
+        now: f32,
+        signal: Signal,
+        set: impl FnOnce(&mut NominalModel),
+    ) -> Result<bool, StepError> {
         if !factor.is_finite() {
-            return Err(StepError::NonFinite(Signal::ThrustFactor));
+            return Err(StepError::NonFinite(signal));
         }
         if factor <= 0.0 {
-            return Err(StepError::OutOfDomain(Signal::ThrustFactor));
+            return Err(StepError::OutOfDomain(signal));
         }
-        if (factor - self.thrust_factor).abs() < THRUST_FACTOR_STEP {
-            return Ok(());
+        if (factor - now).abs() < THRUST_FACTOR_STEP {
+            return Ok(false);
         }
         let mut model = *self.config.model();
-        model.b = self.b_nominal * factor;
+        set(&mut model);
         let c = &self.config;
         let config = Config::try_new(model, *c.gains(), *c.options(), c.dt())
-            .map_err(|_| StepError::OutOfDomain(Signal::ThrustFactor))?;
+            .map_err(|_| StepError::OutOfDomain(signal))?;
         self.k = Consts::new(&config);
         let reserve = config.options().thrust_reserve;
         self.lim = Limits::new(config.model(), reserve, Some(self.lim.u_top));
         self.config = config;
-        self.thrust_factor = factor;
-        Ok(())
+        Ok(true)
+    }
+
+    /// The back-EMF factor applied now (1: the nominal `C_e`).
+    pub fn back_emf_factor(&self) -> f32 {
+        self.back_emf_factor
     }
 
     /// The most thrust the rotors give now, N: `4 b (w^m)^2` on the thrust factor applied and
@@ -288,6 +350,37 @@ impl Bctt {
         }
         self.s = next;
         Ok(cmd)
+    }
+
+    /// Whether [`crate::Options::back_emf_identification`] is on: a flight loop then hands each
+    /// step's measured motor speeds and commanded voltages to [`Bctt::identify_back_emf`].
+    #[inline]
+    pub fn identifies_back_emf(&self) -> bool {
+        self.emf.is_some()
+    }
+
+    /// One period of the back-EMF identification ([`crate::Options::back_emf_identification`];
+    /// nothing without it), after a step: `motor` are the motor speeds that step was fed
+    /// (rad/s), `voltages` its command (V), which less the ESC dead zone of (18) is the voltage
+    /// applied over the period that follows. The estimate, bounded to [`emf::FACTOR_RANGE`],
+    /// is applied at once ([`Bctt::set_back_emf_factor`]). Non-finite values are ignored.
+    #[inline(never)]
+    pub fn identify_back_emf(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
+        if !(finite(motor) && finite(voltages)) {
+            return;
+        }
+        let m = self.config.model();
+        let (dead, ce_eta) = (m.u_dead, self.ce_nominal * m.eta);
+        let Some(id) = self.emf.as_mut() else {
+            return;
+        };
+        let applied = voltages.iter().map(|v| (v - dead).max(0.0)).sum();
+        if let Some(est) = id.step(motor, applied) {
+            let (lo, hi) = emf::FACTOR_RANGE;
+            // Within the range the factor is positive and finite, so it is never refused for
+            // its value; a rebuild the configuration refused leaves the factor in force.
+            let _ = self.set_back_emf_factor((est / ce_eta).clamp(lo, hi));
+        }
     }
 
     /// The cascade; pure: reads `self`, returns the command and the next state.
@@ -417,7 +510,7 @@ mod tests {
     //! stage is checked by hand in its own module.
     use super::*;
     use crate::config::{Gains, Options, YawYield};
-    use crate::model::NominalModel;
+
     use crate::testutil::{close, DT};
 
     fn model() -> NominalModel {
@@ -465,6 +558,82 @@ mod tests {
         // Back to 1: the nominal constants exactly.
         c.set_thrust_factor(1.0).unwrap();
         assert_eq!(c.config().model(), ctrl_at(&meas).config().model());
+    }
+
+    /// A lower back-EMF constant turns the motors faster at a given supply: on an 11 V
+    /// battery (below the 11.77 V that holds the rated 3000 rpm of the consistent vehicle) the
+    /// believed top speed `u / (C_e eta)` rises by 1/0.9 until the rated speed binds, and the
+    /// thrust cap with its square. Bad factors are refused and change nothing.
+    #[test]
+    fn the_back_emf_factor_moves_the_levels_the_supply_holds() {
+        let meas = hover_meas();
+        let mut c = ctrl_at(&meas);
+        c.set_supply_voltage(11.0).unwrap();
+        let low = c.thrust_cap();
+        c.set_back_emf_factor(0.9).unwrap();
+        assert_eq!(c.back_emf_factor(), 0.9);
+        assert_eq!(c.config().model().ce, 0.9 * model().ce);
+        let rated = 4.0 * model().b * model().w_max * model().w_max;
+        // (1/0.9)^2 = 1.235 unless the rated speed binds first.
+        let want = (low / (0.9 * 0.9)).min(rated);
+        assert!(
+            c.thrust_cap() > 1.05 * low,
+            "{} against {low}",
+            c.thrust_cap()
+        );
+        assert!(
+            close(c.thrust_cap(), want, 1e-3),
+            "{} against {want}",
+            c.thrust_cap()
+        );
+        let before = c.clone();
+        c.set_back_emf_factor(0.9 + 0.5 * THRUST_FACTOR_STEP)
+            .unwrap();
+        assert_eq!(c, before);
+        for (bad, e) in [
+            (f32::INFINITY, StepError::NonFinite(Signal::BackEmfFactor)),
+            (0.0, StepError::OutOfDomain(Signal::BackEmfFactor)),
+            (-0.5, StepError::OutOfDomain(Signal::BackEmfFactor)),
+        ] {
+            assert_eq!(c.set_back_emf_factor(bad), Err(e));
+            assert_eq!(c, before);
+        }
+        c.set_back_emf_factor(1.0).unwrap();
+        assert_eq!(c.config().model(), ctrl_at(&meas).config().model());
+    }
+
+    /// With the identification on, a vehicle whose motors hold their speed at a lower voltage
+    /// than the nominal `C_e` says is followed (each step handed on, as a flight loop does):
+    /// the factor moves from 1 toward the truth, and stays inside [`emf::FACTOR_RANGE`] for a
+    /// truth beyond it.
+    #[test]
+    fn the_identification_follows_the_motors_it_is_fed() {
+        let mut o = Options::baseline();
+        o.back_emf_identification = Some(0.5);
+        let cfg = Config::try_new(model(), Gains::baseline(), o, DT).unwrap();
+        let meas = hover_meas();
+        let r = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        let m = model();
+        for (truth, want) in [(0.85, 0.85), (0.5, emf::FACTOR_RANGE.0)] {
+            let mut c = Bctt::new(cfg, &meas);
+            let mut fed = meas;
+            // The motors turn as fast as the voltage held over the last period allows on a
+            // motor whose C_e is `truth` times the nominal.
+            for _ in 0..5000 {
+                let cmd = c.step(&fed, &r).unwrap();
+                c.identify_back_emf(&fed.motor, &cmd.voltages);
+                for (w, v) in fed.motor.iter_mut().zip(cmd.voltages) {
+                    *w = (v - m.u_dead).max(0.0) / (truth * m.ce * m.eta);
+                }
+            }
+            let f = c.back_emf_factor();
+            // Five seconds are ten time constants: the lag is gone; what is left is the step
+            // below which nothing is rebuilt.
+            assert!(
+                (f - want).abs() <= 2.0 * THRUST_FACTOR_STEP,
+                "{f} against {want}"
+            );
+        }
     }
 
     #[test]

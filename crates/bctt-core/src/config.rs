@@ -228,6 +228,14 @@ pub struct Options {
     /// meet the loop as without it. `None`: the paper's law, which sees every jump of
     /// `chi_11d` whole.
     pub reference_shaping: Option<f32>,
+    /// Identify the back-EMF constant `C_e` of (17) in flight, with this time constant (s),
+    /// from the applied voltages the loop commands and the motor speeds it is fed, and let the
+    /// motor stage's feed-forward and every level of Proposition 1 follow it
+    /// ([`crate::Bctt::set_back_emf_factor`], [`crate::emf`]). The top motor speed a supply
+    /// holds is about `u / (C_e eta)`: a `C_e` believed high believes less thrust than the rotors
+    /// give, and the thrust cap falls with the battery below what the vehicle needs. `None`:
+    /// the nominal `C_e` throughout.
+    pub back_emf_identification: Option<f32>,
 }
 
 /// When the yaw torque is saturated and the yaw error beyond `capture_rad` (or the error beyond
@@ -294,6 +302,7 @@ impl Options {
             attitude_observer: None,
             reference_feedforward: None,
             reference_shaping: None,
+            back_emf_identification: None,
         }
     }
 
@@ -509,6 +518,9 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     }
     if let Some(w) = options.reference_shaping {
         positive("options.reference_shaping", None, w)?;
+    }
+    if let Some(t) = options.back_emf_identification {
+        positive("options.back_emf_identification", None, t)?;
     }
     if let Some(l) = options.prop_observer {
         positive("options.prop_observer", None, l)?;

@@ -95,6 +95,8 @@ pub enum Signal {
     /// An internal value overflowed (inputs finite but so large that the control law did not
     /// stay finite).
     Internal,
+    /// The back-EMF factor given to [`crate::Bctt::set_back_emf_factor`].
+    BackEmfFactor,
 }
 
 /// Why a step was refused. The controller's state is left exactly as it was.

@@ -82,6 +82,11 @@ pub trait FlightController {
     fn set_thrust_factor(&mut self, _factor: f32) -> Result<(), StepError> {
         Ok(())
     }
+
+    /// After each [`FlightController::control`]: the motor speeds it was fed (rad/s) and the
+    /// voltages it commanded (V), for identifications that need both. Controllers without one
+    /// ignore them.
+    fn observe(&mut self, _motor: &[f32; 4], _voltages: &[f32; 4]) {}
 }
 
 impl FlightController for Bctt {
@@ -93,6 +98,13 @@ impl FlightController for Bctt {
     #[inline]
     fn set_thrust_factor(&mut self, factor: f32) -> Result<(), StepError> {
         Bctt::set_thrust_factor(self, factor)
+    }
+
+    #[inline]
+    fn observe(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
+        if self.identifies_back_emf() {
+            self.identify_back_emf(motor, voltages);
+        }
     }
 
     #[inline]
@@ -397,6 +409,11 @@ where
             .controller
             .control(&meas, reference)
             .map_err(Fault::Controller)?;
+        // Identifications that need the command, such as the BCTTC's of the back-EMF
+        // constant, are flown by images built with the `back-emf` feature only: the reference
+        // image stays without their code.
+        #[cfg(feature = "back-emf")]
+        self.controller.observe(&meas.motor, &out.voltages);
         let mut duties = [0u16; 4];
         for (i, esc) in self.escs.iter_mut().enumerate() {
             duties[i] = volts_to_duty(out.voltages[i], vb, esc.max_duty_cycle());

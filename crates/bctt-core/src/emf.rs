@@ -1,0 +1,106 @@
+//! Online identification of the back-EMF constant `C_e` of (17)
+//! ([`crate::Options::back_emf_identification`]).
+//!
+//! In steady state, (17) with the load torque of the propeller gives
+//!
+//! `u_5 = C_e eta w_e + (R_a / C_m) (n r w_e^2 - J_eq d_5)`:
+//!
+//! the applied voltage over the motor speed is `C_e eta` whatever `C_m`, `R_a` and `J_eq` are,
+//! to 0.2 % at hover (the load term, 0.016 V of 8.5 V on the consistent vehicle) and to 3.5 %
+//! with d5 of Section VI at full size (0.30 V). `C_e` sets the top motor speed a supply holds,
+//! `u / (C_e eta)`, and with it every level of Proposition 1 above the motors; a `C_e` believed
+//! 20 % high believes 31 % less thrust than the rotors have, and as the battery sags the
+//! believed thrust cap falls below what the vehicle needs (the project's errata, "Everything at
+//! once").
+//!
+//! The identifier low-passes two sums over the four motors with one time constant: the applied
+//! voltage the loop commanded for the period just flown (its command less the ESC dead zone of
+//! (18)) and the motor speeds measured at its end. Their ratio over `eta` is the estimate; the
+//! lag of the speed behind the voltage in a transient enters both low-passes alike and averages
+//! out over the time constant. It needs no sensor the loop does not have: the voltage is its
+//! own, the motor speeds are what it is fed (ESC telemetry on a vehicle). Below
+//! [`MIN_SPEED_SUM`] the ratio is not taken. The factor it hands on is bounded to
+//! [`FACTOR_RANGE`] around the nominal `C_e`.
+
+/// Least sum of the four measured motor speeds (rad/s) at which the ratio is taken: a quarter
+/// of the hover speed of the consistent vehicle on each motor.
+pub const MIN_SPEED_SUM: f32 = 4.0 * 57.0;
+
+/// The identified `C_e` stays within these factors of the nominal one.
+pub const FACTOR_RANGE: (f32, f32) = (0.7, 1.3);
+
+/// The identifier's state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Identifier {
+    /// `1 - e^(-dt / tau)`.
+    gain: f32,
+    /// The low-passed sum of applied voltages, V.
+    volts: f32,
+    /// The low-passed sum of motor speeds, rad/s.
+    speeds: f32,
+    /// The applied voltage summed over the motors for the period being flown, V.
+    applied: f32,
+}
+
+impl Identifier {
+    /// An identifier of time constant `tau_s` at a period of `dt` s, started at the nominal
+    /// `ce_eta` (`C_e eta`, V s) and the measured motor speeds `motor` (rad/s), with the
+    /// voltage that holds them as the first period's.
+    pub fn new(tau_s: f32, dt: f32, ce_eta: f32, motor: &[f32; 4]) -> Self {
+        let speeds: f32 = motor.iter().sum();
+        let volts = ce_eta * speeds;
+        Self {
+            gain: 1.0 - libm::expf(-dt / tau_s),
+            volts,
+            speeds,
+            applied: volts,
+        }
+    }
+
+    /// One period: the motor speeds measured now (rad/s) close the period flown with the
+    /// voltage of the previous call; `applied` (V, summed over the motors) is the voltage for
+    /// the next. The estimate of `C_e eta` (V s), `None` while the motors turn too slowly.
+    pub fn step(&mut self, motor: &[f32; 4], applied: f32) -> Option<f32> {
+        let sum: f32 = motor.iter().sum();
+        self.volts += self.gain * (self.applied - self.volts);
+        self.speeds += self.gain * (sum - self.speeds);
+        self.applied = applied;
+        (self.speeds >= MIN_SPEED_SUM).then(|| self.volts / self.speeds)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f32 = 1e-3;
+
+    /// A motor whose voltage is `ce_eta w` in steady state: the identifier finds `ce_eta`
+    /// from a nominal one 20 % off, and it follows a step of the operating point.
+    #[test]
+    fn finds_the_steady_ratio_of_voltage_to_speed() {
+        let (truth, nominal) = (0.0415 * 0.9, 0.0415 * 0.9 * 1.2);
+        let mut w = [227.0; 4];
+        let mut id = Identifier::new(1.0, DT, nominal, &w);
+        let mut last = None;
+        for k in 0..20_000 {
+            if k == 10_000 {
+                w = [260.0, 250.0, 240.0, 230.0];
+            }
+            let applied: f32 = w.iter().map(|s| truth * s).sum();
+            last = id.step(&w, applied);
+        }
+        let got = last.unwrap();
+        // 10 time constants after the step: e^-10 of the 20 % start is 1e-5; f32 sums of
+        // 10 000 periods leave about 1e-5 relative.
+        assert!((got / truth - 1.0).abs() < 1e-4, "{got} against {truth}");
+    }
+
+    #[test]
+    fn takes_no_ratio_while_the_motors_are_slow() {
+        let mut id = Identifier::new(1.0, DT, 0.037, &[0.0; 4]);
+        for _ in 0..100 {
+            assert_eq!(id.step(&[10.0; 4], 1.5), None);
+        }
+    }
+}
