@@ -28,6 +28,7 @@ echo "pd_step_instructions $(per_step pd measure_pd)"
 echo "plant_substep_instructions $(per_step plant measure_plant)"
 echo "estimator_step_instructions $(per_step estimator measure_estimator)"
 echo "estimator_identify_step_instructions $(per_step estimator-identify measure_estimator)"
+echo "estimator_identify_drag_step_instructions $(per_step estimator-identify-drag measure_estimator)"
 target/release/bctt-sizes
 read -r text data bss _ < <(size nostd-proof/target/release/bctt-nostd-proof | tail -1)
 echo "nostd_text_bytes $text"

@@ -157,6 +157,12 @@ pub struct FlightArgs {
     #[arg(long)]
     #[serde(default)]
     pub identify: bool,
+    /// With `--identify`, identify the drag factor `k` as well, from the propeller's
+    /// transients, and let the propeller estimate, the yaw allocation and the propeller stage
+    /// follow it (it implies `--identify`).
+    #[arg(long)]
+    #[serde(default)]
+    pub identify_drag: bool,
     /// Seed of the faults and the mismatch draws (`run`, `compare`; `batch` seeds each flight)
     /// [default: the scenario's, 1].
     #[arg(long = "fault-seed")]
@@ -352,9 +358,14 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         ));
     }
     let nominal = crate::faults::mismatch(&nominal, mismatch, seed);
-    if a.identify && !estimated {
+    let identify = a.identify || a.identify_drag;
+    if identify && !estimated {
         return Err(flag_error(
-            "--identify",
+            if a.identify {
+                "--identify"
+            } else {
+                "--identify-drag"
+            },
             "the thrust factor is identified from the accelerometer: fly on modelled sensors \
              (`--sensors mocap` or a profile file)"
                 .into(),
@@ -388,7 +399,8 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         fault_names,
         mismatch,
         position_filter_s: a.position_filter,
-        identify: a.identify,
+        identify,
+        identify_drag: a.identify_drag,
         sensors,
     })
 }

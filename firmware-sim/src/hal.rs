@@ -157,6 +157,13 @@ impl StateSource for SimSource {
             Self::Estimated(e) => e.thrust_factor(),
         }
     }
+
+    fn drag_factor(&self) -> Option<f32> {
+        match self {
+            Self::Truth(_) => None,
+            Self::Estimated(e) => e.drag_factor(),
+        }
+    }
 }
 
 impl Inbox for SimSource {

@@ -27,6 +27,9 @@ pub struct Row {
     /// The thrust factor `b` of (7) the firmware identified and flew with, N s^2
     /// (`--identify`), when it ran.
     pub est_b: Option<f64>,
+    /// The drag factor `k` of (13) and (15) the firmware identified and flew with, N m s^2
+    /// (`--identify`), when it ran.
+    pub est_k: Option<f64>,
 }
 
 /// What receives each row (the CSV log, the plot traces).
@@ -77,7 +80,7 @@ pub struct CsvLog<W: Write> {
 }
 
 /// The CSV header.
-pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4,est_b";
+pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4,est_b,est_k";
 
 impl<W: Write> CsvLog<W> {
     /// Write the header and return the log.
@@ -170,9 +173,11 @@ impl<W: Write> Observer for CsvLog<W> {
                 }
             }
         }
-        match r.est_b {
-            Some(b) => self.push(b),
-            None => self.record.push_field(b""),
+        for v in [r.est_b, r.est_k] {
+            match v {
+                Some(v) => self.push(v),
+                None => self.record.push_field(b""),
+            }
         }
         Ok(self.out.write_byte_record(&self.record)?)
     }

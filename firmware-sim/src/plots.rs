@@ -298,6 +298,19 @@ fn estimate_figure(
             limits: vec![("plant".into(), p.b * 1e5)],
         });
     }
+    // `--identify-drag`: the drag factor the firmware flew with, against the plant's.
+    let k: Vec<(f64, f64)> = rows
+        .iter()
+        .filter_map(|r| r.est_k.map(|k| (r.t, k * 1e7)))
+        .collect();
+    if !k.is_empty() {
+        panels.push(Panel {
+            title: "identified drag factor k (it takes in the propeller inertia's error), and the plant's".into(),
+            y_label: "k (1e-7 N m s^2)".into(),
+            series: vec![series("identified", COLORS[0], false, k)],
+            limits: vec![("plant".into(), p.k * 1e7)],
+        });
+    }
     Ok(Some(draw_panels(
         name,
         "The firmware's estimate against the truth",

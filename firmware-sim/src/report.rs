@@ -75,10 +75,26 @@ pub fn identification_summary(id: &crate::sim::Identified) -> String {
     } else {
         format!("the flight ended before {settle} s, where it is judged)")
     };
+    let drag = match (id.k, id.k_max_error_after_settle) {
+        (Some(k), Some(e)) => format!(
+            "identified drag factor k {k:.4e} N m s^2 (nominal {:.4e}, plant {:.4e}; after \
+             {settle} s within {:.2} % of the plant's; the propeller's transients see k together \
+             with the propeller inertia I_r, whose error it takes in)",
+            id.k_nominal,
+            id.k_plant,
+            100.0 * e
+        ),
+        (Some(k), None) => format!(
+            "identified drag factor k {k:.4e} N m s^2 (nominal {:.4e}, plant {:.4e}; the \
+             flight ended before {settle} s, where it is judged)",
+            id.k_nominal, id.k_plant
+        ),
+        (None, _) => "the drag factor k is not identified (`--identify-drag`: from the \
+                      propeller's transients)"
+            .to_owned(),
+    };
     format!(
-        "identified thrust factor b {:.4e} N s^2 (nominal {:.4e}, plant {:.4e}, {judged}; the \
-         drag factor k is not observable from motor telemetry in steady state and is not \
-         identified",
+        "identified thrust factor b {:.4e} N s^2 (nominal {:.4e}, plant {:.4e}, {judged}; {drag}",
         id.b_final, id.b_nominal, id.b_plant,
     )
 }

@@ -70,6 +70,14 @@ impl FlightController for AnyController {
     }
 
     #[inline]
+    fn set_drag_factor(&mut self, factor: f32) -> Result<(), bctt_core::StepError> {
+        match self {
+            Self::Bctt(c) => FlightController::set_drag_factor(&mut **c, factor),
+            Self::Pd(c) => c.set_drag_factor(factor),
+        }
+    }
+
+    #[inline]
     fn observe(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
         if let Self::Bctt(c) = self {
             FlightController::observe(&mut **c, motor, voltages);
@@ -152,15 +160,18 @@ pub struct FlightResult {
     pub identified: Option<Identified>,
 }
 
-/// The thrust factor the firmware identified, against what it should have found.
+/// The thrust and drag factors the firmware identified, against what it should have found.
 ///
 /// The accelerometer sees the thrust per unit of the model's thrust, and the model's thrust is
 /// `b_nom sum(w_est^2) / m_nom` on the estimator's propeller speeds. The factor that makes it
 /// the vehicle's is `b_eff = b (m_nom / m) sum(w^2) / sum(w_est^2)`: the plant's `b`, scaled by
-/// the mass error and by the error of the propeller estimate (which carries the drag factor's).
-/// With an exact mass and drag factor, `b_eff` is the plant's `b`.
+/// the mass error and by the error of the propeller estimate (which carries the drag factor's
+/// when that is not identified). With an exact mass and propeller estimate, `b_eff` is the
+/// plant's `b`. The drag factor `k` is judged against the plant's.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Identified {
+    /// The identified `b` at the end, N s^2 (as `b_final`).
+    pub b: f64,
     /// The nominal `b`, N s^2.
     pub b_nominal: f64,
     /// The plant's `b`, N s^2.
@@ -172,14 +183,22 @@ pub struct Identified {
     /// The largest relative error of the identified `b` against `b_effective` after
     /// [`IDENTIFY_SETTLE_S`].
     pub max_error_after_settle: f64,
-    /// The drag factor is not identified: with motor telemetry alone it is not observable in
-    /// steady state (`estimator::thrust`).
+    /// The identified drag factor `k` at the end, N m s^2 (none when it was not identified).
     pub k: Option<f64>,
+    /// The nominal `k`, N m s^2.
+    pub k_nominal: f64,
+    /// The plant's `k`, N m s^2.
+    pub k_plant: f64,
+    /// The largest relative error of the identified `k` against the plant's after
+    /// [`IDENTIFY_SETTLE_S`].
+    pub k_max_error_after_settle: Option<f64>,
     #[serde(skip)]
     samples: u64,
-    /// The least and the largest identified `b` after the settling time.
+    /// The least and the largest identified `b`, and `k`, after the settling time.
     #[serde(skip)]
     range: Option<(f64, f64)>,
+    #[serde(skip)]
+    k_range: Option<(f64, f64)>,
 }
 
 /// From this time on the identified `b` is judged, s.
@@ -193,13 +212,20 @@ impl Identified {
         x: &State,
         est: Option<&Measurement>,
         b: Option<f64>,
+        k: Option<f64>,
     ) {
         let (Some(est), Some(b)) = (est, b) else {
             return;
         };
         self.b_final = b;
+        self.b = b;
+        self.k = k;
         if t < IDENTIFY_SETTLE_S {
             return;
+        }
+        if let Some(k) = k {
+            let (lo, hi) = self.k_range.unwrap_or((k, k));
+            self.k_range = Some((lo.min(k), hi.max(k)));
         }
         let true_sq: f64 = x.prop.iter().map(|w| w * w).sum();
         let est_sq: f64 = est.prop.iter().map(|w| f64::from(*w).powi(2)).sum();
@@ -215,9 +241,9 @@ impl Identified {
 
     fn finish(mut self) -> Self {
         let e = self.b_effective;
-        self.max_error_after_settle = self.range.map_or(f64::NAN, |(lo, hi)| {
-            (lo / e - 1.0).abs().max((hi / e - 1.0).abs())
-        });
+        let worst = |(lo, hi): (f64, f64), e: f64| (lo / e - 1.0).abs().max((hi / e - 1.0).abs());
+        self.max_error_after_settle = self.range.map_or(f64::NAN, |r| worst(r, e));
+        self.k_max_error_after_settle = self.k_range.map(|r| worst(r, self.k_plant));
         self
     }
 }
@@ -248,6 +274,7 @@ pub fn build_source(spec: &FlightSpec, dt: f64) -> Result<SimSource, SimError> {
     cfg.gyro_noise = profile.gyro_noise as f32;
     if spec.identify {
         cfg.thrust_per_square = spec.nominal.b / spec.nominal.m;
+        cfg.drag_identification = spec.identify_drag;
     }
     let m = measure(&spec.initial);
     let start = estimator::Start {
@@ -470,6 +497,8 @@ pub fn fly_with(
     let mut identified = spec.identify.then(|| Identified {
         b_nominal: f64::from(spec.nominal.b),
         b_plant: spec.params.b,
+        k_nominal: f64::from(spec.nominal.k),
+        k_plant: spec.params.k,
         ..Identified::default()
     });
     for k in 0..n {
@@ -491,13 +520,13 @@ pub fn fly_with(
                 for (e, d) in escs.iter_mut().zip(a.duties) {
                     e.duty = d;
                 }
-                a.detail.map_or((None, None, None), |d| {
-                    (d.output, d.measurement, d.thrust_factor)
+                a.detail.map_or((None, None, (None, None)), |d| {
+                    (d.output, d.measurement, (d.thrust_factor, d.drag_factor))
                 })
             }
             None => {
                 unanswered = unanswered.saturating_add(1);
-                (None, None, None)
+                (None, None, (None, None))
             }
         };
         // The firmware samples its reference at `ticks * dt` in f32; a period it did not run
@@ -517,11 +546,12 @@ pub fn fly_with(
             reference,
             output,
             estimate,
-            est_b: factor.map(|f| f64::from(f) * f64::from(spec.nominal.b)),
+            est_b: factor.0.map(|f| f64::from(f) * f64::from(spec.nominal.b)),
+            est_k: factor.1.map(|f| f64::from(f) * f64::from(spec.nominal.k)),
         };
         obs.row(&row).map_err(SimError::Io)?;
         if let Some(id) = &mut identified {
-            id.record(spec, t, &x, estimate.as_ref(), row.est_b);
+            id.record(spec, t, &x, estimate.as_ref(), row.est_b, row.est_k);
         }
         // Commands are judged against the supply the firmware measured (its f32 reading).
         metrics.record(&row, p, f64::from(supply as f32), SPEED_TOLERANCE);

@@ -173,6 +173,8 @@ pub struct FlightSpec {
     /// Whether the firmware identifies the vehicle's thrust factor in flight and flies with it
     /// (modelled sensors only: it needs the accelerometer).
     pub identify: bool,
+    /// Whether the identification takes in the drag factor `k` as well (`estimator::thrust`).
+    pub identify_drag: bool,
 }
 
 impl FlightSpec {

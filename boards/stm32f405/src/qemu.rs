@@ -95,6 +95,14 @@ impl<C: FlightController> FlightController for Timed<C> {
         self.inner.set_supply(volts)
     }
 
+    fn set_thrust_factor(&mut self, factor: f32) -> Result<(), bctt_core::StepError> {
+        self.inner.set_thrust_factor(factor)
+    }
+
+    fn set_drag_factor(&mut self, factor: f32) -> Result<(), bctt_core::StepError> {
+        self.inner.set_drag_factor(factor)
+    }
+
     fn observe(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
         let t0 = SYST::get_current();
         self.inner.observe(motor, voltages);

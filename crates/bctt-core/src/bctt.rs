@@ -158,6 +158,10 @@ pub struct Bctt {
     /// which [`Bctt::set_thrust_factor`] scales it now.
     b_nominal: f32,
     thrust_factor: f32,
+    /// The drag factor `k` of (13) and (15) the configuration was given, N m s^2, and the
+    /// factor by which [`Bctt::set_drag_factor`] scales it now.
+    k_nominal: f32,
+    drag_factor: f32,
     /// The back-EMF constant `C_e` of (17) the configuration was given, V s, the factor by
     /// which [`Bctt::set_back_emf_factor`] scales it now, and its identification when on.
     ce_nominal: f32,
@@ -181,6 +185,8 @@ impl Bctt {
             lim,
             b_nominal: config.model().b,
             thrust_factor: 1.0,
+            k_nominal: config.model().k,
+            drag_factor: 1.0,
             ce_nominal: config.model().ce,
             back_emf_factor: 1.0,
             emf: Self::identifier(&config, initial),
@@ -254,6 +260,26 @@ impl Bctt {
             self.thrust_factor = factor;
         }
         Ok(())
+    }
+
+    /// Follow the vehicle's identified drag factor: scale `k` of (13) and (15) by `factor` (from
+    /// an identification such as the estimator's, on whose propeller estimate the controller
+    /// then runs), and recompute every constant and level built on it: the yaw allocation
+    /// (100), the propeller stage's model `f_4` of (15), and the propeller speed each motor
+    /// speed holds, on which the levels of Proposition 1 stand. Changes below
+    /// [`THRUST_FACTOR_STEP`] are ignored. A non-finite or non-positive factor, or one that
+    /// makes the configuration invalid, is refused and nothing changes.
+    pub fn set_drag_factor(&mut self, factor: f32) -> Result<(), StepError> {
+        let k = self.k_nominal * factor;
+        if self.rescale(factor, self.drag_factor, Signal::DragFactor, |m| m.k = k)? {
+            self.drag_factor = factor;
+        }
+        Ok(())
+    }
+
+    /// The drag factor applied now (1: the nominal `k`).
+    pub fn drag_factor(&self) -> f32 {
+        self.drag_factor
     }
 
     /// Follow the vehicle's identified back-EMF constant: scale `C_e` of (17) by `factor` and
@@ -557,6 +583,43 @@ mod tests {
         }
         // Back to 1: the nominal constants exactly.
         c.set_thrust_factor(1.0).unwrap();
+        assert_eq!(c.config().model(), ctrl_at(&meas).config().model());
+    }
+
+    /// More drag holds a lower propeller speed at the top motor speed: the thrust cap falls
+    /// with the drag factor, the model follows it, and bad factors are refused and change
+    /// nothing.
+    #[test]
+    fn the_drag_factor_moves_the_model_and_the_levels() {
+        let meas = hover_meas();
+        let mut c = ctrl_at(&meas);
+        let cap = c.thrust_cap();
+        c.set_drag_factor(1.2).unwrap();
+        assert_eq!(c.drag_factor(), 1.2);
+        assert_eq!(c.config().model().k, 1.2 * model().k);
+        assert!(
+            c.thrust_cap() < 0.95 * cap,
+            "{} against {cap}",
+            c.thrust_cap()
+        );
+        let before = c.clone();
+        c.set_drag_factor(1.2 + 0.5 * THRUST_FACTOR_STEP).unwrap();
+        assert_eq!(c, before);
+        for (bad, e) in [
+            (f32::NAN, StepError::NonFinite(Signal::DragFactor)),
+            (0.0, StepError::OutOfDomain(Signal::DragFactor)),
+            (-2.0, StepError::OutOfDomain(Signal::DragFactor)),
+        ] {
+            assert_eq!(c.set_drag_factor(bad), Err(e));
+            assert_eq!(c, before);
+        }
+        let r = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        let cmd = c.step(&meas, &r).unwrap();
+        assert!(cmd
+            .voltages
+            .iter()
+            .all(|v| (0.0..=model().u_max).contains(v)));
+        c.set_drag_factor(1.0).unwrap();
         assert_eq!(c.config().model(), ctrl_at(&meas).config().model());
     }
 

@@ -97,6 +97,8 @@ pub enum Signal {
     Internal,
     /// The back-EMF factor given to [`crate::Bctt::set_back_emf_factor`].
     BackEmfFactor,
+    /// The drag factor given to [`crate::Bctt::set_drag_factor`].
+    DragFactor,
 }
 
 /// Why a step was refused. The controller's state is left exactly as it was.

@@ -43,6 +43,16 @@ impl<const N: usize> LowPass<N> {
         }
     }
 
+    /// Move channel `i` as if its input had always been `delta` higher: its output and its
+    /// state shift by the steady response to the constant `delta`.
+    pub fn shift(&mut self, i: usize, delta: f32) {
+        let [b0, _, b2, _, a2] = self.c;
+        if let (Some(s1), Some(s2)) = (self.s1.get_mut(i), self.s2.get_mut(i)) {
+            *s1 += (1.0 - b0) * delta;
+            *s2 += (b2 - a2) * delta;
+        }
+    }
+
     /// Filter one sample per channel.
     pub fn run(&mut self, x: [f32; N]) -> [f32; N] {
         let [b0, b1, b2, a1, a2] = self.c;

@@ -75,6 +75,10 @@ pub struct Estimate {
     /// The thrust factor identified: the vehicle's specific force per unit of the nominal
     /// model's (1 when identification is off; see [`Config::thrust_per_square`]).
     pub thrust_factor: f32,
+    /// The drag factor identified: the vehicle's drag factor `k` of (13) and (15) over the
+    /// nominal one, on which the propeller estimate runs (1 when identification is off; see
+    /// [`Config::drag_identification`]).
+    pub drag_factor: f32,
 }
 
 /// Which input was refused.
@@ -187,6 +191,10 @@ pub struct Config {
     /// The nominal thrust factor over the mass, `b / m` of (7), m/s^2 per (rad/s)^2: the
     /// thrust-factor identification (`thrust.rs`) runs when it is positive, and is off at 0.
     pub thrust_per_square: f32,
+    /// Whether the thrust-factor identification identifies the drag factor `k` of (13) and
+    /// (15) as well, from the propeller's transients (`thrust.rs`); the propeller estimate
+    /// then runs on it. Ignored while [`Config::thrust_per_square`] is 0.
+    pub drag_identification: bool,
 }
 
 impl Config {
@@ -217,6 +225,7 @@ impl Config {
             pose_delay_ticks: libm::roundf(0.01 / dt_s) as usize,
             rotor,
             thrust_per_square: 0.0,
+            drag_identification: false,
         }
     }
 }
@@ -333,10 +342,12 @@ impl<const D: usize> Estimator<D> {
                 cfg.thrust_per_square,
                 cfg.dt_s,
                 cfg.gravity,
-                LowPass::new(rate, cfg.accel_cutoff_hz, [0.0]).ok_or(ConfigError {
+                LowPass::new(rate, cfg.accel_cutoff_hz, [0.0; 2]).ok_or(ConfigError {
                     field: "accel_cutoff_hz",
                 })?,
-                prop.iter().map(|w| w * w).sum(),
+                &prop,
+                &cfg.rotor,
+                cfg.drag_identification,
             )),
             false => None,
         };
@@ -404,6 +415,7 @@ impl<const D: usize> Estimator<D> {
             gyro_bias: self.att.bias.into(),
             accel_bias: self.pos.bias().into(),
             thrust_factor: self.thrust.as_ref().map_or(1.0, Thrust::factor),
+            drag_factor: self.thrust.as_ref().map_or(1.0, Thrust::drag_factor),
         }
     }
 
@@ -482,12 +494,17 @@ impl<const D: usize> Estimator<D> {
                 .correct(&p.position.into(), c.position_noise, &tilt, &m);
             self.since_fix = 0;
         }
-        if let Some(t) = &mut self.thrust {
-            // The force of this tick against the propellers that made it.
-            t.step(specific_force[2], &self.prop);
-        }
-        for (w, we) in self.prop.iter_mut().zip(motor) {
-            *w = c.rotor.step(*w, we, c.dt_s);
+        match &mut self.thrust {
+            Some(t) => {
+                // The force of this tick against the propellers that made it.
+                t.step(specific_force[2], &mut self.prop);
+                t.propagate(&mut self.prop, motor, &c.rotor, c.dt_s);
+            }
+            None => {
+                for (w, we) in self.prop.iter_mut().zip(motor) {
+                    *w = c.rotor.step(*w, we, c.dt_s);
+                }
+            }
         }
         self.last = self.estimate(&rates, motor, specific_force);
         Ok(self.last)

@@ -418,3 +418,70 @@ fn the_position_fixes_take_part_of_the_pose_attitude_noise_out_of_the_tilt() {
         assert!(alone > 5e-4 && fused < most * alone, "{fused} vs {alone}");
     }
 }
+
+/// A vehicle whose propellers have `k_scale` times the nominal drag factor, its motors stepped
+/// by 10 % about hover every second (the collective changes a position loop asks for), read by an
+/// ideal accelerometer: the drag and thrust factors identified after `ticks`, with the drag
+/// identification on when `drag`.
+fn drag_identified_after(k_scale: f32, ticks: usize, drag: bool) -> Estimate {
+    let p = Params::consistent();
+    let d = p.derived();
+    let nominal = rotor(&p);
+    let truth = RotorModel {
+        k: nominal.k * k_scale,
+        ..nominal
+    };
+    let mut cfg = Config::mocap(DT, p.g as f32, nominal);
+    cfg.thrust_per_square = (p.b / p.m) as f32;
+    cfg.drag_identification = drag;
+    // The motor speed that holds the hover propeller speed against the true drag: the
+    // vehicle starts in hover, as the accelerometer's low-pass does.
+    let wh = d.hover_w as f32;
+    let we0 = libm::sqrtf((truth.k * wh * wh + truth.c * wh) * truth.eta / (truth.n * truth.r));
+    let start = Start {
+        position: [0.0, 0.0, 1.0],
+        motor: [we0; 4],
+        ..Start::default()
+    };
+    let mut e = Estimator::<D>::new(cfg, &start).unwrap();
+    let mut w = truth.steady(we0);
+    let mut last = e.last;
+    for k in 0..ticks {
+        let t = k as f32 * DT;
+        // Steps of +-10 % every second.
+        let we = we0 * if (t as u32) % 2 == 0 { 1.1 } else { 0.9 };
+        let imu = ImuSample {
+            gyro: [0.0; 3],
+            accel: [0.0, 0.0, cfg.thrust_per_square * 4.0 * w * w],
+        };
+        last = e.step(&imu, None, &[we; 4]).unwrap();
+        w = truth.step(w, we, DT);
+    }
+    last
+}
+
+#[test]
+fn the_drag_factor_is_identified_from_the_propellers_transients() {
+    // 15 % off either way, and exact: within 4 % after 5 s, and the thrust factor too.
+    // Measured: +2.7, +1.7 and -0.9 % for 0.85, 1 and 1.15 (the thrust factor +2.6, +1.7,
+    // -0.9 %). The common +1.7 % is the telemetry's 150 Hz low-pass: the estimate's torque
+    // lags the motor's by about 1.5 ms, which a faster propeller makes up for.
+    for scale in [0.85f32, 1.0, 1.15] {
+        let e = drag_identified_after(scale, 5000, true);
+        assert!((e.drag_factor / scale - 1.0).abs() < 0.04, "{scale}: {e:?}");
+        assert!((e.thrust_factor - 1.0).abs() < 0.04, "{scale}: {e:?}");
+    }
+    // Without it, the drag factor reads 1 and the thrust factor takes the steady error of the
+    // propeller estimate: the hover propeller speed against the one the nominal drag gives.
+    let e = drag_identified_after(1.15, 5000, false);
+    assert_eq!(e.drag_factor, 1.0);
+    assert!((e.thrust_factor - 1.0).abs() > 0.05, "{e:?}");
+}
+
+#[test]
+fn the_drag_factor_stays_bounded() {
+    let e = drag_identified_after(3.0, 5000, true);
+    assert!(e.drag_factor <= 1.0 + thrust::BOUND, "{e:?}");
+    assert!(e.drag_factor >= 1.0 - thrust::BOUND, "{e:?}");
+    assert!(e.prop.iter().all(|w| w.is_finite() && *w > 0.0), "{e:?}");
+}

@@ -147,4 +147,10 @@ impl<I: Imu, P: PoseSource, M: MotorTelemetry, const D: usize> StateSource
         (self.estimator.config().thrust_per_square > 0.0)
             .then(|| self.estimator.last().thrust_factor)
     }
+
+    fn drag_factor(&self) -> Option<f32> {
+        let c = self.estimator.config();
+        (c.thrust_per_square > 0.0 && c.drag_identification)
+            .then(|| self.estimator.last().drag_factor)
+    }
 }

@@ -83,6 +83,13 @@ pub trait FlightController {
         Ok(())
     }
 
+    /// The drag factor the state source identified (the vehicle's `k` over the nominal), before
+    /// each [`FlightController::control`] when it has one. Controllers without a rotor model
+    /// ignore it.
+    fn set_drag_factor(&mut self, _factor: f32) -> Result<(), StepError> {
+        Ok(())
+    }
+
     /// After each [`FlightController::control`]: the motor speeds it was fed (rad/s) and the
     /// voltages it commanded (V), for identifications that need both. Controllers without one
     /// ignore them.
@@ -98,6 +105,11 @@ impl FlightController for Bctt {
     #[inline]
     fn set_thrust_factor(&mut self, factor: f32) -> Result<(), StepError> {
         Bctt::set_thrust_factor(self, factor)
+    }
+
+    #[inline]
+    fn set_drag_factor(&mut self, factor: f32) -> Result<(), StepError> {
+        Bctt::set_drag_factor(self, factor)
     }
 
     #[inline]
@@ -224,6 +236,9 @@ pub struct TickReport {
     /// The thrust factor the state source identified and the controller was given, when both
     /// happened.
     pub thrust_factor: Option<f32>,
+    /// The drag factor the state source identified and the controller was given, when both
+    /// happened.
+    pub drag_factor: Option<f32>,
     /// Duty cycles written.
     pub duties: [u16; 4],
     /// The latched fault, if any.
@@ -342,6 +357,7 @@ where
             output: None,
             measurement: None,
             thrust_factor: None,
+            drag_factor: None,
             duties: [0; 4],
             fault: self.fault,
         };
@@ -356,6 +372,7 @@ where
                 report.output = Some(out);
                 report.measurement = Some(meas);
                 report.thrust_factor = self.sensors.thrust_factor();
+                report.drag_factor = self.sensors.drag_factor();
                 report.duties = duties;
                 self.telemetry.write(Frame {
                     tick: self.ticks,
@@ -400,6 +417,11 @@ where
         if let Some(f) = self.sensors.thrust_factor() {
             self.controller
                 .set_thrust_factor(f)
+                .map_err(Fault::Controller)?;
+        }
+        if let Some(f) = self.sensors.drag_factor() {
+            self.controller
+                .set_drag_factor(f)
                 .map_err(Fault::Controller)?;
         }
         self.controller

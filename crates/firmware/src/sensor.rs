@@ -87,6 +87,12 @@ pub trait StateSource {
     fn thrust_factor(&self) -> Option<f32> {
         None
     }
+
+    /// The drag factor identified with the last estimate (the vehicle's drag factor `k` of
+    /// (13) and (15) over the nominal one), for sources that identify it.
+    fn drag_factor(&self) -> Option<f32> {
+        None
+    }
 }
 
 /// The supply voltage the ESCs chop.

@@ -48,7 +48,7 @@ use estimator::{ImuSample, PoseFix};
 use serde::{Deserialize, Serialize};
 
 /// The protocol version, the first byte of every frame. A change of any message bumps it.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 
 /// The longest encoded frame, bytes, delimiter included.
 pub const MAX_FRAME: usize = 256;
@@ -192,6 +192,8 @@ pub struct Detail {
     pub measurement: Option<Measurement>,
     /// The thrust factor identified and applied, when there is one.
     pub thrust_factor: Option<f32>,
+    /// The drag factor identified and applied, when there is one.
+    pub drag_factor: Option<f32>,
 }
 
 /// Encode `msg` as one frame into `out`; the number of bytes written, delimiter included.
@@ -471,6 +473,7 @@ impl Node {
                 output: report.and_then(|r| r.output),
                 measurement: report.and_then(|r| r.measurement),
                 thrust_factor: report.and_then(|r| r.thrust_factor),
+                drag_factor: report.and_then(|r| r.drag_factor),
             }),
         })
     }
@@ -521,6 +524,7 @@ mod tests {
                 }),
                 measurement: Some(Measurement::default()),
                 thrust_factor: Some(1.0),
+                drag_factor: Some(1.0),
             }),
         })
     }
@@ -595,7 +599,7 @@ mod tests {
             detail: None,
         });
         assert_eq!(frame(&compact).len(), 30);
-        assert_eq!(frame(&full_answer()).len(), 190);
+        assert_eq!(frame(&full_answer()).len(), 195);
     }
 
     #[test]

@@ -136,14 +136,16 @@ fn main() {
             let p = Plant::new(spec.params, PaperDisturbances::scaled(spec.disturbances));
             measure_plant(&p, &rows[WARMUP..WARMUP + N], dt / f64::from(spec.substeps))
         }
-        "estimator" | "estimator-identify" => {
+        "estimator" | "estimator-identify" | "estimator-identify-drag" => {
             let s = samples(&spec, &rows[..WARMUP + N]);
             let n = &spec.nominal;
             let rotor = firmware_sim::sensors::rotor_model(n);
             let mut cfg = estimator::Config::mocap(dt as f32, n.g, rotor);
-            if what == "estimator-identify" {
-                // `--identify`: the thrust-factor filter runs too.
+            if what != "estimator" {
+                // `--identify`: the thrust-factor filter runs too; `--identify-drag`: with the
+                // drag factor and the propellers' sensitivities to it.
                 cfg.thrust_per_square = n.b / n.m;
+                cfg.drag_identification = what == "estimator-identify-drag";
             }
             let m = &rows[0].0;
             let start = estimator::Start {
@@ -160,7 +162,7 @@ fn main() {
         }
         other => {
             eprintln!(
-                "unknown workload `{other}` (bctt, pd, plant, estimator or estimator-identify)"
+                "unknown workload `{other}` (bctt, pd, plant, estimator, estimator-identify or estimator-identify-drag)"
             );
             std::process::exit(2);
         }
