@@ -342,7 +342,7 @@ impl<const D: usize> Estimator<D> {
                 cfg.thrust_per_square,
                 cfg.dt_s,
                 cfg.gravity,
-                LowPass::new(rate, cfg.accel_cutoff_hz, [0.0; 2]).ok_or(ConfigError {
+                LowPass::new(rate, cfg.accel_cutoff_hz, [0.0]).ok_or(ConfigError {
                     field: "accel_cutoff_hz",
                 })?,
                 &prop,
@@ -500,11 +500,7 @@ impl<const D: usize> Estimator<D> {
                 t.step(specific_force[2], &mut self.prop);
                 t.propagate(&mut self.prop, motor, &c.rotor, c.dt_s);
             }
-            None => {
-                for (w, we) in self.prop.iter_mut().zip(motor) {
-                    *w = c.rotor.step(*w, we, c.dt_s);
-                }
-            }
+            None => c.rotor.step_all(&mut self.prop, motor, c.dt_s),
         }
         self.last = self.estimate(&rates, motor, specific_force);
         Ok(self.last)

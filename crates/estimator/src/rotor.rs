@@ -41,4 +41,11 @@ impl RotorModel {
         let drag = self.k * w * w.abs() + self.c * w;
         w + dt_s * (self.torque(we) - drag) / self.ir
     }
+
+    /// [`RotorModel::step`] for each of the four propellers `prop` at its motor's speed.
+    pub fn step_all(&self, prop: &mut [f32; 4], motor: [f32; 4], dt_s: f32) {
+        for (w, we) in prop.iter_mut().zip(motor) {
+            *w = self.step(*w, we, dt_s);
+        }
+    }
 }

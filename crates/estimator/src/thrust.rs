@@ -66,6 +66,8 @@ struct Drag {
     p11: f32,
     /// `dw_i / dkappa`, rad/s.
     s: [f32; 4],
+    /// The model force's derivative in `kappa` (m/s^2), through the accelerometer's low-pass.
+    lp: LowPass<1>,
 }
 
 /// The thrust-factor filter, with the drag factor when asked for.
@@ -73,8 +75,8 @@ struct Drag {
 pub(crate) struct Thrust {
     /// Nominal `b / m`, m/s^2 per (rad/s)^2.
     per_square: f32,
-    /// The model's specific force, and its derivative in `kappa` (m/s^2), low-passed.
-    lp: LowPass<2>,
+    /// The model's specific force (m/s^2), low-passed.
+    lp: LowPass<1>,
     theta: f32,
     /// `P[theta][theta]`.
     p: f32,
@@ -94,22 +96,26 @@ impl Thrust {
         per_square: f32,
         dt_s: f32,
         gravity: f32,
-        lp: LowPass<2>,
+        lp: LowPass<1>,
         prop: &[f32; 4],
         rotor: &RotorModel,
         drag: bool,
     ) -> Self {
-        let mut lp = lp;
-        let drag = drag.then(|| Drag {
-            kappa: 1.0,
-            p01: 0.0,
-            p11: INITIAL_SIGMA * INITIAL_SIGMA,
+        let drag = drag.then(|| {
             // dw/dk of the steady state k w^2 + c w = tau, times k.
-            s: prop.map(|w| -rotor.k * w * w / (2.0 * rotor.k * w + rotor.c)),
+            let s = prop.map(|w| -rotor.k * w * w / (2.0 * rotor.k * w + rotor.c));
+            let mut lp = lp;
+            lp.settle([per_square * cross(prop, &s)]);
+            Drag {
+                kappa: 1.0,
+                p01: 0.0,
+                p11: INITIAL_SIGMA * INITIAL_SIGMA,
+                s,
+                lp,
+            }
         });
-        let squares: f32 = prop.iter().map(|w| w * w).sum();
-        let cross = drag.map_or(0.0, |d| cross(prop, &d.s));
-        lp.settle([per_square * squares, per_square * cross]);
+        let mut lp = lp;
+        lp.settle([per_square * prop.iter().map(|w| w * w).sum::<f32>()]);
         // The steady Kalman gain of a random-walk state is about sqrt(q / r) per tick; the
         // measurement noise r (1 (m/s^2)^2: the filtered accelerometer noise is a few
         // hundredths, drag and d1 up to a few tenths) then sets q so that the factor tracks
@@ -133,8 +139,8 @@ impl Thrust {
     /// made it (rad/s), which a step of the drag factor moves with it.
     pub fn step(&mut self, specific_force_z: f32, prop: &mut [f32; 4]) {
         let squares: f32 = prop.iter().map(|w| w * w).sum();
+        let [h] = self.lp.run([self.per_square * squares]);
         let Some(d) = &mut self.drag else {
-            let [h, _] = self.lp.run([self.per_square * squares, 0.0]);
             self.p += self.q;
             if h > self.min_h {
                 let s = h * h * self.p + self.r;
@@ -145,10 +151,7 @@ impl Thrust {
             }
             return;
         };
-        let [h, g] = self.lp.run([
-            self.per_square * squares,
-            self.per_square * cross(prop, &d.s),
-        ]);
+        let [g] = d.lp.run([self.per_square * cross(prop, &d.s)]);
         self.p += self.q;
         d.p11 += self.q;
         if h > self.min_h {
@@ -193,18 +196,15 @@ impl Thrust {
         dt_s: f32,
     ) {
         let Some(d) = &mut self.drag else {
-            for (w, we) in prop.iter_mut().zip(motor) {
-                *w = rotor.step(*w, we, dt_s);
-            }
+            rotor.step_all(prop, motor, dt_s);
             return;
         };
         let k = rotor.k * d.kappa;
-        let scaled = RotorModel { k, ..*rotor };
-        for ((w, s), we) in prop.iter_mut().zip(&mut d.s).zip(motor) {
+        for (w, s) in prop.iter().zip(&mut d.s) {
             let a = w.abs();
-            *s -= dt_s * (rotor.k * *w * a + (2.0 * k * a + rotor.c) * *s) / rotor.ir;
-            *w = scaled.step(*w, we, dt_s);
+            *s -= dt_s * (rotor.k * w * a + (2.0 * k * a + rotor.c) * *s) / rotor.ir;
         }
+        RotorModel { k, ..*rotor }.step_all(prop, motor, dt_s);
     }
 
     /// The thrust factor now.
