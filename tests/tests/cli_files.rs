@@ -403,3 +403,44 @@ fn design_tables_are_refused_with_the_field_named() {
     let g = firmware_sim::gains_file::resolve(ok.to_str().unwrap(), &model).unwrap();
     assert!(g.design.is_some());
 }
+
+/// `examples/fast-position.toml`: the design's `vertical_ratio` and the yaw supervisor's
+/// `thrust_hold_s`, set over `robust`, and both refused out of their domain with their line.
+#[test]
+fn the_fast_position_example_sets_the_vertical_ratio_and_the_thrust_hold() {
+    let model = bctt_core::NominalModel::consistent();
+    let resolve = |name: &str, text: &str| {
+        firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
+    };
+    let robust = resolve("f0.toml", "base = \"robust\"\n").unwrap();
+    assert_eq!(robust.gains.p11[2], robust.gains.p11[0]);
+    assert_eq!(robust.options.yaw_yield.unwrap().thrust_hold_s, 0.0);
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/fast-position.toml");
+    let fast = firmware_sim::gains_file::resolve(path.to_str().unwrap(), &model).unwrap();
+    let (g, r) = (&fast.gains, &robust.gains);
+    // P_12 = P_11 (velocity_ratio 1), z 1.5 times x and y.
+    assert_eq!(g.p11[0], r.p11[0]);
+    assert_eq!(g.p12[0], g.p11[0]);
+    assert_eq!(g.p11[2], 1.5 * g.p11[0]);
+    assert_eq!(g.p12[2], 1.5 * g.p12[0]);
+    // epsilon_1 = 1 / (2 P_11).
+    assert!(
+        (g.filter_tc[0] * 2.0 * g.p11[0] - 1.0).abs() < 1e-6,
+        "{}",
+        g.filter_tc[0]
+    );
+    let y = fast.options.yaw_yield.unwrap();
+    assert_eq!(y.thrust_hold_s, 0.5);
+    assert_eq!(y.drift_lost, robust.options.yaw_yield.unwrap().drift_lost);
+    for (text, field) in [
+        ("[design]\n\nvertical_ratio = 0.0\n", "vertical_ratio"),
+        (
+            "[options]\n\nyaw_yield = { thrust_hold_s = -0.5 }\n",
+            "thrust_hold_s",
+        ),
+    ] {
+        let err = resolve("f1.toml", text).unwrap_err();
+        assert!(err.to_string().contains(field), "{err}");
+    }
+}

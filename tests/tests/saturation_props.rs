@@ -174,6 +174,7 @@ fn config_strategy() -> impl Strategy<Value = Config> {
                         rate_lost: 2.0,
                         drift_lost: f32::MAX,
                         with_thrust: from_start,
+                        thrust_hold_s: 0.0,
                         from_start,
                     }
                 }),

@@ -568,3 +568,32 @@ fn compare_takes_no_ratio_over_flights_of_different_length() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!(v["common"].is_null(), "{v}");
 }
+
+/// `examples/fast-position.toml` flies the paper's flights inside the robust-flight issue's
+/// IAE bounds (every disturbance: x 5, y 8, z 8 m s; none: no worse than `baseline` on x, y, z),
+/// both to completion without a violation, and pays with yaw: without disturbances it lets yaw
+/// go at the take-off's thrust cap and takes it back only when the reference comes round, so
+/// its yaw IAE is many times the default's (README, "A faster position loop"). The flights are
+/// deterministic; the bounds are the issue's, not the measured values (3.78, 7.62, 6.21 and
+/// 2.22, 1.92, 5.10; yaw 15.7 against 0.034 rad s).
+#[test]
+fn the_fast_position_example_flies_the_paper_inside_the_iae_bounds() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/fast-position.toml");
+    let gains = file.to_str().unwrap();
+    let (code, all) = json(&["run", "--gains", gains, "--json"]);
+    assert_eq!(code, 0, "{all}");
+    no_violations(&all);
+    for (axis, max) in [("x", 5.0), ("y", 8.0), ("z", 8.0)] {
+        assert!(iae(&all, axis) <= max, "IAE {axis}: {all}");
+    }
+    let (code, clean) = json(&["run", "--gains", gains, "--no-disturbances", "--json"]);
+    let (_, base) = json(&["run", "--gains", "baseline", "--no-disturbances", "--json"]);
+    let (_, default) = json(&["run", "--no-disturbances", "--json"]);
+    assert_eq!(code, 0, "{clean}");
+    no_violations(&clean);
+    for axis in ["x", "y", "z"] {
+        assert!(iae(&clean, axis) <= iae(&base, axis), "{axis}: {clean}");
+        assert!(iae(&clean, axis) < iae(&default, axis), "{axis}: {clean}");
+    }
+    assert!(iae(&clean, "psi") > 100.0 * iae(&default, "psi"), "{clean}");
+}

@@ -887,6 +887,7 @@ mod tests {
         rate_lost: f32::MAX,
         drift_lost: f32::MAX,
         with_thrust: false,
+        thrust_hold_s: 0.0,
         from_start: false,
     };
 
@@ -895,6 +896,7 @@ mod tests {
         let meas = hover_meas();
         let y = YawYield {
             with_thrust: true,
+            thrust_hold_s: 0.0,
             retry_s: 100.0,
             ..TRACKING_FROM_START
         };

@@ -271,9 +271,17 @@ pub struct YawYield {
     /// `f32::MAX`: never; without the observer the estimate is zero.
     pub drift_lost: f32,
     /// Yield while the thrust is at its cap (a climb that takes all the margin leaves yaw no
-    /// torque), and take yaw back as soon as the thrust is below the cap and the reference
-    /// within `capture_rad`, without the `retry_s` wait.
+    /// torque), and take yaw back once the thrust has been below the cap for `thrust_hold_s`
+    /// and the reference is within `capture_rad`, without the `retry_s` wait.
     pub with_thrust: bool,
+    /// After a thrust yield, how long the thrust must stay below its cap before yaw is taken
+    /// back at a capture, s (0: at once, every preset). A thrust leaving its cap is often the
+    /// end of a climb at the cap, where the position loop is about to cut the thrust to brake
+    /// it; a yaw taken back then spreads the rotors while the thrust is least, and the roll
+    /// and pitch torques the braking needs go with them. The reference moves on while yaw
+    /// waits, so a hold can miss the capture until the reference comes back round (the
+    /// project's errata, "A faster position loop, and yaw taken back after the climb").
+    pub thrust_hold_s: f32,
     /// Yaw last: start yielded, with the body yaw rate held at zero from the first step, and
     /// take yaw only at the first capture after `retry_s`.
     pub from_start: bool,
@@ -359,6 +367,7 @@ impl Options {
             rate_lost: f32::MAX,
             drift_lost: f32::MAX,
             with_thrust: false,
+            thrust_hold_s: 0.0,
             from_start: true,
         });
         o
@@ -538,6 +547,17 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
         positive("options.yaw_yield.lost_rad", None, y.lost_rad)?;
         positive("options.yaw_yield.rate_lost", None, y.rate_lost)?;
         positive("options.yaw_yield.drift_lost", None, y.drift_lost)?;
+        // Zero is allowed: the thrust yield is then taken back at once.
+        if !y.thrust_hold_s.is_finite() {
+            return Err(ConfigError {
+                field: "options.yaw_yield.thrust_hold_s",
+                index: None,
+                kind: ConfigErrorKind::NonFinite,
+            });
+        }
+        if y.thrust_hold_s < 0.0 {
+            return Err(out_of_range("options.yaw_yield.thrust_hold_s"));
+        }
     }
     Ok(())
 }
@@ -608,6 +628,32 @@ mod tests {
         let mut o = Options::baseline();
         o.attitude_observer = Some(lambda);
         Config::try_new(NominalModel::consistent(), Gains::baseline(), o, dt)
+    }
+
+    #[test]
+    fn a_thrust_hold_is_refused_when_negative_or_not_finite() {
+        let with_hold = |h: f32| {
+            let mut o = Options::baseline();
+            o.yaw_yield = Some(YawYield {
+                thrust_hold_s: h,
+                ..Options::yaw_last().yaw_yield.unwrap()
+            });
+            Config::try_new(NominalModel::consistent(), Gains::baseline(), o, 1e-3)
+                .map(drop)
+                .map_err(|e| (e.field, e.kind))
+        };
+        let field = "options.yaw_yield.thrust_hold_s";
+        assert_eq!(with_hold(0.0), Ok(()));
+        assert_eq!(with_hold(0.5), Ok(()));
+        assert_eq!(with_hold(-0.1), Err((field, ConfigErrorKind::OutOfRange)));
+        assert_eq!(
+            with_hold(f32::NAN),
+            Err((field, ConfigErrorKind::NonFinite))
+        );
+        assert_eq!(
+            with_hold(f32::INFINITY),
+            Err((field, ConfigErrorKind::NonFinite))
+        );
     }
 
     #[test]

@@ -100,6 +100,10 @@ pub struct DesignSpec {
     pub velocity_ratio: f32,
     /// Velocity-command-filter bandwidth over position bandwidth, `1 / (epsilon_1 P_11)`.
     pub velocity_filter_ratio: f32,
+    /// `P_11` and `P_12` on z over those on x and y. The vertical channel reaches the thrust
+    /// without the attitude chain (74)-(80), whose bandwidth sets `position_ratio`; its
+    /// integral gains `K_11`, `K_12` are those of x and y.
+    pub vertical_ratio: f32,
     /// `K_11 / P_11` and `K_12 / P_11`.
     pub position_integral: [f32; 2],
     /// `kappa_L1 = kappa_rho1`: the adaptation gain of the position stage's compensators (70),
@@ -230,6 +234,7 @@ impl DesignSpec {
             position_ratio: 4.211041,
             velocity_ratio: 0.7984144,
             velocity_filter_ratio: 1.27252,
+            vertical_ratio: 1.0,
             position_integral: [0.01835647, 0.01743967],
             position_adaptation: 0.04791168,
             inner_integral: [0.3535823, 0.3471757],
@@ -243,6 +248,7 @@ impl DesignSpec {
                 rate_lost: 2.081228,
                 drift_lost: f32::MAX,
                 with_thrust: true,
+                thrust_hold_s: 0.0,
                 from_start: false,
             },
             reference_feedforward: None,
@@ -321,7 +327,7 @@ impl DesignSpec {
     }
 
     fn check(&self) -> Result<(), DesignError> {
-        let named: [(&'static str, f32); 21] = [
+        let named: [(&'static str, f32); 22] = [
             ("thrust_reserve", self.thrust_reserve),
             ("vertical_priority", self.vertical_priority),
             ("motor_headroom", self.motor_headroom),
@@ -335,6 +341,7 @@ impl DesignSpec {
             ("position_ratio", self.position_ratio),
             ("velocity_ratio", self.velocity_ratio),
             ("velocity_filter_ratio", self.velocity_filter_ratio),
+            ("vertical_ratio", self.vertical_ratio),
             ("position_integral", self.position_integral[0]),
             ("position_integral", self.position_integral[1]),
             ("position_adaptation", self.position_adaptation),
@@ -390,8 +397,8 @@ pub fn design(model: &NominalModel, spec: &DesignSpec) -> Result<Design, DesignE
     let velocity_filter_bw = spec.velocity_filter_ratio * p11;
 
     let mut g = Gains::paper();
-    g.p11 = [p11; 3];
-    g.p12 = [p12; 3];
+    g.p11 = [p11, p11, spec.vertical_ratio * p11];
+    g.p12 = [p12, p12, spec.vertical_ratio * p12];
     g.k11 = [spec.position_integral[0] * p11; 3];
     g.k12 = [spec.position_integral[1] * p11; 3];
     g.p2 = [p2_rp, p2_rp, p2_y];
@@ -487,6 +494,23 @@ mod tests {
             a.gains.p3[0], b.gains.p3[0],
             "the cap, not the weight, bounds roll/pitch"
         );
+    }
+
+    #[test]
+    fn the_vertical_ratio_scales_the_z_position_and_velocity_gains_alone() {
+        let m = NominalModel::consistent();
+        let a = design(&m, &DesignSpec::robust()).unwrap().gains;
+        let mut s = DesignSpec::robust();
+        s.vertical_ratio = 1.5;
+        let b = design(&m, &s).unwrap().gains;
+        assert_eq!(a.p11[2], a.p11[0], "1 in every preset");
+        assert_eq!((b.p11[0], b.p11[1]), (a.p11[0], a.p11[1]));
+        assert_eq!((b.p12[0], b.p12[1]), (a.p12[0], a.p12[1]));
+        assert_eq!(b.p11[2], 1.5 * a.p11[2]);
+        assert_eq!(b.p12[2], 1.5 * a.p12[2]);
+        assert_eq!((b.k11, b.k12, b.filter_tc), (a.k11, a.k12, a.filter_tc));
+        s.vertical_ratio = 0.0;
+        assert_eq!(design(&m, &s), Err(DesignError::Spec("vertical_ratio")));
     }
 
     #[test]

@@ -6,8 +6,8 @@
 //! `rate_lost` or on a `d_2` drift beyond `drift_lost`, and, with `with_thrust`, while the
 //! thrust sits at its cap. A lost yaw is retried once the current wait is over and the
 //! reference is within `capture_rad`; a retry that is lost again before it has held for eight
-//! base waits doubles the wait (up to 16 base waits). A thrust yield is taken back as soon as
-//! the thrust leaves its cap at a capture.
+//! base waits doubles the wait (up to 16 base waits). A thrust yield is taken back at a
+//! capture once the thrust has been off its cap for `thrust_hold_s`.
 //!
 //! The state is a [`Phase`]: tracking, or yielded for one [`Cause`]. A mix such as "yielded
 //! for the thrust while tracking" cannot be represented.
@@ -51,7 +51,7 @@ pub(crate) enum Phase {
     },
     /// Yielded.
     Yielded {
-        /// Time yielded, s.
+        /// Time yielded, s; for a thrust yield, the time since the thrust last sat at its cap.
         for_s: f32,
         /// Why.
         cause: Cause,
@@ -123,9 +123,12 @@ impl Supervisor {
     pub fn update(&mut self, y: &YawYield, x: &Signals, dt: f32) -> bool {
         match self.phase {
             Phase::Yielded { for_s, cause } => {
-                let for_s = for_s + dt;
+                let for_s = match cause {
+                    Cause::Thrust if x.thrust_at_cap => 0.0,
+                    _ => for_s + dt,
+                };
                 let waited = match cause {
-                    Cause::Thrust => !x.thrust_at_cap,
+                    Cause::Thrust => !x.thrust_at_cap && for_s >= y.thrust_hold_s,
                     Cause::Lost => for_s >= self.retry_s,
                 };
                 let resume = waited && x.yaw_error.abs() < y.capture_rad;
@@ -197,6 +200,7 @@ mod tests {
         rate_lost: 2.0,
         drift_lost: f32::MAX,
         with_thrust: true,
+        thrust_hold_s: 0.0,
         from_start: false,
     };
 
@@ -212,9 +216,19 @@ mod tests {
 
     /// Steps until the mode changes (at most `n`); the number of steps taken.
     fn until_change(s: &mut Supervisor, x: &Signals, n: usize) -> Option<usize> {
+        until_change_under(&Y, s, x, n)
+    }
+
+    /// [`until_change`] under the configuration `y`.
+    fn until_change_under(
+        y: &YawYield,
+        s: &mut Supervisor,
+        x: &Signals,
+        n: usize,
+    ) -> Option<usize> {
         let start = s.mode();
         (1..=n).find(|_| {
-            s.update(&Y, x, DT);
+            s.update(y, x, DT);
             s.mode() != start
         })
     }
@@ -281,6 +295,39 @@ mod tests {
         x.thrust_at_cap = false;
         assert!(s.update(&Y, &x, DT), "resumes without the retry wait");
         assert!(matches!(s.phase, Phase::Tracking { retry: None, .. }));
+    }
+
+    #[test]
+    fn a_thrust_hold_waits_for_the_thrust_to_stay_off_its_cap() {
+        let y = YawYield {
+            thrust_hold_s: 0.1,
+            ..Y
+        };
+        let mut s = Supervisor::new(Some(&y));
+        let mut x = signals(0.0);
+        x.thrust_at_cap = true;
+        s.update(&y, &x, DT);
+        assert_eq!(s.mode(), YawMode::Yielded);
+        // 50 ms off the cap, then back at it: the hold starts again from zero.
+        x.thrust_at_cap = false;
+        assert_eq!(until_change_under(&y, &mut s, &x, 50), None);
+        x.thrust_at_cap = true;
+        s.update(&y, &x, DT);
+        x.thrust_at_cap = false;
+        // 0.1 s off the cap from here, at a capture (float sums of 1 ms land on 100 or 101).
+        let k = until_change_under(&y, &mut s, &x, 1000).unwrap();
+        assert!((100..=101).contains(&k), "{k}");
+        assert!(matches!(s.phase, Phase::Tracking { retry: None, .. }));
+        // Off the cap beyond capture: the hold is over, yet yaw waits for the capture.
+        let mut s = Supervisor::new(Some(&y));
+        x.thrust_at_cap = true;
+        s.update(&y, &x, DT);
+        x.thrust_at_cap = false;
+        x.yaw_error = 0.2;
+        assert!(x.yaw_error > y.capture_rad);
+        assert_eq!(until_change_under(&y, &mut s, &x, 500), None);
+        x.yaw_error = 0.05;
+        assert_eq!(until_change_under(&y, &mut s, &x, 2), Some(1));
     }
 
     #[test]
