@@ -896,7 +896,6 @@ mod tests {
         let meas = hover_meas();
         let y = YawYield {
             with_thrust: true,
-            thrust_hold_s: 0.0,
             retry_s: 100.0,
             ..TRACKING_FROM_START
         };

@@ -436,6 +436,21 @@ fn all_positive(field: &'static str, v: &[f32]) -> Result<(), ConfigError> {
     Ok(())
 }
 
+/// Finite (else `NonFinite`) and at least zero (else `OutOfRange`).
+fn non_negative(field: &'static str, v: f32) -> Result<(), ConfigError> {
+    if !v.is_finite() {
+        return Err(ConfigError {
+            field,
+            index: None,
+            kind: ConfigErrorKind::NonFinite,
+        });
+    }
+    if v < 0.0 {
+        return Err(out_of_range(field));
+    }
+    Ok(())
+}
+
 fn out_of_range(field: &'static str) -> ConfigError {
     ConfigError {
         field,
@@ -470,14 +485,8 @@ fn check_model(m: &NominalModel) -> Result<(), ConfigError> {
     }
     all_positive("model.drag", &m.drag)?;
     all_positive("model.inertia", &m.inertia)?;
-    if !m.u_dead.is_finite() {
-        return Err(ConfigError {
-            field: "model.u_dead",
-            index: None,
-            kind: ConfigErrorKind::NonFinite,
-        });
-    }
-    if m.u_dead < 0.0 || m.u_dead >= m.u_max {
+    non_negative("model.u_dead", m.u_dead)?;
+    if m.u_dead >= m.u_max {
         return Err(out_of_range("model.u_dead"));
     }
     Ok(())
@@ -548,16 +557,7 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
         positive("options.yaw_yield.rate_lost", None, y.rate_lost)?;
         positive("options.yaw_yield.drift_lost", None, y.drift_lost)?;
         // Zero is allowed: the thrust yield is then taken back at once.
-        if !y.thrust_hold_s.is_finite() {
-            return Err(ConfigError {
-                field: "options.yaw_yield.thrust_hold_s",
-                index: None,
-                kind: ConfigErrorKind::NonFinite,
-            });
-        }
-        if y.thrust_hold_s < 0.0 {
-            return Err(out_of_range("options.yaw_yield.thrust_hold_s"));
-        }
+        non_negative("options.yaw_yield.thrust_hold_s", y.thrust_hold_s)?;
     }
     Ok(())
 }
