@@ -78,9 +78,9 @@ impl FlightController for AnyController {
     }
 
     #[inline]
-    fn observe(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
+    fn observe(&mut self, meas: &Measurement, voltages: &[f32; 4]) {
         if let Self::Bctt(c) = self {
-            FlightController::observe(&mut **c, motor, voltages);
+            FlightController::observe(&mut **c, meas, voltages);
         }
     }
 

@@ -269,24 +269,39 @@ fn the_setpoint_shaper_is_set_turned_off_or_refused_by_line_and_field() {
 }
 
 #[test]
-fn the_back_emf_identification_is_off_by_default_and_a_file_sets_or_refuses_it() {
+fn the_back_emf_and_drag_identifications_are_off_by_default_and_a_file_sets_or_refuses_them() {
     let model = bctt_core::NominalModel::consistent();
     let resolve = |name: &str, text: &str| {
         firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
     };
     let robust = resolve("e0.toml", "base = \"robust\"\n").unwrap();
-    assert_eq!(robust.options.back_emf_identification, None);
-    let set = resolve("e1.toml", "[options]\nback_emf_identification = 1.5\n").unwrap();
-    assert_eq!(set.options.back_emf_identification, Some(1.5));
-    let off = resolve("e2.toml", "[options]\nback_emf_identification = false\n").unwrap();
-    assert_eq!(off.options.back_emf_identification, None);
-    let err = resolve("e3.toml", "[options]\n\nback_emf_identification = 0\n").unwrap_err();
-    assert_eq!(
-        (err.line, err.field.as_deref()),
-        (Some(3), Some("back_emf_identification")),
-        "{err}"
-    );
-    assert!(err.to_string().contains("positive"), "{err}");
+    type Get = fn(&bctt_core::Options) -> Option<f32>;
+    let keys: [(&str, Get); 2] = [
+        ("back_emf_identification", |o| o.back_emf_identification),
+        ("drag_identification", |o| o.drag_identification),
+    ];
+    for (key, get) in keys {
+        assert_eq!(get(&robust.options), None, "{key}");
+        let set = resolve("e1.toml", &format!("[options]\n{key} = 1.5\n")).unwrap();
+        assert_eq!(get(&set.options), Some(1.5), "{key}");
+        let off = resolve("e2.toml", &format!("[options]\n{key} = false\n")).unwrap();
+        assert_eq!(get(&off.options), None, "{key}");
+        let err = resolve("e3.toml", &format!("[options]\n\n{key} = 0\n")).unwrap_err();
+        assert_eq!(
+            (err.line, err.field.as_deref()),
+            (Some(3), Some(key)),
+            "{err}"
+        );
+        assert!(err.to_string().contains("positive"), "{err}");
+    }
+    // `examples/identified.toml`: `robust` with both at 1 s, nothing else moved.
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/identified.toml");
+    let both = firmware_sim::gains_file::resolve(file.to_str().unwrap(), &model).unwrap();
+    let mut want = robust.options;
+    want.back_emf_identification = Some(1.0);
+    want.drag_identification = Some(1.0);
+    assert_eq!(both.options, want);
+    assert_eq!(both.gains, robust.gains);
 }
 
 #[test]

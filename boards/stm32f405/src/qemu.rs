@@ -103,9 +103,9 @@ impl<C: FlightController> FlightController for Timed<C> {
         self.inner.set_drag_factor(factor)
     }
 
-    fn observe(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
+    fn observe(&mut self, meas: &bctt_core::Measurement, voltages: &[f32; 4]) {
         let t0 = SYST::get_current();
-        self.inner.observe(motor, voltages);
+        self.inner.observe(meas, voltages);
         self.counts += u64::from(elapsed(t0, SYST::get_current()));
     }
 }

@@ -20,7 +20,7 @@ use crate::law::{wrap_pi, V3};
 use crate::limits::Limits;
 use crate::model::NominalModel;
 use crate::yaw::{self, YawMode, THRUST_AT_CAP};
-use crate::{emf, euler, motor, position, propeller, rates, shaper};
+use crate::{drag, emf, euler, motor, position, propeller, rates, shaper};
 
 /// Which stages hit their saturation this step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -167,6 +167,8 @@ pub struct Bctt {
     ce_nominal: f32,
     back_emf_factor: f32,
     emf: Option<emf::Identifier>,
+    /// The drag identification when on.
+    drag: Option<drag::Identifier>,
 }
 
 /// The least change of the thrust factor that rebuilds the constants, relative: finer steps
@@ -190,6 +192,7 @@ impl Bctt {
             ce_nominal: config.model().ce,
             back_emf_factor: 1.0,
             emf: Self::identifier(&config, initial),
+            drag: Self::drag_identifier(&config, initial),
             config,
         }
     }
@@ -200,6 +203,12 @@ impl Bctt {
             .options()
             .back_emf_identification
             .map(|tau| emf::Identifier::new(tau, config.dt(), m.ce * m.eta, &initial.motor))
+    }
+
+    fn drag_identifier(config: &Config, initial: &Measurement) -> Option<drag::Identifier> {
+        let (o, m) = (config.options(), config.model());
+        o.drag_identification
+            .map(|tau| drag::Identifier::new(tau, config.dt(), m.k, &initial.prop))
     }
 
     fn start(config: &Config, initial: &Measurement) -> State {
@@ -214,11 +223,12 @@ impl Bctt {
         }
     }
 
-    /// Restart from `initial` as [`Bctt::new`] does. An identified `C_e` is kept; its
+    /// Restart from `initial` as [`Bctt::new`] does. An identified `C_e` or `k` is kept; its
     /// identification restarts from it.
     pub fn reset(&mut self, initial: &Measurement) {
         self.s = Self::start(&self.config, initial);
         self.emf = Self::identifier(&self.config, initial);
+        self.drag = Self::drag_identifier(&self.config, initial);
     }
 
     /// The configuration.
@@ -376,6 +386,38 @@ impl Bctt {
         }
         self.s = next;
         Ok(cmd)
+    }
+
+    /// Whether [`crate::Options::drag_identification`] is on: a flight loop then hands each
+    /// step's measured motor and propeller speeds to [`Bctt::identify_drag`].
+    #[inline]
+    pub fn identifies_drag(&self) -> bool {
+        self.drag.is_some()
+    }
+
+    /// One period of the drag identification ([`crate::Options::drag_identification`];
+    /// nothing without it), after a step: `motor` and `prop` are the motor and propeller
+    /// speeds that step was fed (rad/s). The estimate, bounded to [`drag::FACTOR_RANGE`], is
+    /// applied at once ([`Bctt::set_drag_factor`]). Non-finite values are ignored.
+    #[inline(never)]
+    pub fn identify_drag(&mut self, motor: &[f32; 4], prop: &[f32; 4]) {
+        if !(finite(motor) && finite(prop)) {
+            return;
+        }
+        let Some(id) = self.drag.as_mut() else {
+            return;
+        };
+        let m = self.config.model();
+        let load = drag::Load {
+            n_r_over_eta: m.n * m.r / m.eta,
+            c: m.c,
+        };
+        if let Some(est) = id.step(&load, motor, prop) {
+            let (lo, hi) = drag::FACTOR_RANGE;
+            // As for the back-EMF factor: within the range the factor is never refused for its
+            // value, and a refused rebuild leaves the factor in force.
+            let _ = self.set_drag_factor((est / self.k_nominal).clamp(lo, hi));
+        }
     }
 
     /// Whether [`crate::Options::back_emf_identification`] is on: a flight loop then hands each
@@ -696,6 +738,57 @@ mod tests {
                 (f - want).abs() <= 2.0 * THRUST_FACTOR_STEP,
                 "{f} against {want}"
             );
+        }
+    }
+
+    /// With the drag identification on, propellers that a motor speed holds slower (or
+    /// faster) than the nominal `k` says are followed: the factor moves from 1 toward the
+    /// truth, and stays inside [`drag::FACTOR_RANGE`] for a truth beyond it. The thrust cap
+    /// follows the propeller speed the rated motor speed holds on the identified `k`, and
+    /// never passes the rated propeller speed's. Without it nothing moves.
+    #[test]
+    fn the_drag_identification_follows_the_propellers_it_is_fed() {
+        let m = model();
+        let r = Reference::hover([0.0, 0.0, 2.0], 0.0);
+        let on = |o: Options| Config::try_new(m, Gains::baseline(), o, DT).unwrap();
+        let mut o = Options::baseline();
+        o.drag_identification = Some(0.5);
+        let rated = Bctt::new(on(o), &hover_meas()).thrust_cap();
+        for (truth, want) in [(1.15, 1.15), (0.85, 0.85), (0.5, drag::FACTOR_RANGE.0)] {
+            // The hover motor speeds, and the propeller speed each holds on a `k` that is
+            // `truth` times the nominal: k w^2 + c w = (n r / eta) w_e^2.
+            let mut fed = hover_meas();
+            let k = truth * m.k;
+            let load = m.n * m.r / m.eta * fed.motor[0] * fed.motor[0];
+            let w = (-m.c + libm::sqrtf(m.c * m.c + 4.0 * k * load)) / (2.0 * k);
+            fed.prop = [w; 4];
+            let mut c = Bctt::new(on(o), &fed);
+            for _ in 0..5000 {
+                c.step(&fed, &r).unwrap();
+                c.identify_drag(&fed.motor, &fed.prop);
+            }
+            let f = c.drag_factor();
+            // Ten time constants: the start's lag is gone; what is left is the step below
+            // which nothing is rebuilt.
+            assert!(
+                (f - want).abs() <= 2.0 * THRUST_FACTOR_STEP,
+                "{f} against {want}"
+            );
+            // 4 b w^2 with w the propeller speed the rated motor speed holds: on the nominal
+            // `k` that is the rated propeller speed (the consistent vehicle's n), above it the
+            // thrust falls with the speed, below it the rated speed caps it.
+            let cap = c.thrust_cap();
+            if truth > 1.0 {
+                assert!(cap < 0.95 * rated, "{cap} against {rated}");
+            } else {
+                assert_eq!(cap, rated);
+            }
+            let mut off = Bctt::new(on(Options::baseline()), &fed);
+            for _ in 0..100 {
+                off.step(&fed, &r).unwrap();
+                off.identify_drag(&fed.motor, &fed.prop);
+            }
+            assert_eq!(off.drag_factor(), 1.0);
         }
     }
 

@@ -236,6 +236,15 @@ pub struct Options {
     /// give, and the thrust cap falls with the battery below what the vehicle needs. `None`:
     /// the nominal `C_e` throughout.
     pub back_emf_identification: Option<f32>,
+    /// Identify the drag factor `k` of (13) and (15) in flight, with this time constant (s),
+    /// from the measured propeller and motor speeds each step is fed, and let the propeller
+    /// stage, the yaw allocation and every level of Proposition 1 follow it
+    /// ([`crate::Bctt::set_drag_factor`], [`crate::drag`]). The top propeller speed a motor
+    /// speed holds is about `w_e sqrt(n r / (eta k))`: a `k` believed high believes less
+    /// thrust than the rotors give. It needs the propeller speed measured: on a propeller
+    /// speed estimated through (14) with the nominal `k` it finds that `k` again. `None`: the
+    /// nominal `k` throughout (or the one a caller hands [`crate::Bctt::set_drag_factor`]).
+    pub drag_identification: Option<f32>,
 }
 
 /// When the yaw torque is saturated and the yaw error beyond `capture_rad` (or the error beyond
@@ -311,6 +320,7 @@ impl Options {
             reference_feedforward: None,
             reference_shaping: None,
             back_emf_identification: None,
+            drag_identification: None,
         }
     }
 
@@ -539,6 +549,9 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     }
     if let Some(t) = options.back_emf_identification {
         positive("options.back_emf_identification", None, t)?;
+    }
+    if let Some(t) = options.drag_identification {
+        positive("options.drag_identification", None, t)?;
     }
     if let Some(l) = options.prop_observer {
         positive("options.prop_observer", None, l)?;

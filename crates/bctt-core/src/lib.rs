@@ -13,6 +13,7 @@ pub mod sat;
 // The BCTTC: one module per sub-controller, in cascade order, then the yaw supervisor and the
 // cascade that calls them.
 mod bctt;
+pub mod drag;
 pub mod emf;
 mod euler;
 mod motor;

@@ -90,10 +90,10 @@ pub trait FlightController {
         Ok(())
     }
 
-    /// After each [`FlightController::control`]: the motor speeds it was fed (rad/s) and the
-    /// voltages it commanded (V), for identifications that need both. Controllers without one
-    /// ignore them.
-    fn observe(&mut self, _motor: &[f32; 4], _voltages: &[f32; 4]) {}
+    /// After each [`FlightController::control`]: the measurement it was fed (its motor and
+    /// propeller speeds, rad/s) and the voltages it commanded (V), for identifications that
+    /// need them. Controllers without one ignore them.
+    fn observe(&mut self, _meas: &Measurement, _voltages: &[f32; 4]) {}
 }
 
 impl FlightController for Bctt {
@@ -113,9 +113,12 @@ impl FlightController for Bctt {
     }
 
     #[inline]
-    fn observe(&mut self, motor: &[f32; 4], voltages: &[f32; 4]) {
+    fn observe(&mut self, meas: &Measurement, voltages: &[f32; 4]) {
         if self.identifies_back_emf() {
-            self.identify_back_emf(motor, voltages);
+            self.identify_back_emf(&meas.motor, voltages);
+        }
+        if self.identifies_drag() {
+            self.identify_drag(&meas.motor, &meas.prop);
         }
     }
 
@@ -431,11 +434,11 @@ where
             .controller
             .control(&meas, reference)
             .map_err(Fault::Controller)?;
-        // Identifications that need the command, such as the BCTTC's of the back-EMF
-        // constant, are flown by images built with the `back-emf` feature only: the reference
-        // image stays without their code.
-        #[cfg(feature = "back-emf")]
-        self.controller.observe(&meas.motor, &out.voltages);
+        // Identifications that run after the command, the BCTTC's of the back-EMF constant
+        // and of the drag factor, are flown by images built with the `back-emf` or the
+        // `drag-identification` feature only: the reference image stays without their code.
+        #[cfg(any(feature = "back-emf", feature = "drag-identification"))]
+        self.controller.observe(&meas, &out.voltages);
         let mut duties = [0u16; 4];
         for (i, esc) in self.escs.iter_mut().enumerate() {
             duties[i] = volts_to_duty(out.voltages[i], vb, esc.max_duty_cycle());

@@ -87,12 +87,18 @@ fn flight_loop_failing(fail: Option<usize>) -> Loop {
     let h = model.hover();
     let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
     let cfg = Config::try_new(model, Gains::baseline(), Options::baseline(), 1e-3).unwrap();
+    loop_of(Bctt::new(cfg, &meas), meas, fail)
+}
+
+/// A loop of `controller` holding a hover at 1 m, its sensors reading `meas` always, on a
+/// full battery; its ESC `fail` (if any) refuses every write.
+fn loop_of(controller: Bctt, meas: Measurement, fail: Option<usize>) -> Loop {
     let escs = [0, 1, 2, 3].map(|i| Pwm {
         duty: 7,
         fail: fail == Some(i),
     });
     FlightLoop::new(
-        Bctt::new(cfg, &meas),
+        controller,
         escs,
         Sensors(meas, false),
         Battery(Some(14.8)),
@@ -232,4 +238,36 @@ fn the_position_filter_passes_the_first_reading_and_lags_a_step() {
         a.thrust > b.thrust,
         "the filtered loop sees a smaller altitude excess"
     );
+}
+
+/// Built with `drag-identification`, the loop hands each tick's measured motor and propeller
+/// speeds to the controller's drag identification: propellers that the hover motor speeds
+/// hold at the speed of a drag factor 15 % above the nominal move the factor there within
+/// five time constants; without the option the loop leaves it at 1.
+#[cfg(feature = "drag-identification")]
+#[test]
+fn the_loop_feeds_the_drag_identification_its_measured_speeds() {
+    let model = NominalModel::consistent();
+    let h = model.hover();
+    let mut meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
+    // k w^2 + c w = (n r / eta) w_e^2 on a drag factor 1.15 times the nominal.
+    let k = 1.15 * model.k;
+    let load = model.n * model.r / model.eta * h.we * h.we;
+    meas.prop = [(-model.c + libm::sqrtf(model.c * model.c + 4.0 * k * load)) / (2.0 * k); 4];
+    let factor_after = |options: Options| {
+        let cfg = Config::try_new(model, Gains::baseline(), options, 1e-3).unwrap();
+        let mut fl = loop_of(Bctt::new(cfg, &meas), meas, None);
+        fl.arm(&mut Clock::default(), 0).unwrap();
+        for _ in 0..2500 {
+            assert!(fl.tick().output.is_some());
+        }
+        fl.controller().drag_factor()
+    };
+    let mut on = Options::baseline();
+    on.drag_identification = Some(0.5);
+    // Five time constants leave e^-5 = 0.7 % of the 15 % start, 0.1 % of the factor; the
+    // rebuild step (THRUST_FACTOR_STEP, 0.2 %) comes on top.
+    let f = factor_after(on);
+    assert!((f - 1.15).abs() < 0.005, "{f}");
+    assert_eq!(factor_after(Options::baseline()), 1.0);
 }

@@ -1,0 +1,125 @@
+//! Online identification of the drag factor `k` of (13) and (15) from measured propeller and
+//! motor speeds ([`crate::Options::drag_identification`]).
+//!
+//! In steady state, (14) with the drag of (15) and the load of (16) gives
+//!
+//! `k w^2 = (n r / eta) w_e^2 - c w - I_r d_4`:
+//!
+//! the torque the motor hands the propeller, less its linear drag, over the propeller speed
+//! squared is `k`, whatever the thrust factor, the mass and the motor's electrical constants
+//! are. `k` sets the propeller speed each motor speed holds, `w^m`, and with it the thrust
+//! `4 b (w^m)^2` on which every level of Proposition 1 above the propellers stands: a `k`
+//! believed 15 % high believes the top propeller speed 7 % low and the thrust cap 13 % low
+//! (the project's errata, "Everything at once: the drag factor").
+//!
+//! The identifier low-passes two sums over the four rotors with one time constant: the
+//! net load `(n r / eta) w_e^2 - c w` and `w^2`. Their ratio is the estimate; the propeller's
+//! own acceleration `I_r w'` averages out over the time constant, and a `d_4` that does not
+//! average out biases it by `I_r d_4 / w^2` (with d4 of Section VI at full size, up to 6 % at
+//! hover). It needs the propeller speed measured, not estimated: a propeller speed estimated
+//! from the motor speed through (14) with the nominal `k` holds that `k` in steady state, and
+//! the ratio returns it. Below [`MIN_SQUARES`] the ratio is not taken. The factor it hands on
+//! is bounded to [`FACTOR_RANGE`] around the nominal `k`.
+
+/// Least sum of the four squared propeller speeds (rad^2/s^2) at which the ratio is taken: a
+/// quarter of the hover speed of the consistent vehicle on each propeller.
+pub const MIN_SQUARES: f32 = 4.0 * 57.0 * 57.0;
+
+/// The identified `k` stays within these factors of the nominal one.
+pub const FACTOR_RANGE: (f32, f32) = (0.7, 1.3);
+
+/// The identifier's state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Identifier {
+    /// `1 - e^(-dt / tau)`.
+    gain: f32,
+    /// The low-passed net load `sum (n r / eta) w_e^2 - c w`, N m.
+    load: f32,
+    /// The low-passed `sum w^2`, rad^2/s^2.
+    squares: f32,
+}
+
+/// What the identifier needs of the nominal model: `n r / eta` (N m s^2) and `c` (N m s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Load {
+    /// `n r / eta` of (16), N m s^2.
+    pub n_r_over_eta: f32,
+    /// `c` of (15), N m s.
+    pub c: f32,
+}
+
+impl Load {
+    /// `sum (n r / eta) w_e^2 - c w` and `sum w^2` over the rotors.
+    fn sums(&self, motor: &[f32; 4], prop: &[f32; 4]) -> (f32, f32) {
+        motor.iter().zip(prop).fold((0.0, 0.0), |(l, s), (we, w)| {
+            (l + self.n_r_over_eta * we * we - self.c * w, s + w * w)
+        })
+    }
+}
+
+impl Identifier {
+    /// An identifier of time constant `tau_s` at a period of `dt` s, started at the nominal
+    /// `k` (N m s^2) and the measured propeller speeds `prop` (rad/s).
+    pub fn new(tau_s: f32, dt: f32, k: f32, prop: &[f32; 4]) -> Self {
+        let squares: f32 = prop.iter().map(|w| w * w).sum();
+        Self {
+            gain: 1.0 - libm::expf(-dt / tau_s),
+            load: k * squares,
+            squares,
+        }
+    }
+
+    /// One period on the measured motor speeds `motor` and propeller speeds `prop` (rad/s).
+    /// The estimate of `k` (N m s^2), `None` while the propellers turn too slowly.
+    pub fn step(&mut self, l: &Load, motor: &[f32; 4], prop: &[f32; 4]) -> Option<f32> {
+        let (load, squares) = l.sums(motor, prop);
+        self.load += self.gain * (load - self.load);
+        self.squares += self.gain * (squares - self.squares);
+        (self.squares >= MIN_SQUARES).then(|| self.load / self.squares)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f32 = 1e-3;
+    const LOAD: Load = Load {
+        n_r_over_eta: 7.036479e-7 / 0.9,
+        c: 1e-5,
+    };
+
+    /// The motor speed that holds propeller speed `w` against drag `k`: (16) equal to (15).
+    fn motor_for(k: f32, w: f32) -> f32 {
+        libm::sqrtf((k * w * w + LOAD.c * w) / LOAD.n_r_over_eta)
+    }
+
+    /// Propellers in steady state on a `k` 15 % below the nominal: the identifier finds it,
+    /// and follows a change of the operating point.
+    #[test]
+    fn finds_the_steady_drag_factor() {
+        let (truth, nominal) = (7.5e-7 * 0.85, 7.5e-7);
+        let mut w = [225.0; 4];
+        let mut id = Identifier::new(1.0, DT, nominal, &w);
+        let mut last = None;
+        for k in 0..20_000 {
+            if k == 10_000 {
+                w = [260.0, 250.0, 240.0, 230.0];
+            }
+            let motor = w.map(|w| motor_for(truth, w));
+            last = id.step(&LOAD, &motor, &w);
+        }
+        let got = last.unwrap();
+        // 10 time constants after the change: e^-10 of the 15 % start is 7e-6; the f32 motor
+        // speeds squared and summed over 10 000 periods leave about 1e-5 relative.
+        assert!((got / truth - 1.0).abs() < 1e-4, "{got} against {truth}");
+    }
+
+    #[test]
+    fn takes_no_ratio_while_the_propellers_are_slow() {
+        let mut id = Identifier::new(1.0, DT, 7.5e-7, &[0.0; 4]);
+        for _ in 0..100 {
+            assert_eq!(id.step(&LOAD, &[10.0; 4], &[10.0; 4]), None);
+        }
+    }
+}
