@@ -10,7 +10,8 @@
 //! are. `k` sets the propeller speed each motor speed holds, `w^m`, and with it the thrust
 //! `4 b (w^m)^2` on which every level of Proposition 1 above the propellers stands: a `k`
 //! believed 15 % high believes the top propeller speed 7 % low and the thrust cap 13 % low
-//! (the project's errata, "Everything at once: the drag factor").
+//! (the project's errata, "Everything at once: the drag factor, from the rotor speeds in
+//! steady state").
 //!
 //! The identifier low-passes two sums over the four rotors with one time constant: the
 //! net load `(n r / eta) w_e^2 - c w` and `w^2`. Their ratio is the estimate; the propeller's
