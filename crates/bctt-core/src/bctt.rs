@@ -407,12 +407,7 @@ impl Bctt {
         let Some(id) = self.drag.as_mut() else {
             return;
         };
-        let m = self.config.model();
-        let load = drag::Load {
-            n_r_over_eta: m.n * m.r / m.eta,
-            c: m.c,
-        };
-        if let Some(est) = id.step(&load, motor, prop) {
+        if let Some(est) = id.step(self.config.model(), motor, prop) {
             let (lo, hi) = drag::FACTOR_RANGE;
             // As for the back-EMF factor: within the range the factor is never refused for its
             // value, and a refused rebuild leaves the factor in force.

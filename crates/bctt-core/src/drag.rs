@@ -22,6 +22,9 @@
 //! the ratio returns it. Below [`MIN_SQUARES`] the ratio is not taken. The factor it hands on
 //! is bounded to [`FACTOR_RANGE`] around the nominal `k`.
 
+use crate::law::LowPassRatio;
+use crate::model::NominalModel;
+
 /// Least sum of the four squared propeller speeds (rad^2/s^2) at which the ratio is taken: a
 /// quarter of the hover speed of the consistent vehicle on each propeller.
 pub const MIN_SQUARES: f32 = 4.0 * 57.0 * 57.0;
@@ -32,30 +35,9 @@ pub const FACTOR_RANGE: (f32, f32) = (0.7, 1.3);
 /// The identifier's state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Identifier {
-    /// `1 - e^(-dt / tau)`.
-    gain: f32,
-    /// The low-passed net load `sum (n r / eta) w_e^2 - c w`, N m.
-    load: f32,
-    /// The low-passed `sum w^2`, rad^2/s^2.
-    squares: f32,
-}
-
-/// What the identifier needs of the nominal model: `n r / eta` (N m s^2) and `c` (N m s).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct Load {
-    /// `n r / eta` of (16), N m s^2.
-    pub n_r_over_eta: f32,
-    /// `c` of (15), N m s.
-    pub c: f32,
-}
-
-impl Load {
-    /// `sum (n r / eta) w_e^2 - c w` and `sum w^2` over the rotors.
-    fn sums(&self, motor: &[f32; 4], prop: &[f32; 4]) -> (f32, f32) {
-        motor.iter().zip(prop).fold((0.0, 0.0), |(l, s), (we, w)| {
-            (l + self.n_r_over_eta * we * we - self.c * w, s + w * w)
-        })
-    }
+    /// The low-passed net load `sum (n r / eta) w_e^2 - c w` (N m) and `sum w^2`
+    /// (rad^2/s^2).
+    sums: LowPassRatio,
 }
 
 impl Identifier {
@@ -64,19 +46,20 @@ impl Identifier {
     pub fn new(tau_s: f32, dt: f32, k: f32, prop: &[f32; 4]) -> Self {
         let squares: f32 = prop.iter().map(|w| w * w).sum();
         Self {
-            gain: 1.0 - libm::expf(-dt / tau_s),
-            load: k * squares,
-            squares,
+            sums: LowPassRatio::new(tau_s, dt, k * squares, squares),
         }
     }
 
-    /// One period on the measured motor speeds `motor` and propeller speeds `prop` (rad/s).
-    /// The estimate of `k` (N m s^2), `None` while the propellers turn too slowly.
-    pub fn step(&mut self, l: &Load, motor: &[f32; 4], prop: &[f32; 4]) -> Option<f32> {
-        let (load, squares) = l.sums(motor, prop);
-        self.load += self.gain * (load - self.load);
-        self.squares += self.gain * (squares - self.squares);
-        (self.squares >= MIN_SQUARES).then(|| self.load / self.squares)
+    /// One period on the measured motor speeds `motor` and propeller speeds `prop` (rad/s),
+    /// with `n`, `r`, `eta` and `c` of the model `m` (no identification moves them; they are
+    /// read, not stored, so that `Bctt` does not carry them twice). The estimate of `k`
+    /// (N m s^2), `None` while the propellers turn too slowly.
+    pub fn step(&mut self, m: &NominalModel, motor: &[f32; 4], prop: &[f32; 4]) -> Option<f32> {
+        let n_r_over_eta = m.n * m.r / m.eta;
+        let (load, squares) = motor.iter().zip(prop).fold((0.0, 0.0), |(l, s), (we, w)| {
+            (l + n_r_over_eta * we * we - m.c * w, s + w * w)
+        });
+        self.sums.step(load, squares, MIN_SQUARES)
     }
 }
 
@@ -85,30 +68,28 @@ mod tests {
     use super::*;
 
     const DT: f32 = 1e-3;
-    const LOAD: Load = Load {
-        n_r_over_eta: 7.036479e-7 / 0.9,
-        c: 1e-5,
-    };
 
     /// The motor speed that holds propeller speed `w` against drag `k`: (16) equal to (15).
     fn motor_for(k: f32, w: f32) -> f32 {
-        libm::sqrtf((k * w * w + LOAD.c * w) / LOAD.n_r_over_eta)
+        let m = NominalModel::consistent();
+        libm::sqrtf((k * w * w + m.c * w) * m.eta / (m.n * m.r))
     }
 
     /// Propellers in steady state on a `k` 15 % below the nominal: the identifier finds it,
     /// and follows a change of the operating point.
     #[test]
     fn finds_the_steady_drag_factor() {
-        let (truth, nominal) = (7.5e-7 * 0.85, 7.5e-7);
+        let nominal = NominalModel::consistent();
+        let truth = 0.85 * nominal.k;
         let mut w = [225.0; 4];
-        let mut id = Identifier::new(1.0, DT, nominal, &w);
+        let mut id = Identifier::new(1.0, DT, nominal.k, &w);
         let mut last = None;
         for k in 0..20_000 {
             if k == 10_000 {
                 w = [260.0, 250.0, 240.0, 230.0];
             }
             let motor = w.map(|w| motor_for(truth, w));
-            last = id.step(&LOAD, &motor, &w);
+            last = id.step(&nominal, &motor, &w);
         }
         let got = last.unwrap();
         // 10 time constants after the change: e^-10 of the 15 % start is 7e-6; the f32 motor
@@ -118,9 +99,10 @@ mod tests {
 
     #[test]
     fn takes_no_ratio_while_the_propellers_are_slow() {
-        let mut id = Identifier::new(1.0, DT, 7.5e-7, &[0.0; 4]);
+        let m = NominalModel::consistent();
+        let mut id = Identifier::new(1.0, DT, m.k, &[0.0; 4]);
         for _ in 0..100 {
-            assert_eq!(id.step(&LOAD, &[10.0; 4], &[10.0; 4]), None);
+            assert_eq!(id.step(&m, &[10.0; 4], &[10.0; 4]), None);
         }
     }
 }

@@ -22,6 +22,8 @@
 //! [`MIN_SPEED_SUM`] the ratio is not taken. The factor it hands on is bounded to
 //! [`FACTOR_RANGE`] around the nominal `C_e`.
 
+use crate::law::LowPassRatio;
+
 /// Least sum of the four measured motor speeds (rad/s) at which the ratio is taken: a quarter
 /// of the hover speed of the consistent vehicle on each motor.
 pub const MIN_SPEED_SUM: f32 = 4.0 * 57.0;
@@ -32,12 +34,8 @@ pub const FACTOR_RANGE: (f32, f32) = (0.7, 1.3);
 /// The identifier's state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Identifier {
-    /// `1 - e^(-dt / tau)`.
-    gain: f32,
-    /// The low-passed sum of applied voltages, V.
-    volts: f32,
-    /// The low-passed sum of motor speeds, rad/s.
-    speeds: f32,
+    /// The low-passed sums of applied voltages (V) and motor speeds (rad/s).
+    sums: LowPassRatio,
     /// The applied voltage summed over the motors for the period being flown, V.
     applied: f32,
 }
@@ -50,9 +48,7 @@ impl Identifier {
         let speeds: f32 = motor.iter().sum();
         let volts = ce_eta * speeds;
         Self {
-            gain: 1.0 - libm::expf(-dt / tau_s),
-            volts,
-            speeds,
+            sums: LowPassRatio::new(tau_s, dt, volts, speeds),
             applied: volts,
         }
     }
@@ -62,10 +58,9 @@ impl Identifier {
     /// the next. The estimate of `C_e eta` (V s), `None` while the motors turn too slowly.
     pub fn step(&mut self, motor: &[f32; 4], applied: f32) -> Option<f32> {
         let sum: f32 = motor.iter().sum();
-        self.volts += self.gain * (self.applied - self.volts);
-        self.speeds += self.gain * (sum - self.speeds);
+        let est = self.sums.step(self.applied, sum, MIN_SPEED_SUM);
         self.applied = applied;
-        (self.speeds >= MIN_SPEED_SUM).then(|| self.volts / self.speeds)
+        est
     }
 }
 

@@ -59,6 +59,39 @@ pub(crate) fn wrap_pi(a: f32) -> f32 {
     }
 }
 
+/// Two signals low-passed with one time constant, and their ratio: what an identification
+/// from a steady-state balance takes (`crate::emf`, `crate::drag`). The transients of the two
+/// enter both low-passes alike and average out over the time constant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct LowPassRatio {
+    /// `1 - e^(-dt / tau)`.
+    gain: f32,
+    /// The low-passed numerator.
+    num: f32,
+    /// The low-passed denominator.
+    den: f32,
+}
+
+impl LowPassRatio {
+    /// Time constant `tau_s` at a period of `dt` (s), started at `num` and `den`.
+    pub fn new(tau_s: f32, dt: f32, num: f32, den: f32) -> Self {
+        Self {
+            gain: 1.0 - libm::expf(-dt / tau_s),
+            num,
+            den,
+        }
+    }
+
+    /// One period on the samples `num` and `den`; their low-passed ratio, `None` while the
+    /// low-passed denominator is below `min_den`.
+    #[inline]
+    pub fn step(&mut self, num: f32, den: f32, min_den: f32) -> Option<f32> {
+        self.num += self.gain * (num - self.num);
+        self.den += self.gain * (den - self.den);
+        (self.den >= min_den).then(|| self.num / self.den)
+    }
+}
+
 /// A first-order command filter `epsilon_i xbar' = chi_id - xbar`, (66), (75), (91), (101),
 /// (108). Its own derivative `(chi_id - xbar) / epsilon_i` is the feed-forward of the stage:
 /// nothing is differentiated numerically.
