@@ -242,7 +242,6 @@ fn est_pts(
 fn estimate_figure(
     name: String,
     rows: &[Row],
-    p: &Params,
 ) -> Result<Option<Figure>, Box<dyn std::error::Error>> {
     let exact = rows.iter().all(|r| {
         r.estimate
@@ -265,7 +264,7 @@ fn estimate_figure(
                 .collect(),
             limits: vec![("0".into(), 0.0)],
         };
-    let mut panels = vec![
+    let panels = vec![
         group("position estimate minus truth", "m", axes, |m, x, i| {
             f64::from(m.position[i]) - x.position[i]
         }),
@@ -285,6 +284,21 @@ fn estimate_figure(
             |m, x, i| f64::from(m.prop[i]) - x.prop[i],
         ),
     ];
+    Ok(Some(draw_panels(
+        name,
+        "The firmware's estimate against the truth",
+        &panels,
+    )?))
+}
+
+/// The thrust and drag factors the firmware identified and flew with, against the plant's.
+/// `None` when neither was identified.
+fn identified_figure(
+    name: String,
+    rows: &[Row],
+    p: &Params,
+) -> Result<Option<Figure>, Box<dyn std::error::Error>> {
+    let mut panels = Vec::new();
     // `--identify`: the thrust factor the firmware flew with, against the plant's.
     let b: Vec<(f64, f64)> = rows
         .iter()
@@ -298,22 +312,26 @@ fn estimate_figure(
             limits: vec![("plant".into(), p.b * 1e5)],
         });
     }
-    // `--identify-drag`: the drag factor the firmware flew with, against the plant's.
+    // `--identify-drag`, or the BCTTC's `drag_identification`: the drag factor the firmware
+    // flew with, against the plant's.
     let k: Vec<(f64, f64)> = rows
         .iter()
         .filter_map(|r| r.est_k.map(|k| (r.t, k * 1e7)))
         .collect();
     if !k.is_empty() {
         panels.push(Panel {
-            title: "identified drag factor k (it takes in the propeller inertia's error), and the plant's".into(),
+            title: "identified drag factor k, and the plant's".into(),
             y_label: "k (1e-7 N m s^2)".into(),
             series: vec![series("identified", COLORS[0], false, k)],
             limits: vec![("plant".into(), p.k * 1e7)],
         });
     }
+    if panels.is_empty() {
+        return Ok(None);
+    }
     Ok(Some(draw_panels(
         name,
-        "The firmware's estimate against the truth",
+        "The vehicle's factors the firmware identified in flight",
         &panels,
     )?))
 }
@@ -340,7 +358,10 @@ pub fn flight_svgs(
 
     // 3-D path against the reference.
     files.push(path3d(file("path3d"), rows)?);
-    if let Some(f) = estimate_figure(file("estimate"), rows, p)? {
+    if let Some(f) = estimate_figure(file("estimate"), rows)? {
+        files.push(f);
+    }
+    if let Some(f) = identified_figure(file("identified"), rows, p)? {
         files.push(f);
     }
 

@@ -62,24 +62,13 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
     })
 }
 
-/// One sentence on the identified thrust factor.
+/// One sentence on the identified thrust and drag factors.
 pub fn identification_summary(id: &crate::sim::Identified) -> String {
     let settle = crate::sim::IDENTIFY_SETTLE_S;
-    let judged = if id.max_error_after_settle.is_finite() {
-        format!(
-            "effective {:.4e}: the plant's scaled by the mass and propeller-estimate errors); \
-             after {settle} s within {:.2} % of the effective",
-            id.b_effective,
-            100.0 * id.max_error_after_settle
-        )
-    } else {
-        format!("the flight ended before {settle} s, where it is judged)")
-    };
     let drag = match (id.k, id.k_max_error_after_settle) {
         (Some(k), Some(e)) => format!(
             "identified drag factor k {k:.4e} N m s^2 (nominal {:.4e}, plant {:.4e}; after \
-             {settle} s within {:.2} % of the plant's; the propeller's transients see k together \
-             with the propeller inertia I_r, whose error it takes in)",
+             {settle} s within {:.2} % of the plant's)",
             id.k_nominal,
             id.k_plant,
             100.0 * e
@@ -90,12 +79,24 @@ pub fn identification_summary(id: &crate::sim::Identified) -> String {
             id.k_nominal, id.k_plant
         ),
         (None, _) => "the drag factor k is not identified (`--identify-drag`: from the \
-                      propeller's transients)"
+                      propeller's transients, which see it together with the propeller \
+                      inertia; `options.drag_identification`: from measured rotor speeds)"
             .to_owned(),
     };
+    let Some(b) = id.b_final else {
+        return format!("the thrust factor b is not identified (`--identify`); {drag}");
+    };
+    let judged = match (id.b_effective, id.max_error_after_settle) {
+        (Some(e), Some(err)) => format!(
+            "effective {e:.4e}: the plant's scaled by the mass and propeller-estimate errors); \
+             after {settle} s within {:.2} % of the effective",
+            100.0 * err
+        ),
+        _ => format!("the flight ended before {settle} s, where it is judged)"),
+    };
     format!(
-        "identified thrust factor b {:.4e} N s^2 (nominal {:.4e}, plant {:.4e}, {judged}; {drag}",
-        id.b_final, id.b_nominal, id.b_plant,
+        "identified thrust factor b {b:.4e} N s^2 (nominal {:.4e}, plant {:.4e}, {judged}; {drag}",
+        id.b_nominal, id.b_plant,
     )
 }
 

@@ -85,6 +85,14 @@ impl FlightController for AnyController {
     }
 
     #[inline]
+    fn identified_drag_factor(&self) -> Option<f32> {
+        match self {
+            Self::Bctt(c) => FlightController::identified_drag_factor(&**c),
+            Self::Pd(_) => None,
+        }
+    }
+
+    #[inline]
     fn control(
         &mut self,
         meas: &Measurement,
@@ -167,22 +175,25 @@ pub struct FlightResult {
 /// the vehicle's is `b_eff = b (m_nom / m) sum(w^2) / sum(w_est^2)`: the plant's `b`, scaled by
 /// the mass error and by the error of the propeller estimate (which carries the drag factor's
 /// when that is not identified). With an exact mass and propeller estimate, `b_eff` is the
-/// plant's `b`. The drag factor `k` is judged against the plant's.
+/// plant's `b`. The drag factor `k` is judged against the plant's; it comes from the
+/// estimator (`--identify-drag`) or from the BCTTC's own identification on the measured rotor
+/// speeds (`options.drag_identification`). The `b` fields are `None` (null in the JSON) when
+/// only `k` is identified.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Identified {
     /// The identified `b` at the end, N s^2 (as `b_final`).
-    pub b: f64,
+    pub b: Option<f64>,
     /// The nominal `b`, N s^2.
     pub b_nominal: f64,
     /// The plant's `b`, N s^2.
     pub b_plant: f64,
     /// The effective `b`, mean over the flight after [`IDENTIFY_SETTLE_S`], N s^2.
-    pub b_effective: f64,
+    pub b_effective: Option<f64>,
     /// The identified `b` at the end, N s^2.
-    pub b_final: f64,
+    pub b_final: Option<f64>,
     /// The largest relative error of the identified `b` against `b_effective` after
     /// [`IDENTIFY_SETTLE_S`].
-    pub max_error_after_settle: f64,
+    pub max_error_after_settle: Option<f64>,
     /// The identified drag factor `k` at the end, N m s^2 (none when it was not identified).
     pub k: Option<f64>,
     /// The nominal `k`, N m s^2.
@@ -192,6 +203,9 @@ pub struct Identified {
     /// The largest relative error of the identified `k` against the plant's after
     /// [`IDENTIFY_SETTLE_S`].
     pub k_max_error_after_settle: Option<f64>,
+    /// The running mean of `b_eff` after the settling time, over `samples` ticks.
+    #[serde(skip)]
+    b_eff_mean: f64,
     #[serde(skip)]
     samples: u64,
     /// The least and the largest identified `b`, and `k`, after the settling time.
@@ -214,12 +228,12 @@ impl Identified {
         b: Option<f64>,
         k: Option<f64>,
     ) {
-        let (Some(est), Some(b)) = (est, b) else {
+        let Some(est) = est else {
             return;
         };
-        self.b_final = b;
-        self.b = b;
-        self.k = k;
+        self.b = b.or(self.b);
+        self.b_final = self.b;
+        self.k = k.or(self.k);
         if t < IDENTIFY_SETTLE_S {
             return;
         }
@@ -227,12 +241,15 @@ impl Identified {
             let (lo, hi) = self.k_range.unwrap_or((k, k));
             self.k_range = Some((lo.min(k), hi.max(k)));
         }
+        let Some(b) = b else {
+            return;
+        };
         let true_sq: f64 = x.prop.iter().map(|w| w * w).sum();
         let est_sq: f64 = est.prop.iter().map(|w| f64::from(*w).powi(2)).sum();
         if est_sq > 0.0 {
             let mass = f64::from(spec.nominal.m) / spec.params.m;
             let b_eff = spec.params.b * mass * true_sq / est_sq;
-            self.b_effective += (b_eff - self.b_effective) / (self.samples + 1) as f64;
+            self.b_eff_mean += (b_eff - self.b_eff_mean) / (self.samples + 1) as f64;
             self.samples += 1;
             let (lo, hi) = self.range.unwrap_or((b, b));
             self.range = Some((lo.min(b), hi.max(b)));
@@ -240,12 +257,21 @@ impl Identified {
     }
 
     fn finish(mut self) -> Self {
-        let e = self.b_effective;
         let worst = |(lo, hi): (f64, f64), e: f64| (lo / e - 1.0).abs().max((hi / e - 1.0).abs());
-        self.max_error_after_settle = self.range.map_or(f64::NAN, |r| worst(r, e));
+        if self.b.is_some() {
+            let e = self.b_eff_mean;
+            self.b_effective = (self.samples > 0).then_some(e);
+            self.max_error_after_settle = self.range.map(|r| worst(r, e));
+        }
         self.k_max_error_after_settle = self.k_range.map(|r| worst(r, self.k_plant));
         self
     }
+}
+
+/// Whether the controller of `controller` identifies the drag factor itself (the BCTTC with
+/// `options.drag_identification`).
+fn identifies_drag(controller: &ControllerSpec) -> bool {
+    matches!(controller, ControllerSpec::Bcttc { options, .. } if options.drag_identification.is_some())
 }
 
 /// The firmware's state source for `spec`: the truth, or the sensors through an estimator started
@@ -494,7 +520,7 @@ pub fn fly_with(
     let mut escs = [SimEsc::default(); 4];
     let mut unanswered: u16 = 0;
     let mut fault = None;
-    let mut identified = spec.identify.then(|| Identified {
+    let mut identified = (spec.identify || identifies_drag(&spec.controller)).then(|| Identified {
         b_nominal: f64::from(spec.nominal.b),
         b_plant: spec.params.b,
         k_nominal: f64::from(spec.nominal.k),

@@ -13,25 +13,41 @@ fn sim(args: &[&str]) -> Output {
 
 /// The 25 s mismatched flight of draw 1 on `mocap` with `flag`: its run JSON, and its log.
 fn identified_flight(flag: &str) -> (serde_json::Value, String) {
-    let dir = std::env::temp_dir().join(format!("bctt-{flag}-{}", std::process::id()));
+    let (v, log, _) = flight(
+        flag,
+        &[
+            "--sensors",
+            "mocap",
+            "--no-disturbances",
+            "--fault-seed",
+            "1",
+            flag,
+        ],
+    );
+    (v, log)
+}
+
+/// A 25 s flight with a 20 % mismatch and `args`, with its figures: the run JSON, the log, and
+/// the figures' directory (`tag` names the scratch directory).
+fn flight(tag: &str, args: &[&str]) -> (serde_json::Value, String, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("bctt-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let log = dir.join("id.csv");
-    let out = sim(&[
+    let plots = dir.join("plots");
+    let mut all = vec![
         "run",
-        "--sensors",
-        "mocap",
-        "--no-disturbances",
         "--mismatch",
         "0.2",
-        "--fault-seed",
-        "1",
-        flag,
         "--duration",
         "25",
         "--json",
         "--log",
         log.to_str().unwrap(),
-    ]);
+        "--plots",
+        plots.to_str().unwrap(),
+    ];
+    all.extend_from_slice(args);
+    let out = sim(&all);
     // Exit 1 would be a constraint violation: this mismatched draw overshoots the motor-speed
     // bound on 83 ticks (the speed guard of (28) uses the nominal motor constants).
     assert!(
@@ -41,7 +57,19 @@ fn identified_flight(flag: &str) -> (serde_json::Value, String) {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["completed"], true, "{v}");
-    (v, std::fs::read_to_string(&log).unwrap())
+    (v, std::fs::read_to_string(&log).unwrap(), plots)
+}
+
+/// The last value of the log's last column (`est_k`).
+fn last_est_k(log: &str) -> f64 {
+    log.lines()
+        .last()
+        .unwrap()
+        .rsplit(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap()
 }
 
 fn field(id: &serde_json::Value, k: &str) -> f64 {
@@ -93,16 +121,43 @@ fn the_drag_factor_is_identified_with_the_propeller_inertia_it_sees_and_logged()
     assert!(f("k_max_error_after_settle") < 0.1, "{id}");
     assert!(f("max_error_after_settle") < 0.03, "{id}");
     // The log's last column is the identified k.
-    let last: f64 = text
-        .lines()
-        .last()
-        .unwrap()
-        .rsplit(',')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let last = last_est_k(&text);
     assert!((last / f("k") - 1.0).abs() < 1e-6, "{last}");
+}
+
+/// `examples/identified.toml` on the true state: the BCTTC finds `k` itself from the measured
+/// motor and propeller speeds, and the log, the JSON, the text and the figures show it.
+#[test]
+fn the_controllers_own_drag_factor_is_logged_reported_and_drawn() {
+    let gains = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/identified.toml");
+    let (v, text, plots) = flight(
+        "own-drag",
+        &["--fault-seed", "3", "--gains", gains, "--no-disturbances"],
+    );
+    let id = &v["identified"];
+    let f = |k: &str| field(id, k);
+    // Draw 3's nominal k is 6.6 % below the plant's. On measured rotor speeds without
+    // disturbances the identification is within 1 % of the plant's after 5 s over 200 draws
+    // (README, "The drag factor, identified from the rotor speeds"; this draw 1.8 % with
+    // every disturbance over 100 s); 3 % leaves room for the rebuild step and still asks for
+    // under half the nominal's error.
+    assert!((f("k_nominal") / f("k_plant") - 1.0).abs() > 0.06, "{id}");
+    assert!(f("k_max_error_after_settle") < 0.03, "{id}");
+    assert!((f("k") / f("k_plant") - 1.0).abs() < 0.03, "{id}");
+    // The thrust factor is not identified here: its fields are null, its column empty.
+    assert!(
+        id["b"].is_null() && id["max_error_after_settle"].is_null(),
+        "{id}"
+    );
+    let last = last_est_k(&text);
+    assert!((last / f("k") - 1.0).abs() < 1e-6, "{last}");
+    let row: Vec<&str> = text.lines().last().unwrap().rsplit(',').take(2).collect();
+    assert_eq!(row[1], "", "est_b");
+    assert!(plots.join("bcttc_identified.svg").is_file());
+    // Without the option nothing is identified: no `identified`, no figure.
+    let (v, _, plots) = flight("no-drag", &["--fault-seed", "3", "--no-disturbances"]);
+    assert!(v["identified"].is_null(), "{v}");
+    assert!(!plots.join("bcttc_identified.svg").exists());
 }
 
 #[test]

@@ -94,6 +94,12 @@ pub trait FlightController {
     /// propeller speeds, rad/s) and the voltages it commanded (V), for identifications that
     /// need them. Controllers without one ignore them.
     fn observe(&mut self, _meas: &Measurement, _voltages: &[f32; 4]) {}
+
+    /// The drag factor the controller identifies itself in [`FlightController::observe`] (the
+    /// vehicle's `k` over the nominal), when it does: reported in [`TickReport::drag_factor`].
+    fn identified_drag_factor(&self) -> Option<f32> {
+        None
+    }
 }
 
 impl FlightController for Bctt {
@@ -120,6 +126,11 @@ impl FlightController for Bctt {
         if self.identifies_drag() {
             self.identify_drag(&meas.motor, &meas.prop);
         }
+    }
+
+    #[inline]
+    fn identified_drag_factor(&self) -> Option<f32> {
+        self.identifies_drag().then(|| self.drag_factor())
     }
 
     #[inline]
@@ -239,8 +250,10 @@ pub struct TickReport {
     /// The thrust factor the state source identified and the controller was given, when both
     /// happened.
     pub thrust_factor: Option<f32>,
-    /// The drag factor the state source identified and the controller was given, when both
-    /// happened.
+    /// The drag factor the controller flew with, when it was identified: by the controller
+    /// itself from the measured rotor speeds ([`FlightController::identified_drag_factor`], in
+    /// images with the `drag-identification` feature), or else by the state source and given
+    /// to the controller.
     pub drag_factor: Option<f32>,
     /// Duty cycles written.
     pub duties: [u16; 4],
@@ -375,7 +388,7 @@ where
                 report.output = Some(out);
                 report.measurement = Some(meas);
                 report.thrust_factor = self.sensors.thrust_factor();
-                report.drag_factor = self.sensors.drag_factor();
+                report.drag_factor = self.drag_factor();
                 report.duties = duties;
                 self.telemetry.write(Frame {
                     tick: self.ticks,
@@ -446,6 +459,16 @@ where
                 .map_err(|_| Fault::Esc(i as u8))?;
         }
         Ok((out, meas, duties, vb))
+    }
+
+    /// The drag factor for [`TickReport::drag_factor`]: the controller's own identification
+    /// where the image flies it, or else the state source's.
+    fn drag_factor(&self) -> Option<f32> {
+        #[cfg(feature = "drag-identification")]
+        if let Some(f) = self.controller.identified_drag_factor() {
+            return Some(f);
+        }
+        self.sensors.drag_factor()
     }
 
     fn write_zero(&mut self) -> Result<(), Fault> {
