@@ -28,8 +28,11 @@ pub struct Row {
     /// (`--identify`), when it ran.
     pub est_b: Option<f64>,
     /// The drag factor `k` of (13) and (15) the firmware identified and flew with, N m s^2
-    /// (`--identify`), when it ran.
+    /// (`--identify-drag`, or the BCTTC's `drag_identification`), when it ran.
     pub est_k: Option<f64>,
+    /// The back-EMF constant `C_e` of (17) the BCTTC identified and flew with, V s/rad
+    /// (`back_emf_identification`), when it ran.
+    pub est_ce: Option<f64>,
 }
 
 /// What receives each row (the CSV log, the plot traces).
@@ -80,7 +83,7 @@ pub struct CsvLog<W: Write> {
 }
 
 /// The CSV header.
-pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4,est_b,est_k";
+pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4,est_b,est_k,est_ce";
 
 impl<W: Write> CsvLog<W> {
     /// Write the header and return the log.
@@ -173,7 +176,7 @@ impl<W: Write> Observer for CsvLog<W> {
                 }
             }
         }
-        for v in [r.est_b, r.est_k] {
+        for v in [r.est_b, r.est_k, r.est_ce] {
             match v {
                 Some(v) => self.push(v),
                 None => self.record.push_field(b""),

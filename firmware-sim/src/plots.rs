@@ -298,34 +298,48 @@ fn identified_figure(
     rows: &[Row],
     p: &Params,
 ) -> Result<Option<Figure>, Box<dyn std::error::Error>> {
-    let mut panels = Vec::new();
-    // `--identify`: the thrust factor the firmware flew with, against the plant's.
-    let b: Vec<(f64, f64)> = rows
-        .iter()
-        .filter_map(|r| r.est_b.map(|b| (r.t, b * 1e5)))
+    type Column = fn(&Row) -> Option<f64>;
+    // Each factor the firmware flew with, scaled to the panel's unit, against the plant's:
+    // `b` (`--identify`), `k` (`--identify-drag`, or the BCTTC's `drag_identification`) and
+    // `C_e` (the BCTTC's `back_emf_identification`).
+    let factors: [(&str, &str, Column, f64, f64); 3] = [
+        (
+            "identified thrust factor b, the effective one (it absorbs the mass and propeller-estimate errors), and the plant's",
+            "b (1e-5 N s^2)",
+            |r| r.est_b,
+            1e5,
+            p.b,
+        ),
+        (
+            "identified drag factor k, and the plant's",
+            "k (1e-7 N m s^2)",
+            |r| r.est_k,
+            1e7,
+            p.k,
+        ),
+        (
+            "identified back-EMF constant C_e, and the plant's",
+            "C_e (1e-3 V s/rad)",
+            |r| r.est_ce,
+            1e3,
+            p.ce,
+        ),
+    ];
+    let panels: Vec<Panel> = factors
+        .into_iter()
+        .filter_map(|(title, y_label, column, scale, plant)| {
+            let points: Vec<(f64, f64)> = rows
+                .iter()
+                .filter_map(|r| column(r).map(|v| (r.t, v * scale)))
+                .collect();
+            (!points.is_empty()).then(|| Panel {
+                title: title.into(),
+                y_label: y_label.into(),
+                series: vec![series("identified", COLORS[0], false, points)],
+                limits: vec![("plant".into(), plant * scale)],
+            })
+        })
         .collect();
-    if !b.is_empty() {
-        panels.push(Panel {
-            title: "identified thrust factor b, the effective one (it absorbs the mass and propeller-estimate errors), and the plant's".into(),
-            y_label: "b (1e-5 N s^2)".into(),
-            series: vec![series("identified", COLORS[0], false, b)],
-            limits: vec![("plant".into(), p.b * 1e5)],
-        });
-    }
-    // `--identify-drag`, or the BCTTC's `drag_identification`: the drag factor the firmware
-    // flew with, against the plant's.
-    let k: Vec<(f64, f64)> = rows
-        .iter()
-        .filter_map(|r| r.est_k.map(|k| (r.t, k * 1e7)))
-        .collect();
-    if !k.is_empty() {
-        panels.push(Panel {
-            title: "identified drag factor k, and the plant's".into(),
-            y_label: "k (1e-7 N m s^2)".into(),
-            series: vec![series("identified", COLORS[0], false, k)],
-            limits: vec![("plant".into(), p.k * 1e7)],
-        });
-    }
     if panels.is_empty() {
         return Ok(None);
     }

@@ -83,6 +83,20 @@ pub fn identification_summary(id: &crate::sim::Identified) -> String {
                       inertia; `options.drag_identification`: from measured rotor speeds)"
             .to_owned(),
     };
+    let drag = match (id.ce, id.ce_max_error_after_settle) {
+        (Some(ce), e) => {
+            let judged = e.map_or_else(
+                || format!("the flight ended before {settle} s, where it is judged"),
+                |e| format!("after {settle} s within {:.2} % of the plant's", 100.0 * e),
+            );
+            format!(
+                "{drag}; identified back-EMF constant C_e {ce:.4e} V s/rad (nominal {:.4e}, \
+                 plant {:.4e}; {judged})",
+                id.ce_nominal, id.ce_plant
+            )
+        }
+        (None, _) => drag,
+    };
     let Some(b) = id.b_final else {
         return format!("the thrust factor b is not identified (`--identify`); {drag}");
     };

@@ -93,6 +93,14 @@ impl FlightController for AnyController {
     }
 
     #[inline]
+    fn identified_back_emf_factor(&self) -> Option<f32> {
+        match self {
+            Self::Bctt(c) => FlightController::identified_back_emf_factor(&**c),
+            Self::Pd(_) => None,
+        }
+    }
+
+    #[inline]
     fn control(
         &mut self,
         meas: &Measurement,
@@ -177,8 +185,10 @@ pub struct FlightResult {
 /// when that is not identified). With an exact mass and propeller estimate, `b_eff` is the
 /// plant's `b`. The drag factor `k` is judged against the plant's; it comes from the
 /// estimator (`--identify-drag`) or from the BCTTC's own identification on the measured rotor
-/// speeds (`options.drag_identification`). The `b` fields are `None` (null in the JSON) when
-/// only `k` is identified.
+/// speeds (`options.drag_identification`). The back-EMF constant `C_e`, which the BCTTC
+/// identifies from its commanded voltages and the measured motor speeds
+/// (`options.back_emf_identification`), is judged against the plant's. The `b` fields are
+/// `None` (null in the JSON) when `b` is not identified.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Identified {
     /// The identified `b` at the end, N s^2 (as `b_final`).
@@ -203,6 +213,16 @@ pub struct Identified {
     /// The largest relative error of the identified `k` against the plant's after
     /// [`IDENTIFY_SETTLE_S`].
     pub k_max_error_after_settle: Option<f64>,
+    /// The identified back-EMF constant `C_e` at the end, V s/rad (none when it was not
+    /// identified).
+    pub ce: Option<f64>,
+    /// The nominal `C_e`, V s/rad.
+    pub ce_nominal: f64,
+    /// The plant's `C_e`, V s/rad.
+    pub ce_plant: f64,
+    /// The largest relative error of the identified `C_e` against the plant's after
+    /// [`IDENTIFY_SETTLE_S`].
+    pub ce_max_error_after_settle: Option<f64>,
     /// The running mean of `b_eff` after the settling time, over `samples` ticks.
     #[serde(skip)]
     b_eff_mean: f64,
@@ -213,6 +233,8 @@ pub struct Identified {
     range: Option<(f64, f64)>,
     #[serde(skip)]
     k_range: Option<(f64, f64)>,
+    #[serde(skip)]
+    ce_range: Option<(f64, f64)>,
 }
 
 /// From this time on the identified `b` is judged, s.
@@ -225,8 +247,7 @@ impl Identified {
         t: f64,
         x: &State,
         est: Option<&Measurement>,
-        b: Option<f64>,
-        k: Option<f64>,
+        (b, k, ce): (Option<f64>, Option<f64>, Option<f64>),
     ) {
         let Some(est) = est else {
             return;
@@ -234,12 +255,19 @@ impl Identified {
         self.b = b.or(self.b);
         self.b_final = self.b;
         self.k = k.or(self.k);
+        self.ce = ce.or(self.ce);
         if t < IDENTIFY_SETTLE_S {
             return;
         }
+        let widen = |range: &mut Option<(f64, f64)>, v: f64| {
+            let (lo, hi) = range.unwrap_or((v, v));
+            *range = Some((lo.min(v), hi.max(v)));
+        };
         if let Some(k) = k {
-            let (lo, hi) = self.k_range.unwrap_or((k, k));
-            self.k_range = Some((lo.min(k), hi.max(k)));
+            widen(&mut self.k_range, k);
+        }
+        if let Some(ce) = ce {
+            widen(&mut self.ce_range, ce);
         }
         let Some(b) = b else {
             return;
@@ -264,14 +292,16 @@ impl Identified {
             self.max_error_after_settle = self.range.map(|r| worst(r, e));
         }
         self.k_max_error_after_settle = self.k_range.map(|r| worst(r, self.k_plant));
+        self.ce_max_error_after_settle = self.ce_range.map(|r| worst(r, self.ce_plant));
         self
     }
 }
 
-/// Whether the controller of `controller` identifies the drag factor itself (the BCTTC with
-/// `options.drag_identification`).
-fn identifies_drag(controller: &ControllerSpec) -> bool {
-    matches!(controller, ControllerSpec::Bcttc { options, .. } if options.drag_identification.is_some())
+/// Whether the controller of `controller` identifies a factor itself (the BCTTC with
+/// `options.drag_identification` or `options.back_emf_identification`).
+fn identifies_itself(controller: &ControllerSpec) -> bool {
+    matches!(controller, ControllerSpec::Bcttc { options, .. }
+        if options.drag_identification.is_some() || options.back_emf_identification.is_some())
 }
 
 /// The firmware's state source for `spec`: the truth, or the sensors through an estimator started
@@ -520,13 +550,16 @@ pub fn fly_with(
     let mut escs = [SimEsc::default(); 4];
     let mut unanswered: u16 = 0;
     let mut fault = None;
-    let mut identified = (spec.identify || identifies_drag(&spec.controller)).then(|| Identified {
-        b_nominal: f64::from(spec.nominal.b),
-        b_plant: spec.params.b,
-        k_nominal: f64::from(spec.nominal.k),
-        k_plant: spec.params.k,
-        ..Identified::default()
-    });
+    let mut identified =
+        (spec.identify || identifies_itself(&spec.controller)).then(|| Identified {
+            b_nominal: f64::from(spec.nominal.b),
+            b_plant: spec.params.b,
+            k_nominal: f64::from(spec.nominal.k),
+            k_plant: spec.params.k,
+            ce_nominal: f64::from(spec.nominal.ce),
+            ce_plant: spec.params.ce,
+            ..Identified::default()
+        });
     for k in 0..n {
         let t = k as f64 * dt;
         let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
@@ -546,13 +579,14 @@ pub fn fly_with(
                 for (e, d) in escs.iter_mut().zip(a.duties) {
                     e.duty = d;
                 }
-                a.detail.map_or((None, None, (None, None)), |d| {
-                    (d.output, d.measurement, (d.thrust_factor, d.drag_factor))
+                a.detail.map_or((None, None, (None, None, None)), |d| {
+                    let factors = (d.thrust_factor, d.drag_factor, d.back_emf_factor);
+                    (d.output, d.measurement, factors)
                 })
             }
             None => {
                 unanswered = unanswered.saturating_add(1);
-                (None, None, (None, None))
+                (None, None, (None, None, None))
             }
         };
         // The firmware samples its reference at `ticks * dt` in f32; a period it did not run
@@ -574,10 +608,17 @@ pub fn fly_with(
             estimate,
             est_b: factor.0.map(|f| f64::from(f) * f64::from(spec.nominal.b)),
             est_k: factor.1.map(|f| f64::from(f) * f64::from(spec.nominal.k)),
+            est_ce: factor.2.map(|f| f64::from(f) * f64::from(spec.nominal.ce)),
         };
         obs.row(&row).map_err(SimError::Io)?;
         if let Some(id) = &mut identified {
-            id.record(spec, t, &x, estimate.as_ref(), row.est_b, row.est_k);
+            id.record(
+                spec,
+                t,
+                &x,
+                estimate.as_ref(),
+                (row.est_b, row.est_k, row.est_ce),
+            );
         }
         // Commands are judged against the supply the firmware measured (its f32 reading).
         metrics.record(&row, p, f64::from(supply as f32), SPEED_TOLERANCE);

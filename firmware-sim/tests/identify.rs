@@ -60,16 +60,16 @@ fn flight(tag: &str, args: &[&str]) -> (serde_json::Value, String, std::path::Pa
     (v, std::fs::read_to_string(&log).unwrap(), plots)
 }
 
-/// The last value of the log's last column (`est_k`).
-fn last_est_k(log: &str) -> f64 {
-    log.lines()
-        .last()
-        .unwrap()
-        .rsplit(',')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap()
+/// The log's header ends with the identified factors, `est_b,est_k,est_ce`: their values on
+/// the last row (`None` for an empty field).
+fn last_factors(log: &str) -> [Option<f64>; 3] {
+    let mut lines = log.lines();
+    assert!(lines.next().unwrap().ends_with(",est_b,est_k,est_ce"));
+    let row: Vec<&str> = lines.last().unwrap().rsplit(',').take(3).collect();
+    core::array::from_fn(|i| {
+        let v = row[2 - i];
+        (!v.is_empty()).then(|| v.parse().unwrap())
+    })
 }
 
 fn field(id: &serde_json::Value, k: &str) -> f64 {
@@ -95,12 +95,9 @@ fn the_thrust_factor_is_identified_to_the_effective_one_and_logged() {
         id["k"].is_null() && id["k_max_error_after_settle"].is_null(),
         "{id}"
     );
-    let mut lines = text.lines();
-    assert!(lines.next().unwrap().ends_with(",est_b,est_k"));
-    let last: Vec<&str> = lines.last().unwrap().rsplit(',').take(2).collect();
-    assert_eq!(last[0], "");
-    let b: f64 = last[1].parse().unwrap();
-    assert!((b / f("b_final") - 1.0).abs() < 1e-6, "{b}");
+    let [b, k, ce] = last_factors(&text);
+    assert!((b.unwrap() / f("b_final") - 1.0).abs() < 1e-6, "{b:?}");
+    assert_eq!((k, ce), (None, None));
 }
 
 #[test]
@@ -120,15 +117,16 @@ fn the_drag_factor_is_identified_with_the_propeller_inertia_it_sees_and_logged()
     );
     assert!(f("k_max_error_after_settle") < 0.1, "{id}");
     assert!(f("max_error_after_settle") < 0.03, "{id}");
-    // The log's last column is the identified k.
-    let last = last_est_k(&text);
-    assert!((last / f("k") - 1.0).abs() < 1e-6, "{last}");
+    // The log's `est_k` is the identified k.
+    let [_, k, _] = last_factors(&text);
+    assert!((k.unwrap() / f("k") - 1.0).abs() < 1e-6, "{k:?}");
 }
 
 /// `examples/identified.toml` on the true state: the BCTTC finds `k` itself from the measured
-/// motor and propeller speeds, and the log, the JSON, the text and the figures show it.
+/// motor and propeller speeds, and `C_e` from its voltages and the motor speeds, and the log,
+/// the JSON, the text and the figures show them.
 #[test]
-fn the_controllers_own_drag_factor_is_logged_reported_and_drawn() {
+fn the_controllers_own_factors_are_logged_reported_and_drawn() {
     let gains = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/identified.toml");
     let (v, text, plots) = flight(
         "own-drag",
@@ -149,11 +147,17 @@ fn the_controllers_own_drag_factor_is_logged_reported_and_drawn() {
         id["b"].is_null() && id["max_error_after_settle"].is_null(),
         "{id}"
     );
-    let last = last_est_k(&text);
-    assert!((last / f("k") - 1.0).abs() < 1e-6, "{last}");
-    let row: Vec<&str> = text.lines().last().unwrap().rsplit(',').take(2).collect();
-    assert_eq!(row[1], "", "est_b");
-    assert!(plots.join("bcttc_identified.svg").is_file());
+    // Its nominal C_e is 4.1 % above the plant's; measured within 0.50 % after 5 s. The
+    // identification's own bound without disturbances is the load term, 0.2 % at hover
+    // (`bctt_core::emf`); 2 % asks for under half the nominal's error.
+    assert!((f("ce_nominal") / f("ce_plant") - 1.0).abs() > 0.04, "{id}");
+    assert!(f("ce_max_error_after_settle") < 0.02, "{id}");
+    let [b, k, ce] = last_factors(&text);
+    assert_eq!(b, None, "est_b");
+    assert!((k.unwrap() / f("k") - 1.0).abs() < 1e-6, "{k:?}");
+    assert!((ce.unwrap() / f("ce") - 1.0).abs() < 1e-6, "{ce:?}");
+    let figure = std::fs::read_to_string(plots.join("bcttc_identified.svg")).unwrap();
+    assert!(figure.contains("drag factor k") && figure.contains("back-EMF constant C_e"));
     // Without the option nothing is identified: no `identified`, no figure.
     let (v, _, plots) = flight("no-drag", &["--fault-seed", "3", "--no-disturbances"]);
     assert!(v["identified"].is_null(), "{v}");

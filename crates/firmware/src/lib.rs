@@ -100,6 +100,13 @@ pub trait FlightController {
     fn identified_drag_factor(&self) -> Option<f32> {
         None
     }
+
+    /// The back-EMF factor the controller identifies itself in [`FlightController::observe`]
+    /// (the vehicle's `C_e` over the nominal), when it does: reported in
+    /// [`TickReport::back_emf_factor`].
+    fn identified_back_emf_factor(&self) -> Option<f32> {
+        None
+    }
 }
 
 impl FlightController for Bctt {
@@ -131,6 +138,11 @@ impl FlightController for Bctt {
     #[inline]
     fn identified_drag_factor(&self) -> Option<f32> {
         self.identifies_drag().then(|| self.drag_factor())
+    }
+
+    #[inline]
+    fn identified_back_emf_factor(&self) -> Option<f32> {
+        self.identifies_back_emf().then(|| self.back_emf_factor())
     }
 
     #[inline]
@@ -255,6 +267,11 @@ pub struct TickReport {
     /// images with the `drag-identification` feature), or else by the state source and given
     /// to the controller.
     pub drag_factor: Option<f32>,
+    /// The back-EMF factor the controller flew with, when it identified it itself from the
+    /// commanded voltages and the measured motor speeds
+    /// ([`FlightController::identified_back_emf_factor`], in images with the `back-emf`
+    /// feature).
+    pub back_emf_factor: Option<f32>,
     /// Duty cycles written.
     pub duties: [u16; 4],
     /// The latched fault, if any.
@@ -374,6 +391,7 @@ where
             measurement: None,
             thrust_factor: None,
             drag_factor: None,
+            back_emf_factor: None,
             duties: [0; 4],
             fault: self.fault,
         };
@@ -389,6 +407,10 @@ where
                 report.measurement = Some(meas);
                 report.thrust_factor = self.sensors.thrust_factor();
                 report.drag_factor = self.drag_factor();
+                #[cfg(feature = "back-emf")]
+                {
+                    report.back_emf_factor = self.controller.identified_back_emf_factor();
+                }
                 report.duties = duties;
                 self.telemetry.write(Frame {
                     tick: self.ticks,

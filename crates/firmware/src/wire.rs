@@ -20,7 +20,7 @@
 //! | [`Inputs`] with IMU and telemetry ([`Samples::Sensors`]), no pose fix | 61 |
 //! | the same with a pose fix | 85 |
 //! | [`Answer`] without [`Detail`] | 30 |
-//! | [`Answer`] with [`Detail`] | 190 |
+//! | [`Answer`] with [`Detail`] | 200 |
 //!
 //! These are upper bounds (the tick number and the duties are varints, here at their
 //! largest). A 921 600 baud UART (8N1, 10 bits a byte) carries 92 160 B/s each way. A 1 kHz loop
@@ -194,6 +194,8 @@ pub struct Detail {
     pub thrust_factor: Option<f32>,
     /// The drag factor identified and applied, when there is one.
     pub drag_factor: Option<f32>,
+    /// The back-EMF factor the controller identified and applied, when it does.
+    pub back_emf_factor: Option<f32>,
 }
 
 /// Encode `msg` as one frame into `out`; the number of bytes written, delimiter included.
@@ -474,6 +476,7 @@ impl Node {
                 measurement: report.and_then(|r| r.measurement),
                 thrust_factor: report.and_then(|r| r.thrust_factor),
                 drag_factor: report.and_then(|r| r.drag_factor),
+                back_emf_factor: report.and_then(|r| r.back_emf_factor),
             }),
         })
     }
@@ -525,6 +528,7 @@ mod tests {
                 measurement: Some(Measurement::default()),
                 thrust_factor: Some(1.0),
                 drag_factor: Some(1.0),
+                back_emf_factor: Some(1.0),
             }),
         })
     }
@@ -599,7 +603,7 @@ mod tests {
             detail: None,
         });
         assert_eq!(frame(&compact).len(), 30);
-        assert_eq!(frame(&full_answer()).len(), 195);
+        assert_eq!(frame(&full_answer()).len(), 200);
     }
 
     #[test]
