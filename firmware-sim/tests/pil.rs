@@ -66,6 +66,18 @@ fn a_child_process_flies_the_paper_flight_byte_for_byte() {
     same_log(&["--child"], &["--duration", "10"], "paper");
 }
 
+/// The controller's own identifications cross the wire: the log's `est_k` and `est_ce`
+/// columns, filled in process, are filled alike from the child's answers.
+#[test]
+fn a_child_process_reports_the_controllers_identified_factors_byte_for_byte() {
+    let gains = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/identified.toml");
+    let args = ["--duration", "3", "--mismatch", "0.2", "--gains", gains];
+    same_log(&["--child"], &args, "identified");
+    let log = std::fs::read_to_string(tmp("identified-pil.csv")).unwrap();
+    let last: Vec<&str> = log.lines().last().unwrap().rsplit(',').take(2).collect();
+    assert!(last.iter().all(|v| v.parse::<f64>().is_ok()), "{last:?}");
+}
+
 #[test]
 fn a_child_process_flies_on_sensors_with_faults_byte_for_byte() {
     // The estimator path, and the loop-jitter fault that skips periods.
