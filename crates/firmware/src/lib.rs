@@ -262,15 +262,16 @@ pub struct TickReport {
     /// The thrust factor the state source identified and the controller was given, when both
     /// happened.
     pub thrust_factor: Option<f32>,
-    /// The drag factor the controller flew with, when it was identified: by the controller
-    /// itself from the measured rotor speeds ([`FlightController::identified_drag_factor`], in
-    /// images with the `drag-identification` feature), or else by the state source and given
-    /// to the controller.
+    /// The drag factor, when it was identified: by the controller itself from the measured
+    /// rotor speeds ([`FlightController::identified_drag_factor`], in images with the
+    /// `drag-identification` feature), as it holds it after this period's
+    /// [`FlightController::observe`]; or else by the state source, as it was given to the
+    /// controller for this period.
     pub drag_factor: Option<f32>,
-    /// The back-EMF factor the controller flew with, when it identified it itself from the
-    /// commanded voltages and the measured motor speeds
-    /// ([`FlightController::identified_back_emf_factor`], in images with the `back-emf`
-    /// feature).
+    /// The back-EMF factor, when the controller identified it itself from the commanded
+    /// voltages and the measured motor speeds ([`FlightController::identified_back_emf_factor`],
+    /// in images with the `back-emf` feature), as it holds it after this period's
+    /// [`FlightController::observe`].
     pub back_emf_factor: Option<f32>,
     /// Duty cycles written.
     pub duties: [u16; 4],
