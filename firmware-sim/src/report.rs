@@ -62,7 +62,7 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
     })
 }
 
-/// One sentence on the identified thrust and drag factors.
+/// One sentence on the identified thrust and drag factors and back-EMF constant.
 pub fn identification_summary(id: &crate::sim::Identified) -> String {
     let settle = crate::sim::IDENTIFY_SETTLE_S;
     let drag = match (id.k, id.k_max_error_after_settle) {
@@ -83,7 +83,7 @@ pub fn identification_summary(id: &crate::sim::Identified) -> String {
                       inertia; `options.drag_identification`: from measured rotor speeds)"
             .to_owned(),
     };
-    let drag = match (id.ce, id.ce_max_error_after_settle) {
+    let rest = match (id.ce, id.ce_max_error_after_settle) {
         (Some(ce), e) => {
             let judged = e.map_or_else(
                 || format!("the flight ended before {settle} s, where it is judged"),
@@ -98,7 +98,7 @@ pub fn identification_summary(id: &crate::sim::Identified) -> String {
         (None, _) => drag,
     };
     let Some(b) = id.b_final else {
-        return format!("the thrust factor b is not identified (`--identify`); {drag}");
+        return format!("the thrust factor b is not identified (`--identify`); {rest}");
     };
     let judged = match (id.b_effective, id.max_error_after_settle) {
         (Some(e), Some(err)) => format!(
@@ -109,7 +109,7 @@ pub fn identification_summary(id: &crate::sim::Identified) -> String {
         _ => format!("the flight ended before {settle} s, where it is judged)"),
     };
     format!(
-        "identified thrust factor b {b:.4e} N s^2 (nominal {:.4e}, plant {:.4e}, {judged}; {drag}",
+        "identified thrust factor b {b:.4e} N s^2 (nominal {:.4e}, plant {:.4e}, {judged}; {rest}",
         id.b_nominal, id.b_plant,
     )
 }

@@ -279,8 +279,7 @@ impl Identified {
             let b_eff = spec.params.b * mass * true_sq / est_sq;
             self.b_eff_mean += (b_eff - self.b_eff_mean) / (self.samples + 1) as f64;
             self.samples += 1;
-            let (lo, hi) = self.range.unwrap_or((b, b));
-            self.range = Some((lo.min(b), hi.max(b)));
+            widen(&mut self.range, b);
         }
     }
 
@@ -295,13 +294,6 @@ impl Identified {
         self.ce_max_error_after_settle = self.ce_range.map(|r| worst(r, self.ce_plant));
         self
     }
-}
-
-/// Whether the controller of `controller` identifies a factor itself (the BCTTC with
-/// `options.drag_identification` or `options.back_emf_identification`).
-fn identifies_itself(controller: &ControllerSpec) -> bool {
-    matches!(controller, ControllerSpec::Bcttc { options, .. }
-        if options.drag_identification.is_some() || options.back_emf_identification.is_some())
 }
 
 /// The firmware's state source for `spec`: the truth, or the sensors through an estimator started
@@ -550,16 +542,9 @@ pub fn fly_with(
     let mut escs = [SimEsc::default(); 4];
     let mut unanswered: u16 = 0;
     let mut fault = None;
-    let mut identified =
-        (spec.identify || identifies_itself(&spec.controller)).then(|| Identified {
-            b_nominal: f64::from(spec.nominal.b),
-            b_plant: spec.params.b,
-            k_nominal: f64::from(spec.nominal.k),
-            k_plant: spec.params.k,
-            ce_nominal: f64::from(spec.nominal.ce),
-            ce_plant: spec.params.ce,
-            ..Identified::default()
-        });
+    // Kept from the first period the firmware reports an identified factor: `--identify`, or
+    // the BCTTC's own identifications.
+    let mut identified: Option<Identified> = None;
     for k in 0..n {
         let t = k as f64 * dt;
         let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
@@ -611,14 +596,18 @@ pub fn fly_with(
             est_ce: factor.2.map(|f| f64::from(f) * f64::from(spec.nominal.ce)),
         };
         obs.row(&row).map_err(SimError::Io)?;
-        if let Some(id) = &mut identified {
-            id.record(
-                spec,
-                t,
-                &x,
-                estimate.as_ref(),
-                (row.est_b, row.est_k, row.est_ce),
-            );
+        let factors = (row.est_b, row.est_k, row.est_ce);
+        if identified.is_some() || factors != (None, None, None) {
+            let id = identified.get_or_insert_with(|| Identified {
+                b_nominal: f64::from(spec.nominal.b),
+                b_plant: spec.params.b,
+                k_nominal: f64::from(spec.nominal.k),
+                k_plant: spec.params.k,
+                ce_nominal: f64::from(spec.nominal.ce),
+                ce_plant: spec.params.ce,
+                ..Identified::default()
+            });
+            id.record(spec, t, &x, estimate.as_ref(), factors);
         }
         // Commands are judged against the supply the firmware measured (its f32 reading).
         metrics.record(&row, p, f64::from(supply as f32), SPEED_TOLERANCE);

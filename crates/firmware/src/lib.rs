@@ -408,10 +408,7 @@ where
                 report.measurement = Some(meas);
                 report.thrust_factor = self.sensors.thrust_factor();
                 report.drag_factor = self.drag_factor();
-                #[cfg(feature = "back-emf")]
-                {
-                    report.back_emf_factor = self.controller.identified_back_emf_factor();
-                }
+                report.back_emf_factor = self.back_emf_factor();
                 report.duties = duties;
                 self.telemetry.write(Frame {
                     tick: self.ticks,
@@ -492,6 +489,15 @@ where
             return Some(f);
         }
         self.sensors.drag_factor()
+    }
+
+    /// The back-EMF factor for [`TickReport::back_emf_factor`]: the controller's own
+    /// identification where the image flies it.
+    fn back_emf_factor(&self) -> Option<f32> {
+        #[cfg(feature = "back-emf")]
+        return self.controller.identified_back_emf_factor();
+        #[cfg(not(feature = "back-emf"))]
+        None
     }
 
     fn write_zero(&mut self) -> Result<(), Fault> {
