@@ -40,11 +40,36 @@ fn square_tol() -> f32 {
     1e-5 * model().w_max * model().w_max
 }
 
+/// Uniform over `[lo, hi)`, drawn from a `u32`. Proptest's own f32 range sampler is not used:
+/// its debug assertion (`self.low - result < initial.step`, `float_samplers.rs` of proptest
+/// 1.12) fails on some seeds in debug builds, in 2 of 40 runs of this file's unoptimized test
+/// binary, whatever the property. Shrinks towards `lo`.
+fn span(lo: f32, hi: f32) -> impl Strategy<Value = f32> + Clone {
+    any::<u32>().prop_map(move |u| {
+        let x = (f64::from(lo) + (f64::from(hi) - f64::from(lo)) * (f64::from(u) / 4_294_967_296.0))
+            as f32;
+        // Rounding to f32 can land on `hi`: the range stays half-open.
+        if x < hi {
+            x
+        } else {
+            lo
+        }
+    })
+}
+
+/// Uniform over `[lo, hi]`, both ends included, as [`span`].
+fn span_inclusive(lo: f32, hi: f32) -> impl Strategy<Value = f32> + Clone {
+    any::<u32>().prop_map(move |u| {
+        let t = f64::from(u) / f64::from(u32::MAX);
+        ((f64::from(lo) + (f64::from(hi) - f64::from(lo)) * t) as f32).clamp(lo, hi)
+    })
+}
+
 fn arr3(r: f32) -> impl Strategy<Value = [f32; 3]> {
-    [-r..r, -r..r, -r..r]
+    [span(-r, r), span(-r, r), span(-r, r)]
 }
 fn arr4(lo: f32, hi: f32) -> impl Strategy<Value = [f32; 4]> {
-    [lo..hi, lo..hi, lo..hi, lo..hi]
+    [span(lo, hi), span(lo, hi), span(lo, hi), span(lo, hi)]
 }
 
 /// Finite measurements across the flight envelope and well beyond it.
@@ -54,7 +79,7 @@ fn measurement() -> impl Strategy<Value = Measurement> {
     (
         arr3(1e3),
         arr3(1e2),
-        ([-tilt..tilt, -tilt..tilt, -10.0f32..10.0]),
+        ([span(-tilt, tilt), span(-tilt, tilt), span(-10.0, 10.0)]),
         arr3(50.0),
         arr4(0.0, 1.5 * w),
         arr4(0.0, 1.5 * w),
@@ -77,8 +102,8 @@ fn reference() -> impl Strategy<Value = Reference> {
         arr3(1e2),
         arr3(1e2),
         arr3(1e3),
-        -10.0f32..10.0,
-        -10.0f32..10.0,
+        span(-10.0, 10.0),
+        span(-10.0, 10.0),
     )
         .prop_map(
             |(position, velocity, acceleration, jerk, yaw, yaw_rate)| Reference {
@@ -98,7 +123,7 @@ fn reference() -> impl Strategy<Value = Reference> {
 /// reference, yaw robust terms, vertical-first thrust, yaw-rate limit, reference
 /// feed-forward, yaw supervisor).
 fn config_strategy() -> impl Strategy<Value = Config> {
-    let g = 0.01f32..100.0;
+    let g = span(0.01, 100.0);
     (
         (
             [g.clone(), g.clone(), g.clone()],
@@ -114,26 +139,26 @@ fn config_strategy() -> impl Strategy<Value = Config> {
             [g.clone(), g.clone(), g.clone(), g.clone(), g.clone()],
             [g.clone(), g.clone(), g.clone()],
             [
-                1e-3f32..1.0,
-                1e-3f32..1.0,
-                1e-3f32..1.0,
-                1e-3f32..1.0,
-                1e-3f32..1.0,
+                span(1e-3, 1.0),
+                span(1e-3, 1.0),
+                span(1e-3, 1.0),
+                span(1e-3, 1.0),
+                span(1e-3, 1.0),
             ],
-            0.01f32..10.0,
-            0.01f32..1.0,
+            span(0.01, 10.0),
+            span(0.01, 1.0),
         ),
-        (any::<bool>(), any::<bool>(), 0.3f32..=1.0),
+        (any::<bool>(), any::<bool>(), span_inclusive(0.3, 1.0)),
         (
             any::<[bool; 5]>(),
-            prop::option::of(1.0f32..1.5),
-            prop::option::of(0.2f32..3.0),
-            prop::option::of(0.1f32..5.0),
+            prop::option::of(span(1.0, 1.5)),
+            prop::option::of(span(0.2, 3.0)),
+            prop::option::of(span(0.1, 5.0)),
             prop::option::of((
-                0.01f32..1.0,
-                0.1f32..20.0,
-                0.05f32..0.5,
-                0.2f32..1.0,
+                span(0.01, 1.0),
+                span(0.1, 20.0),
+                span(0.05, 0.5),
+                span(0.2, 1.0),
                 any::<bool>(),
             )),
         ),
@@ -243,7 +268,7 @@ proptest! {
     /// [0, (w^m)^2] for any thrust in range and any torque demand, with either priority.
     #[test]
     fn levels_keep_every_square_feasible(
-        t_frac in 0.0f32..=1.0,
+        t_frac in span_inclusive(0.0, 1.0),
         v3d in arr3(1e3),
         yaw_first in any::<bool>(),
     ) {
@@ -265,10 +290,10 @@ proptest! {
     /// conditioned: |cos psi_d| > 0.05, |cos phi_d| > 0.05 and T_d unsaturated; to 1e-4 rad.
     #[test]
     fn nonsingular_extraction_equals_74(
-        frac in 1e-4f32..0.999,
-        polar in 0.0f32..=FRAC_PI_2,
-        azimuth in -core::f32::consts::PI..core::f32::consts::PI,
-        psi in -10.0f32..10.0,
+        frac in span(1e-4, 0.999),
+        polar in span_inclusive(0.0, FRAC_PI_2),
+        azimuth in span(-core::f32::consts::PI, core::f32::consts::PI),
+        psi in span(-10.0, 10.0),
     ) {
         // u_1d in the upper half ball below the thrust cap: unsaturated by construction.
         let m = model();
