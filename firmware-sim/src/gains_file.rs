@@ -13,7 +13,7 @@
 //! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =
 //! "yaw-first" | "roll-pitch-first"`, `thrust_reserve`, `extraction = "nonsingular" |
 //! "paper74"`, `max_tilt`, `speed_guard`, `dead_zone_inverse`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
-//! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, drift_lost, with_thrust, thrust_hold_s, from_start }` or
+//! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, drift_lost, with_thrust, thrust_hold_s, reacquire_rate, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
 //! `yaw_reference_direct`, `yaw_robust`, `prop_observer`, `force_observer` and `attitude_observer` in 1/s, `reference_feedforward` in rad/s,
 //! `reference_shaping` in 1/s or `false`, `back_emf_identification` and `drag_identification` in s or `false`). The result is validated by `Config::try_new`; a refused value is
@@ -35,6 +35,7 @@ pub const DEFAULT_YAW_YIELD: YawYield = YawYield {
     drift_lost: f32::MAX,
     with_thrust: false,
     thrust_hold_s: 0.0,
+    reacquire_rate: 0.0,
     from_start: false,
 };
 use serde::Deserialize;
@@ -246,6 +247,7 @@ struct YieldTable {
     drift_lost: Option<f32>,
     with_thrust: Option<bool>,
     thrust_hold_s: Option<f32>,
+    reacquire_rate: Option<f32>,
     from_start: Option<bool>,
 }
 
@@ -415,6 +417,7 @@ fn parse_full(
                     drift_lost: t.drift_lost.unwrap_or(d.drift_lost),
                     with_thrust: t.with_thrust.unwrap_or(d.with_thrust),
                     thrust_hold_s: t.thrust_hold_s.unwrap_or(d.thrust_hold_s),
+                    reacquire_rate: t.reacquire_rate.unwrap_or(d.reacquire_rate),
                     from_start: t.from_start.unwrap_or(d.from_start),
                 });
             }

@@ -420,7 +420,8 @@ fn design_tables_are_refused_with_the_field_named() {
 }
 
 /// `examples/fast-position.toml`: the design's `vertical_ratio` and the yaw supervisor's
-/// `thrust_hold_s`, set over `robust`, and both refused out of their domain with their line.
+/// `thrust_hold_s` and `reacquire_rate`, set over `robust`, and each refused out of its domain
+/// with its line.
 #[test]
 fn the_fast_position_example_sets_the_vertical_ratio_and_the_thrust_hold() {
     let model = bctt_core::NominalModel::consistent();
@@ -430,6 +431,7 @@ fn the_fast_position_example_sets_the_vertical_ratio_and_the_thrust_hold() {
     let robust = resolve("f0.toml", "base = \"robust\"\n").unwrap();
     assert_eq!(robust.gains.p11[2], robust.gains.p11[0]);
     assert_eq!(robust.options.yaw_yield.unwrap().thrust_hold_s, 0.0);
+    assert_eq!(robust.options.yaw_yield.unwrap().reacquire_rate, 0.0);
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/fast-position.toml");
     let fast = firmware_sim::gains_file::resolve(path.to_str().unwrap(), &model).unwrap();
@@ -447,12 +449,17 @@ fn the_fast_position_example_sets_the_vertical_ratio_and_the_thrust_hold() {
     );
     let y = fast.options.yaw_yield.unwrap();
     assert_eq!(y.thrust_hold_s, 0.5);
+    assert_eq!(y.reacquire_rate, 0.2);
     assert_eq!(y.drift_lost, robust.options.yaw_yield.unwrap().drift_lost);
     for (text, field) in [
         ("[design]\n\nvertical_ratio = 0.0\n", "vertical_ratio"),
         (
             "[options]\n\nyaw_yield = { thrust_hold_s = -0.5 }\n",
             "thrust_hold_s",
+        ),
+        (
+            "[options]\n\nyaw_yield = { reacquire_rate = -0.1 }\n",
+            "reacquire_rate",
         ),
     ] {
         let err = resolve("f1.toml", text).unwrap_err();

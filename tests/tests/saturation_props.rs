@@ -200,6 +200,7 @@ fn config_strategy() -> impl Strategy<Value = Config> {
                         drift_lost: f32::MAX,
                         with_thrust: from_start,
                         thrust_hold_s: 0.0,
+                        reacquire_rate: 0.0,
                         from_start,
                     }
                 }),

@@ -446,16 +446,29 @@ impl Bctt {
         }
     }
 
-    /// The cascade; pure: reads `self`, returns the command and the next state.
-    fn compute(&self, meas: &Measurement, raw: &Reference) -> (Command, State) {
-        let (k, lim, s) = (&self.k, &self.lim, &self.s);
-        // The setpoint shaper, when on, ahead of the cascade.
-        let (shaped, shaper) = match &k.shaper {
+    /// The reference the stages track when it differs from `raw` (`None`: `raw` itself), and the
+    /// setpoint shaper's next state. The shaper, when on, comes ahead of the cascade; while a
+    /// thrust yield is being taken back at a rate, the reference yaw is turned back from where
+    /// yaw was ([`crate::YawYield::reacquire_rate`]).
+    #[inline(always)]
+    fn shape(&self, raw: &Reference) -> (Option<Reference>, shaper::State) {
+        let s = &self.s;
+        let (mut shaped, shaper) = match &self.k.shaper {
             Some(ks) => shaper::step(ks, &s.shaper, raw),
             None => (None, s.shaper),
         };
-        let reference = shaped.as_ref().unwrap_or(raw);
+        if let (Some(y), true) = (&self.config.options().yaw_yield, s.yaw.turning()) {
+            s.yaw.turn(y, shaped.get_or_insert(*raw), self.config.dt());
+        }
+        (shaped, shaper)
+    }
+
+    /// The cascade; pure: reads `self`, returns the command and the next state.
+    fn compute(&self, meas: &Measurement, raw: &Reference) -> (Command, State) {
+        let (k, lim, s) = (&self.k, &self.lim, &self.s);
+        let (shaped, shaper) = self.shape(raw);
         let (g, opt) = (self.config.gains(), self.config.options());
+        let reference = shaped.as_ref().unwrap_or(raw);
         let yielded = s.yaw.yielded();
         let chi2 = V3::from(meas.euler);
         let tilt_sc = euler::tilt_sc(&chi2);
@@ -511,8 +524,8 @@ impl Bctt {
             next.euler.clear_yaw_integral();
         }
         if let Some(y) = &opt.yaw_yield {
-            let at_cap = att.t_d >= THRUST_AT_CAP * lim.t_cap;
-            let signals = yaw_signals(&b, &c, at_cap, wrap_pi(chi2[2] - reference.yaw));
+            let yaw_error = wrap_pi(chi2[2] - reference.yaw);
+            let signals = yaw_signals(&b, &c, (att.t_d, lim.t_cap), &tilt_sc, yaw_error);
             next.supervise_yaw(y, &signals, self.config.dt());
         }
         let outputs = Outputs {
@@ -527,14 +540,23 @@ impl Bctt {
 }
 
 /// What the yaw supervisor watches this period: the Euler-angle and body-rate stages'
-/// outputs, whether the thrust is at its cap, and the yaw error (rad).
-fn yaw_signals(b: &euler::Output, c: &rates::Output, at_cap: bool, yaw_error: f32) -> yaw::Signals {
+/// outputs, `T_d` and the thrust cap (N), the sines and cosines of the measured roll and pitch,
+/// and the yaw error (rad).
+fn yaw_signals(
+    b: &euler::Output,
+    c: &rates::Output,
+    (t_d, t_cap): (f32, f32),
+    tilt_sc: &[(f32, f32); 2],
+    yaw_error: f32,
+) -> yaw::Signals {
     yaw::Signals {
         yaw_saturated: c.saturated[2],
-        thrust_at_cap: at_cap,
+        thrust_at_cap: t_d >= THRUST_AT_CAP * t_cap,
         yaw_error,
         yaw_rate_demand: b.yaw_rate_demand,
         yaw_drift: b.yaw_drift,
+        level: tilt_sc[0].1 * tilt_sc[1].1,
+        thrust_fraction: t_d / t_cap,
     }
 }
 
@@ -976,6 +998,7 @@ mod tests {
         drift_lost: f32::MAX,
         with_thrust: false,
         thrust_hold_s: 0.0,
+        reacquire_rate: 0.0,
         from_start: false,
     };
 

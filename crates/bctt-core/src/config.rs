@@ -291,6 +291,15 @@ pub struct YawYield {
     /// waits, so a hold can miss the capture until the reference comes back round (the
     /// project's errata, "A faster position loop, and yaw taken back after the climb").
     pub thrust_hold_s: f32,
+    /// After a thrust yield, take yaw back as soon as `thrust_hold_s` is over instead of
+    /// waiting for a capture, through a reference yaw offset by the yaw error at that instant,
+    /// the offset shrinking to zero at this rate, rad/s. A held thrust yield otherwise waits
+    /// for the reference to come round to wherever yaw settled, which on a reference that
+    /// turns can be half its period. With a rate, the hold counts only while `T_d` is at least
+    /// half the cap (a thrust cut to brake a climb leaves yaw little torque), and the turn
+    /// starts only within about 0.3 rad of level (the project's errata, "A faster position
+    /// loop, and yaw taken back after the climb"). 0: wait for the capture (every preset).
+    pub reacquire_rate: f32,
     /// Yaw last: start yielded, with the body yaw rate held at zero from the first step, and
     /// take yaw only at the first capture after `retry_s`.
     pub from_start: bool,
@@ -378,6 +387,7 @@ impl Options {
             drift_lost: f32::MAX,
             with_thrust: false,
             thrust_hold_s: 0.0,
+            reacquire_rate: 0.0,
             from_start: true,
         });
         o
@@ -571,6 +581,8 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
         positive("options.yaw_yield.drift_lost", None, y.drift_lost)?;
         // Zero is allowed: the thrust yield is then taken back at once.
         non_negative("options.yaw_yield.thrust_hold_s", y.thrust_hold_s)?;
+        // Zero is allowed: a thrust yield then waits for a capture.
+        non_negative("options.yaw_yield.reacquire_rate", y.reacquire_rate)?;
     }
     Ok(())
 }
@@ -644,29 +656,32 @@ mod tests {
     }
 
     #[test]
-    fn a_thrust_hold_is_refused_when_negative_or_not_finite() {
-        let with_hold = |h: f32| {
+    fn a_thrust_hold_and_a_reacquire_rate_are_refused_when_negative_or_not_finite() {
+        // The yaw supervisor of `yaw_last` with `set` applied, validated.
+        let with = |set: &dyn Fn(&mut YawYield)| {
+            let mut y = Options::yaw_last().yaw_yield.unwrap();
+            set(&mut y);
             let mut o = Options::baseline();
-            o.yaw_yield = Some(YawYield {
-                thrust_hold_s: h,
-                ..Options::yaw_last().yaw_yield.unwrap()
-            });
+            o.yaw_yield = Some(y);
             Config::try_new(NominalModel::consistent(), Gains::baseline(), o, 1e-3)
                 .map(drop)
                 .map_err(|e| (e.field, e.kind))
         };
-        let field = "options.yaw_yield.thrust_hold_s";
-        assert_eq!(with_hold(0.0), Ok(()));
-        assert_eq!(with_hold(0.5), Ok(()));
-        assert_eq!(with_hold(-0.1), Err((field, ConfigErrorKind::OutOfRange)));
-        assert_eq!(
-            with_hold(f32::NAN),
-            Err((field, ConfigErrorKind::NonFinite))
-        );
-        assert_eq!(
-            with_hold(f32::INFINITY),
-            Err((field, ConfigErrorKind::NonFinite))
-        );
+        let with_hold = |h: f32| with(&|y| y.thrust_hold_s = h);
+        let with_rate = |r: f32| with(&|y| y.reacquire_rate = r);
+        for (f, field) in [
+            (
+                &with_hold as &dyn Fn(f32) -> _,
+                "options.yaw_yield.thrust_hold_s",
+            ),
+            (&with_rate, "options.yaw_yield.reacquire_rate"),
+        ] {
+            assert_eq!(f(0.0), Ok(()), "{field}");
+            assert_eq!(f(0.5), Ok(()), "{field}");
+            assert_eq!(f(-0.1), Err((field, ConfigErrorKind::OutOfRange)));
+            assert_eq!(f(f32::NAN), Err((field, ConfigErrorKind::NonFinite)));
+            assert_eq!(f(f32::INFINITY), Err((field, ConfigErrorKind::NonFinite)));
+        }
     }
 
     #[test]

@@ -249,6 +249,7 @@ impl DesignSpec {
                 drift_lost: f32::MAX,
                 with_thrust: true,
                 thrust_hold_s: 0.0,
+                reacquire_rate: 0.0,
                 from_start: false,
             },
             reference_feedforward: None,

@@ -7,12 +7,17 @@
 //! thrust sits at its cap. A lost yaw is retried once the current wait is over and the
 //! reference is within `capture_rad`; a retry that is lost again before it has held for eight
 //! base waits doubles the wait (up to 16 base waits). A thrust yield is taken back at a
-//! capture once the thrust has been off its cap for `thrust_hold_s`.
+//! capture once the thrust has been off its cap for `thrust_hold_s`. With `reacquire_rate` it
+//! needs no capture: it is taken back once the hold is over (the hold counting only while the
+//! thrust is at least [`REACQUIRE_THRUST`] of the cap) and the vehicle is level
+//! ([`REACQUIRE_LEVEL`]), through a reference yaw offset by the yaw error then, the offset
+//! shrinking to zero at that rate ([`Supervisor::turn`]).
 //!
 //! The state is a [`Phase`]: tracking, or yielded for one [`Cause`]. A mix such as "yielded
 //! for the thrust while tracking" cannot be represented.
 
 use crate::config::YawYield;
+use crate::io::Reference;
 
 /// `T_d` at or above this fraction of the cap counts as the thrust at its cap for the yaw
 /// supervisor: the vertical-first sharing keeps `m |u_1d|` inside the cap, so the raw demand
@@ -65,6 +70,9 @@ pub(crate) struct Supervisor {
     pub phase: Phase,
     /// The current wait before a lost yaw is retried, s.
     retry_s: f32,
+    /// The reference yaw's offset while a thrust yield is being taken back at
+    /// [`YawYield::reacquire_rate`], rad: zero otherwise.
+    offset: f32,
 }
 
 /// What the supervisor watches each step.
@@ -81,7 +89,23 @@ pub(crate) struct Signals {
     /// The body yaw rate that cancelling the attitude observer's `d_2` would ask for, rad/s
     /// (zero without the observer).
     pub yaw_drift: f32,
+    /// `cos(phi) cos(theta)` of the measured attitude.
+    pub level: f32,
+    /// `T_d` over the thrust cap.
+    pub thrust_fraction: f32,
 }
+
+/// With [`YawYield::reacquire_rate`], the thrust hold counts only while `T_d` is at or above
+/// this fraction of the cap: a thrust cut to brake a climb leaves yaw little torque. With
+/// `examples/fast-position.toml`, the mismatch batch on `mocap` (1000 flights) lost 5 without
+/// it, 1 at 0.4, and none at 0.5 or 0.6.
+pub(crate) const REACQUIRE_THRUST: f32 = 0.5;
+
+/// A thrust yield is taken back at [`YawYield::reacquire_rate`] only while the vehicle is
+/// within about 0.3 rad of level (`cos(phi) cos(theta)` at or above this). With the same
+/// example, the d2-off batch on `mocap` (200 flights) completed 86.0 % without either
+/// condition and 99.5 % at 0.939, 0.955 and 0.969 (about 0.35, 0.3 and 0.25 rad).
+pub(crate) const REACQUIRE_LEVEL: f32 = 0.955;
 
 const TRACKING: Phase = Phase::Tracking {
     losing_s: 0.0,
@@ -101,7 +125,27 @@ impl Supervisor {
         Self {
             phase,
             retry_s: y.map_or(0.0, |y| y.retry_s),
+            offset: 0.0,
         }
+    }
+
+    /// A thrust yield is being taken back at [`YawYield::reacquire_rate`]: the reference yaw
+    /// is offset ([`Supervisor::turn`]).
+    pub fn turning(&self) -> bool {
+        self.offset != 0.0
+    }
+
+    /// Turn the reference `r` the stages track while a thrust yield is being taken back
+    /// ([`YawYield::reacquire_rate`]): its yaw offset by what is left of the yaw error at the
+    /// retake, and the offset's own rate (`rate` rad/s towards zero, less in the last period)
+    /// added to its yaw rate. Nothing when there is no offset.
+    pub fn turn(&self, y: &YawYield, r: &mut Reference, dt: f32) {
+        if self.offset == 0.0 {
+            return;
+        }
+        let step = self.offset.abs().min(y.reacquire_rate * dt);
+        r.yaw += self.offset;
+        r.yaw_rate -= step.copysign(self.offset) / dt;
     }
 
     /// Whether yaw has yielded.
@@ -123,15 +167,23 @@ impl Supervisor {
     pub fn update(&mut self, y: &YawYield, x: &Signals, dt: f32) -> bool {
         match self.phase {
             Phase::Yielded { for_s, cause } => {
+                let braking = y.reacquire_rate > 0.0 && x.thrust_fraction < REACQUIRE_THRUST;
                 let for_s = match cause {
-                    Cause::Thrust if x.thrust_at_cap => 0.0,
+                    Cause::Thrust if x.thrust_at_cap || braking => 0.0,
                     _ => for_s + dt,
                 };
                 let waited = match cause {
                     Cause::Thrust => !x.thrust_at_cap && for_s >= y.thrust_hold_s,
                     Cause::Lost => for_s >= self.retry_s,
                 };
-                let resume = waited && x.yaw_error.abs() < y.capture_rad;
+                // A thrust yield taken back at a rate needs no capture: the reference starts
+                // where yaw is and turns back to the reference at `reacquire_rate`.
+                let reacquire =
+                    cause == Cause::Thrust && y.reacquire_rate > 0.0 && x.level >= REACQUIRE_LEVEL;
+                let resume = waited && (reacquire || x.yaw_error.abs() < y.capture_rad);
+                if resume && reacquire {
+                    self.offset = x.yaw_error;
+                }
                 self.phase = if resume {
                     Phase::Tracking {
                         losing_s: 0.0,
@@ -151,6 +203,8 @@ impl Supervisor {
 
     fn track(&mut self, y: &YawYield, x: &Signals, losing_s: f32, retry: Option<f32>, dt: f32) {
         let mut retry = retry.map(|t| t + dt);
+        let step = self.offset.abs().min(y.reacquire_rate * dt);
+        self.offset -= step.copysign(self.offset);
         // Yaw counts as lost while its torque saturates and its error is beyond capture: a
         // saturation that costs no heading (a full-thrust climb) is no reason to yield.
         let losing = (x.yaw_saturated && x.yaw_error.abs() >= y.capture_rad)
@@ -184,6 +238,10 @@ impl Supervisor {
         } else {
             Phase::Tracking { losing_s, retry }
         };
+        if self.yielded() {
+            // Yielded, the stages hold yaw wherever it is: no offset is left to turn back.
+            self.offset = 0.0;
+        }
     }
 }
 
@@ -201,6 +259,7 @@ mod tests {
         drift_lost: f32::MAX,
         with_thrust: true,
         thrust_hold_s: 0.0,
+        reacquire_rate: 0.0,
         from_start: false,
     };
 
@@ -211,7 +270,18 @@ mod tests {
             yaw_error,
             yaw_rate_demand: 0.0,
             yaw_drift: 0.0,
+            level: 1.0,
+            thrust_fraction: 0.7,
         }
+    }
+
+    /// The reference turned by `s` ([`Supervisor::turn`]); `None` when it is not turning.
+    fn turned(s: &Supervisor, y: &YawYield, r: &Reference) -> Option<Reference> {
+        s.turning().then(|| {
+            let mut t = *r;
+            s.turn(y, &mut t, DT);
+            t
+        })
     }
 
     /// Steps until the mode changes (at most `n`); the number of steps taken.
@@ -328,6 +398,91 @@ mod tests {
         assert_eq!(until_change_under(&y, &mut s, &x, 500), None);
         x.yaw_error = 0.05;
         assert_eq!(until_change_under(&y, &mut s, &x, 2), Some(1));
+    }
+
+    #[test]
+    fn a_reacquire_rate_takes_a_thrust_yield_back_without_a_capture_and_turns_back() {
+        let y = YawYield {
+            thrust_hold_s: 0.1,
+            reacquire_rate: 0.5,
+            ..Y
+        };
+        let r = Reference {
+            yaw: 0.3,
+            yaw_rate: 0.2,
+            ..Reference::default()
+        };
+        let mut s = Supervisor::new(Some(&y));
+        assert_eq!(turned(&s, &y, &r), None, "no offset while tracking");
+        let mut x = signals(1.0);
+        x.thrust_at_cap = true;
+        s.update(&y, &x, DT);
+        assert_eq!(s.mode(), YawMode::Yielded);
+        assert_eq!(turned(&s, &y, &r), None, "none while yielded");
+        // Off the cap, but braking (T_d below REACQUIRE_THRUST of the cap) or tilted beyond
+        // REACQUIRE_LEVEL: the hold does not count, and yaw stays yielded.
+        x.thrust_at_cap = false;
+        x.thrust_fraction = 0.3;
+        assert_eq!(until_change_under(&y, &mut s, &x, 500), None);
+        x.thrust_fraction = 0.7;
+        x.level = 0.9;
+        assert_eq!(until_change_under(&y, &mut s, &x, 500), None);
+        // Level again, 1 rad off, far beyond capture: taken back at once, the hold having run
+        // while tilted. From a fresh yield, after the 0.1 s hold.
+        x.level = 1.0;
+        assert_eq!(until_change_under(&y, &mut s, &x, 1), Some(1));
+        s = Supervisor::new(Some(&y));
+        x.thrust_at_cap = true;
+        s.update(&y, &x, DT);
+        x.thrust_at_cap = false;
+        let k = until_change_under(&y, &mut s, &x, 1000).unwrap();
+        assert!((100..=101).contains(&k), "{k}");
+        // The reference starts at the yaw and turns back at 0.5 rad/s, its rate included.
+        let start = turned(&s, &y, &r).unwrap();
+        assert_eq!(start.yaw, r.yaw + 1.0);
+        assert!((start.yaw_rate - (0.2 - 0.5)).abs() < 1e-4, "{start:?}");
+        assert_eq!(start.position, r.position);
+        // Tracking the turned reference: after 1 s half of the offset is left (within the
+        // f32 sum of 1000 steps of 5e-4 rad), and after 2 s none, the last step no larger
+        // than what was left.
+        x = signals(0.0);
+        for _ in 0..1000 {
+            s.update(&y, &x, DT);
+        }
+        let half = turned(&s, &y, &r).unwrap().yaw - r.yaw;
+        assert!((half - 0.5).abs() < 1e-4, "{half}");
+        let mut last = None;
+        for _ in 0..1100 {
+            if let Some(t) = turned(&s, &y, &r) {
+                last = Some(t);
+            }
+            s.update(&y, &x, DT);
+        }
+        assert_eq!(turned(&s, &y, &r), None);
+        let last = last.unwrap();
+        assert!(last.yaw_rate <= r.yaw_rate && last.yaw_rate >= r.yaw_rate - 0.5 - 1e-4);
+        // A yield while turning drops the offset.
+        s.update(&y, &signals(1.0), DT);
+        s.offset = 0.7;
+        x.thrust_at_cap = true;
+        s.update(&y, &x, DT);
+        assert_eq!(s.mode(), YawMode::Yielded);
+        assert_eq!(turned(&s, &y, &r), None);
+    }
+
+    #[test]
+    fn a_reacquire_rate_leaves_a_lost_yaw_waiting_for_its_capture() {
+        let y = YawYield {
+            reacquire_rate: 0.5,
+            ..Y
+        };
+        let mut s = Supervisor::new(Some(&y));
+        until_change_under(&y, &mut s, &signals(0.5), 100).unwrap();
+        assert_eq!(s.mode(), YawMode::Yielded);
+        // Long past the retry wait, beyond capture: still yielded, and no offset.
+        assert_eq!(until_change_under(&y, &mut s, &signals(0.5), 2000), None);
+        assert_eq!(turned(&s, &y, &Reference::default()), None);
+        assert_eq!(until_change_under(&y, &mut s, &signals(0.05), 2), Some(1));
     }
 
     #[test]
