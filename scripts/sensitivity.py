@@ -11,6 +11,10 @@ then the summary. The bound asked for: each draw completes the paper flight and 
 the matrix.
 
     python3 scripts/sensitivity.py [--draws 20] [--spread 0.1] [--seed 1] [--runs 20] [--out DIR]
+                                   [--design robust|fast-position]
+
+`--design fast-position` perturbs `examples/fast-position.toml` instead: its velocity-filter,
+velocity and vertical ratios, and its yaw hold and reacquire rate beside `drift_lost`.
 
 Needs the release build: `cargo build --release -p firmware-sim`.
 """
@@ -46,9 +50,27 @@ MAX_YAW_RATE = 0.5
 ATTITUDE_OBSERVER = 1.0  # ROBUST_ATTITUDE_OBSERVER, 1/s
 DRIFT_LOST = 0.05  # ROBUST_DRIFT_LOST, rad/s
 
+# examples/fast-position.toml over robust: the ratios it sets (vertical_ratio drawn after
+# velocity_filter_ratio), and its yaw supervisor's hold (s) and reacquire rate (rad/s).
+FAST_POSITION = {"velocity_ratio": 1.0, "velocity_filter_ratio": 2.0, "vertical_ratio": 1.5}
+FAST_YAW = {"thrust_hold_s": 0.5, "reacquire_rate": 0.2}
 
-def draw_file(rng, spread):
-    """A gains file of one draw, and the factors drawn."""
+
+def design(name):
+    """The design ratios and the yaw supervisor's extra fields of `name`, in drawing order."""
+    if name == "robust":
+        return ROBUST, {}
+    ratios = {}
+    for key, value in ROBUST.items():
+        ratios[key] = FAST_POSITION.get(key, value)
+        if key == "velocity_filter_ratio":
+            ratios["vertical_ratio"] = FAST_POSITION["vertical_ratio"]
+    return ratios, FAST_YAW
+
+
+def draw_file(rng, spread, ratios, yaw):
+    """A gains file of one draw of the design `ratios` (and the yaw fields `yaw`), and the
+    factors drawn."""
     factors = []
 
     def scale(v):
@@ -57,7 +79,7 @@ def draw_file(rng, spread):
         return v * f
 
     lines = ['base = "robust"', "[design]"]
-    for key, value in ROBUST.items():
+    for key, value in ratios.items():
         if isinstance(value, list):
             lines.append(f"{key} = [{', '.join(repr(scale(v)) for v in value)}]")
         else:
@@ -66,7 +88,11 @@ def draw_file(rng, spread):
         "[options]",
         f"max_yaw_rate = {scale(MAX_YAW_RATE)!r}",
         f"attitude_observer = {scale(ATTITUDE_OBSERVER)!r}",
-        f"yaw_yield = {{ drift_lost = {scale(DRIFT_LOST)!r} }}",
+        "yaw_yield = { "
+        + ", ".join(
+            [f"drift_lost = {scale(DRIFT_LOST)!r}"] + [f"{k} = {scale(v)!r}" for k, v in yaw.items()]
+        )
+        + " }",
     ]
     return "\n".join(lines) + "\n", factors
 
@@ -85,7 +111,9 @@ def main():
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--out", default="target/sensitivity")
+    p.add_argument("--design", choices=["robust", "fast-position"], default="robust")
     a = p.parse_args()
+    ratios, yaw = design(a.design)
     if not BIN.exists():
         sys.exit("build first: cargo build --release -p firmware-sim")
     out = ROOT / a.out
@@ -94,7 +122,7 @@ def main():
     rows = []
     start = time.time()
     for i in range(a.draws):
-        text, factors = draw_file(rng, a.spread)
+        text, factors = draw_file(rng, a.spread, ratios, yaw)
         path = out / f"draw{i:02}.toml"
         path.write_text(text)
         paper = fly(["run", "--gains", str(path), "--json"])
