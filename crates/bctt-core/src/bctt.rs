@@ -556,7 +556,7 @@ fn yaw_signals(
         yaw_rate_demand: b.yaw_rate_demand,
         yaw_drift: b.yaw_drift,
         level: tilt_sc[0].1 * tilt_sc[1].1,
-        thrust_fraction: t_d / t_cap,
+        thrust_low: t_d < yaw::REACQUIRE_THRUST * t_cap,
     }
 }
 

@@ -91,8 +91,8 @@ pub(crate) struct Signals {
     pub yaw_drift: f32,
     /// `cos(phi) cos(theta)` of the measured attitude.
     pub level: f32,
-    /// `T_d` over the thrust cap.
-    pub thrust_fraction: f32,
+    /// `T_d` is below [`REACQUIRE_THRUST`] of the cap.
+    pub thrust_low: bool,
 }
 
 /// With [`YawYield::reacquire_rate`], the thrust hold counts only while `T_d` is at or above
@@ -140,12 +140,17 @@ impl Supervisor {
     /// retake, and the offset's own rate (`rate` rad/s towards zero, less in the last period)
     /// added to its yaw rate. Nothing when there is no offset.
     pub fn turn(&self, y: &YawYield, r: &mut Reference, dt: f32) {
-        if self.offset == 0.0 {
-            return;
-        }
-        let step = self.offset.abs().min(y.reacquire_rate * dt);
         r.yaw += self.offset;
-        r.yaw_rate -= step.copysign(self.offset) / dt;
+        r.yaw_rate -= self.offset_step(y, dt) / dt;
+    }
+
+    /// What the offset of [`Supervisor::turn`] shrinks by this period, rad: `reacquire_rate`
+    /// periods towards zero, no more than is left, with the offset's sign.
+    fn offset_step(&self, y: &YawYield, dt: f32) -> f32 {
+        self.offset
+            .abs()
+            .min(y.reacquire_rate * dt)
+            .copysign(self.offset)
     }
 
     /// Whether yaw has yielded.
@@ -167,7 +172,7 @@ impl Supervisor {
     pub fn update(&mut self, y: &YawYield, x: &Signals, dt: f32) -> bool {
         match self.phase {
             Phase::Yielded { for_s, cause } => {
-                let braking = y.reacquire_rate > 0.0 && x.thrust_fraction < REACQUIRE_THRUST;
+                let braking = y.reacquire_rate > 0.0 && x.thrust_low;
                 let for_s = match cause {
                     Cause::Thrust if x.thrust_at_cap || braking => 0.0,
                     _ => for_s + dt,
@@ -203,8 +208,7 @@ impl Supervisor {
 
     fn track(&mut self, y: &YawYield, x: &Signals, losing_s: f32, retry: Option<f32>, dt: f32) {
         let mut retry = retry.map(|t| t + dt);
-        let step = self.offset.abs().min(y.reacquire_rate * dt);
-        self.offset -= step.copysign(self.offset);
+        self.offset -= self.offset_step(y, dt);
         // Yaw counts as lost while its torque saturates and its error is beyond capture: a
         // saturation that costs no heading (a full-thrust climb) is no reason to yield.
         let losing = (x.yaw_saturated && x.yaw_error.abs() >= y.capture_rad)
@@ -271,7 +275,7 @@ mod tests {
             yaw_rate_demand: 0.0,
             yaw_drift: 0.0,
             level: 1.0,
-            thrust_fraction: 0.7,
+            thrust_low: false,
         }
     }
 
@@ -422,9 +426,9 @@ mod tests {
         // Off the cap, but braking (T_d below REACQUIRE_THRUST of the cap) or tilted beyond
         // REACQUIRE_LEVEL: the hold does not count, and yaw stays yielded.
         x.thrust_at_cap = false;
-        x.thrust_fraction = 0.3;
+        x.thrust_low = true;
         assert_eq!(until_change_under(&y, &mut s, &x, 500), None);
-        x.thrust_fraction = 0.7;
+        x.thrust_low = false;
         x.level = 0.9;
         assert_eq!(until_change_under(&y, &mut s, &x, 500), None);
         // Level again, 1 rad off, far beyond capture: taken back at once, the hold having run
