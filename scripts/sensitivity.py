@@ -11,10 +11,13 @@ then the summary. The bound asked for: each draw completes the paper flight and 
 the matrix.
 
     python3 scripts/sensitivity.py [--draws 20] [--spread 0.1] [--seed 1] [--runs 20] [--out DIR]
-                                   [--design robust|fast-position]
+                                   [--design robust|fast-position|yaw-desaturation]
 
 `--design fast-position` perturbs `examples/fast-position.toml` instead: its velocity-filter,
 velocity and vertical ratios, and its yaw hold and reacquire rate beside `drift_lost`.
+`--design yaw-desaturation` perturbs `examples/yaw-desaturation.toml`: the draws of `robust`,
+and the time constants of its two identifications and its yaw desaturation's share, drawn
+from a stream of their own (so that draw i scales `robust`'s ratios as `robust`'s draw i does).
 
 Needs the release build: `cargo build --release -p firmware-sim`.
 """
@@ -55,22 +58,29 @@ DRIFT_LOST = 0.05  # ROBUST_DRIFT_LOST, rad/s
 FAST_POSITION = {"velocity_ratio": 1.0, "velocity_filter_ratio": 2.0, "vertical_ratio": 1.5}
 FAST_YAW = {"thrust_hold_s": 0.5, "reacquire_rate": 0.2}
 
+# examples/yaw-desaturation.toml over robust: its `[options]` beyond robust's.
+DESATURATION = {"back_emf_identification": 1.0, "drag_identification": 1.0, "yaw_desaturation": 0.5}
+
 
 def design(name):
-    """The design ratios and the yaw supervisor's extra fields of `name`, in drawing order."""
+    """The design ratios, the yaw supervisor's extra fields and the extra options of `name`,
+    in drawing order."""
     if name == "robust":
-        return ROBUST, {}
+        return ROBUST, {}, {}
+    if name == "yaw-desaturation":
+        return ROBUST, {}, DESATURATION
     ratios = {}
     for key, value in ROBUST.items():
         ratios[key] = FAST_POSITION.get(key, value)
         if key == "velocity_filter_ratio":
             ratios["vertical_ratio"] = FAST_POSITION["vertical_ratio"]
-    return ratios, FAST_YAW
+    return ratios, FAST_YAW, {}
 
 
-def draw_file(rng, spread, ratios, yaw):
+def draw_file(rng, spread, ratios, yaw, extra=(), extra_rng=None):
     """A gains file of one draw of the design `ratios` (and the yaw fields `yaw`), and the
-    factors drawn."""
+    factors drawn; the options `extra` are drawn from their own stream `extra_rng`, so that
+    `rng` draws what it draws without them."""
     factors = []
 
     def scale(v):
@@ -94,6 +104,10 @@ def draw_file(rng, spread, ratios, yaw):
         )
         + " }",
     ]
+    for key, value in dict(extra).items():
+        f = extra_rng.uniform(1.0 - spread, 1.0 + spread)
+        factors.append(f)
+        lines.append(f"{key} = {value * f!r}")
     return "\n".join(lines) + "\n", factors
 
 
@@ -111,18 +125,22 @@ def main():
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--out", default="target/sensitivity")
-    p.add_argument("--design", choices=["robust", "fast-position"], default="robust")
+    p.add_argument(
+        "--design", choices=["robust", "fast-position", "yaw-desaturation"], default="robust"
+    )
     a = p.parse_args()
-    ratios, yaw = design(a.design)
+    ratios, yaw, extra = design(a.design)
     if not BIN.exists():
         sys.exit("build first: cargo build --release -p firmware-sim")
     out = ROOT / a.out
     out.mkdir(parents=True, exist_ok=True)
     rng = random.Random(a.seed)
+    # The extra options' own stream: `rng`'s draws are those of `robust`'s at the same seed.
+    extra_rng = random.Random(a.seed + 1_000_003)
     rows = []
     start = time.time()
     for i in range(a.draws):
-        text, factors = draw_file(rng, a.spread, ratios, yaw)
+        text, factors = draw_file(rng, a.spread, ratios, yaw, extra, extra_rng)
         path = out / f"draw{i:02}.toml"
         path.write_text(text)
         paper = fly(["run", "--gains", str(path), "--json"])

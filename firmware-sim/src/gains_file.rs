@@ -16,7 +16,7 @@
 //! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, drift_lost, with_thrust, thrust_hold_s, reacquire_rate, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
 //! `yaw_reference_direct`, `yaw_robust`, `prop_observer`, `force_observer` and `attitude_observer` in 1/s, `reference_feedforward` in rad/s,
-//! `reference_shaping` in 1/s or `false`, `back_emf_identification` and `drag_identification` in s or `false`). The result is validated by `Config::try_new`; a refused value is
+//! `reference_shaping` in 1/s or `false`, `back_emf_identification` and `drag_identification` in s or `false`, `yaw_desaturation` a share in (0, 1) or `false`). The result is validated by `Config::try_new`; a refused value is
 //! reported with the file, line and field.
 
 use crate::fileerr::FileError;
@@ -172,6 +172,8 @@ struct OptionsFile {
     reference_shaping: Option<toml::Value>,
     back_emf_identification: Option<toml::Value>,
     drag_identification: Option<toml::Value>,
+    /// The share of the yaw torque level given up at a motor's top voltage, or `false`.
+    yaw_desaturation: Option<toml::Value>,
     /// A table of `YawYield` fields, `true` for the defaults, or `false` to track yaw always.
     yaw_yield: Option<YieldFile>,
 }
@@ -400,6 +402,9 @@ fn parse_full(
         }
         if let Some(v) = &o.drag_identification {
             options.drag_identification = number_or_off(path, src, "drag_identification", v)?;
+        }
+        if let Some(v) = &o.yaw_desaturation {
+            options.yaw_desaturation = number_or_off(path, src, "yaw_desaturation", v)?;
         }
         match &o.yaw_yield {
             Some(YieldFile::Off(false)) => options.yaw_yield = None,

@@ -302,6 +302,38 @@ fn the_back_emf_and_drag_identifications_are_off_by_default_and_a_file_sets_or_r
     want.drag_identification = Some(1.0);
     assert_eq!(both.options, want);
     assert_eq!(both.gains, robust.gains);
+    // `examples/yaw-desaturation.toml`: the identified example with half the yaw level given
+    // up at a motor's top voltage.
+    let file =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/yaw-desaturation.toml");
+    let desat = firmware_sim::gains_file::resolve(file.to_str().unwrap(), &model).unwrap();
+    want.yaw_desaturation = Some(0.5);
+    assert_eq!(desat.options, want);
+    assert_eq!(desat.gains, robust.gains);
+}
+
+#[test]
+fn the_yaw_desaturation_is_off_by_default_and_a_file_sets_or_refuses_it() {
+    let model = bctt_core::NominalModel::consistent();
+    let resolve = |name: &str, text: &str| {
+        firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
+    };
+    let key = "yaw_desaturation";
+    let robust = resolve("y0.toml", "base = \"robust\"\n").unwrap();
+    assert_eq!(robust.options.yaw_desaturation, None);
+    let set = resolve("y1.toml", &format!("[options]\n{key} = 0.25\n")).unwrap();
+    assert_eq!(set.options.yaw_desaturation, Some(0.25));
+    let off = resolve("y2.toml", &format!("[options]\n{key} = false\n")).unwrap();
+    assert_eq!(off.options.yaw_desaturation, None);
+    for (value, says) in [("0", "positive"), ("1.0", "range")] {
+        let err = resolve("y3.toml", &format!("[options]\n\n{key} = {value}\n")).unwrap_err();
+        assert_eq!(
+            (err.line, err.field.as_deref()),
+            (Some(3), Some(key)),
+            "{err}"
+        );
+        assert!(err.to_string().contains(says), "{value}: {err}");
+    }
 }
 
 #[test]

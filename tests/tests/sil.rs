@@ -601,3 +601,45 @@ fn the_fast_position_example_flies_the_paper_inside_the_iae_bounds() {
     }
     assert!(iae(&clean, "psi") < 1.0, "{clean}");
 }
+
+/// `examples/yaw-desaturation.toml` (the identified example with half the yaw torque level
+/// given up while a motor voltage is at its top) completes at least nine in ten flights of
+/// everything at once (the robust-flight issue's bound: every disturbance at full size, every
+/// fault, a 20 % mismatch), here over the batch's first 100 flights, and more than the
+/// identified example without it completes of the same flights. Measured: 96 and 76 of the
+/// 100, and 95.7 and 82.9 % of the 1000 (README, "Yaw last at the motors' top"); the bound
+/// is the issue's, and the flights are deterministic. Every command is in range and finite.
+#[test]
+fn the_yaw_desaturation_example_completes_nine_in_ten_of_everything_at_once() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+    let completed = |file: &str| {
+        let gains = dir.join(file);
+        let (_, v) = json(&[
+            "batch",
+            "--runs",
+            "100",
+            "--seed",
+            "1",
+            "--faults",
+            "all",
+            "--mismatch",
+            "0.2",
+            "--gains",
+            gains.to_str().unwrap(),
+            "--json",
+        ]);
+        for k in [
+            "panics",
+            "refused",
+            "non_finite_commands",
+            "commands_out_of_range",
+        ] {
+            assert_eq!(v[k], 0, "{file} {k}: {v}");
+        }
+        v["completed_fraction"].as_f64().unwrap()
+    };
+    let desaturated = completed("yaw-desaturation.toml");
+    assert!(desaturated >= 0.9, "{desaturated}");
+    let identified = completed("identified.toml");
+    assert!(desaturated > identified, "{desaturated} vs {identified}");
+}

@@ -519,6 +519,10 @@ impl Bctt {
         if opt.anti_windup {
             next.hold(s, &saturation);
         }
+        if let Some(most) = opt.yaw_desaturation {
+            let top = e.voltages.iter().any(|v| *v >= lim.u_top);
+            next.rates.desaturate_yaw(top, most, self.config.dt());
+        }
         if yielded {
             // The yaw integral holds at zero while yaw is not tracked.
             next.euler.clear_yaw_integral();

@@ -245,7 +245,30 @@ pub struct Options {
     /// speed estimated through (14) with the nominal `k` it finds that `k` again. `None`: the
     /// nominal `k` throughout (or the one a caller hands [`crate::Bctt::set_drag_factor`]).
     pub drag_identification: Option<f32>,
+    /// Yaw last against the motors' real top: while any motor's voltage is at the top of the
+    /// ESC range, the yaw torque level of (34)-(36) gives up this share of itself, in (0, 1).
+    /// The levels of Proposition 1 hold for the nominal
+    /// motor; a weak motor, or a battery below what the nominal constants believe, reaches its
+    /// top voltage inside them, and the yaw torque that splits the rotor pairs is then what
+    /// the thrust and the roll and pitch torques go without. The share is given up within
+    /// [`YAW_DESATURATION_ONSET_S`] and taken back over [`YAW_DESATURATION_RELEASE_S`] once no voltage is at the top. `None`: the
+    /// levels of (34)-(36) as they are.
+    pub yaw_desaturation: Option<f32>,
 }
+
+/// [`Options::yaw_desaturation`]: the time, s, in which the whole yaw torque level would be
+/// given up while a motor voltage is at its top. Fast against the roll and pitch loops
+/// (`P_3` 5.4 1/s in `robust`), so that the share is given up before the torque the roll and
+/// pitch need is lost. Over `batch --runs 300 --seed 1 --faults all --mismatch 0.2` with
+/// `examples/yaw-desaturation.toml`, 0.02, 0.05 and 0.1 s completed 95.7, 94.3 and 95.0 %
+/// (with a release of 1 s).
+pub const YAW_DESATURATION_ONSET_S: f32 = 0.05;
+
+/// [`Options::yaw_desaturation`]: the time, s, in which the whole yaw torque level is taken
+/// back once no motor voltage is at its top. Slow, so that a rotor that has just left its top
+/// is not sent straight back: the same batch completed 91.7, 94.3, 96.3 and 95.0 % at 0.5, 1,
+/// 2 and 4 s.
+pub const YAW_DESATURATION_RELEASE_S: f32 = 2.0;
 
 /// When the yaw torque is saturated and the yaw error beyond `capture_rad` (or the error beyond
 /// `lost_rad` whatever the torque) for `after_s` seconds, the controller stops tracking yaw
@@ -330,6 +353,7 @@ impl Options {
             reference_shaping: None,
             back_emf_identification: None,
             drag_identification: None,
+            yaw_desaturation: None,
         }
     }
 
@@ -563,6 +587,12 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     if let Some(t) = options.drag_identification {
         positive("options.drag_identification", None, t)?;
     }
+    if let Some(c) = options.yaw_desaturation {
+        positive("options.yaw_desaturation", None, c)?;
+        if c >= 1.0 {
+            return Err(out_of_range("options.yaw_desaturation"));
+        }
+    }
     if let Some(l) = options.prop_observer {
         positive("options.prop_observer", None, l)?;
     }
@@ -682,6 +712,28 @@ mod tests {
             assert_eq!(f(f32::NAN), Err((field, ConfigErrorKind::NonFinite)));
             assert_eq!(f(f32::INFINITY), Err((field, ConfigErrorKind::NonFinite)));
         }
+    }
+
+    #[test]
+    fn a_yaw_desaturation_outside_0_to_1_is_refused_with_its_field() {
+        let with = |c: f32| {
+            let mut o = Options::baseline();
+            o.yaw_desaturation = Some(c);
+            Config::try_new(NominalModel::consistent(), Gains::baseline(), o, 1e-3)
+                .map(drop)
+                .map_err(|e| (e.field, e.kind))
+        };
+        let field = "options.yaw_desaturation";
+        assert_eq!(with(0.5), Ok(()));
+        assert_eq!(with(0.99), Ok(()));
+        assert_eq!(with(0.0), Err((field, ConfigErrorKind::NonPositive)));
+        assert_eq!(with(-0.5), Err((field, ConfigErrorKind::NonPositive)));
+        assert_eq!(with(1.0), Err((field, ConfigErrorKind::OutOfRange)));
+        assert_eq!(with(f32::NAN), Err((field, ConfigErrorKind::NonFinite)));
+        assert_eq!(
+            with(f32::INFINITY),
+            Err((field, ConfigErrorKind::NonFinite))
+        );
     }
 
     #[test]

@@ -32,6 +32,7 @@ pub mod theorem;
 pub use bctt::{Bctt, Command, Saturation, THRUST_FACTOR_STEP};
 pub use config::{
     Config, ConfigError, ConfigErrorKind, Extraction, Gains, Options, Priority, YawYield,
+    YAW_DESATURATION_ONSET_S, YAW_DESATURATION_RELEASE_S,
 };
 pub use design::{design, Design, DesignError, DesignReport, DesignSpec};
 pub use io::{Measurement, Reference, Signal, StepError};

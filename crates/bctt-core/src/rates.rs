@@ -5,9 +5,12 @@
 //! `G_3 = diag(1 / J)`. The desired rates from (79) are filtered by (91); (92) gives the torque
 //! demand `v_3d`, saturated per axis by the levels (34)-(36) that the thrust `T_d` leaves, so
 //! that every rotor square of (100) stays in `[0, (w^m)^2]`; `mu_3` of (93) compensates what
-//! the saturation took.
+//! the saturation took. With [`crate::Options::yaw_desaturation`] the yaw level gives up a
+//! share of itself while a motor voltage is at its top.
 
-use crate::config::{Gains, Options, Priority};
+use crate::config::{
+    Gains, Options, Priority, YAW_DESATURATION_ONSET_S, YAW_DESATURATION_RELEASE_S,
+};
 use crate::constraints::torque_levels;
 use crate::io::finite;
 use crate::law::{decay, decay_only, smooth_sign, zoh, zoh3, Adaptive, CommandFilter, V3};
@@ -76,6 +79,9 @@ pub(crate) struct State {
     pub l3: f32,
     /// `rho_3` of (93).
     pub rho3: f32,
+    /// The share of the yaw torque level of (34)-(36) given up now
+    /// ([`crate::Options::yaw_desaturation`]), in `[0, 1)`.
+    pub yaw_cut: f32,
 }
 
 impl State {
@@ -97,7 +103,19 @@ impl State {
     pub fn is_finite(&self) -> bool {
         finite(self.xbar3.as_slice())
             && finite(self.mu3.as_slice())
-            && finite(&[self.l3, self.rho3])
+            && finite(&[self.l3, self.rho3, self.yaw_cut])
+    }
+
+    /// One period of [`crate::Options::yaw_desaturation`] `most` after the motor stage:
+    /// while some motor voltage is at its top (`top`), the share of the yaw level given up
+    /// grows towards `most` by `dt / YAW_DESATURATION_ONSET_S` a period; otherwise it falls
+    /// towards zero by `dt / YAW_DESATURATION_RELEASE_S`.
+    pub fn desaturate_yaw(&mut self, top: bool, most: f32, dt: f32) {
+        self.yaw_cut = if top {
+            (self.yaw_cut + dt / YAW_DESATURATION_ONSET_S).min(most)
+        } else {
+            (self.yaw_cut - dt / YAW_DESATURATION_RELEASE_S).max(0.0)
+        };
     }
 }
 
@@ -151,7 +169,9 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
             - th3 * (s.l3 + s.rho3))
             .component_mul(j);
     // (34)-(36), (50), (83).
-    let u3m = torque_levels(x.t_d, lim.t_max, k.b_over_k, k.half_l, k.priority, &v3d);
+    let mut u3m = torque_levels(x.t_d, lim.t_max, k.b_over_k, k.half_l, k.priority, &v3d);
+    // Yaw last against the motors' real top (`Options::yaw_desaturation`); exact without it.
+    u3m[2] *= 1.0 - s.yaw_cut;
     let u3d = V3::from_fn(|i, _| sat(v3d[i], 0.0, u3m[i]));
     let g3 = V3::from_fn(|i, _| sat_a(v3d[i], 0.0, u3m[i]));
     let sigma3 = s3.dot(&th3);
@@ -161,6 +181,7 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
         l3: k.l.next(s.l3, sigma3),
         rho3: k.rho.next(s.rho3, sigma3),
         xbar3: zoh3(&s.xbar3, k.filter.decay, chi3d),
+        yaw_cut: s.yaw_cut,
     };
     let out = Output {
         u3d,
@@ -244,5 +265,48 @@ mod tests {
         let (out, _) = step(&k, &g, &lim, &State::default(), &x);
         // v_31d = J_x (-G_2^T s_2) = -0.015 * 0.1.
         assert!(close(out.u3d[0], -0.0015, 1e-4), "{out:?}");
+    }
+
+    /// [`crate::Options::yaw_desaturation`]: a yaw torque demand beyond its level saturates at
+    /// the level less the share given up, and the share follows the motors' top: it grows by
+    /// `dt / YAW_DESATURATION_ONSET_S` a period up to the most, and falls by
+    /// `dt / YAW_DESATURATION_RELEASE_S` once no voltage is at the top.
+    #[test]
+    fn a_yaw_level_gives_up_its_share_while_a_voltage_is_at_the_top() {
+        let (k, g, lim, m) = stage();
+        let spin = at_hover([0.0, 0.0, 100.0], &m);
+        let (whole, _) = step(&k, &g, &lim, &State::default(), &spin);
+        assert!(whole.saturated[2], "{whole:?}");
+        let cut = State {
+            yaw_cut: 0.5,
+            ..State::default()
+        };
+        let (half, next) = step(&k, &g, &lim, &cut, &spin);
+        assert!(half.saturated[2], "{half:?}");
+        assert!(close(half.u3d[2], 0.5 * whole.u3d[2], 1e-6), "{half:?}");
+        // Roll and pitch keep their levels; the share is carried to the next period.
+        assert_eq!(half.u3d[0], whole.u3d[0]);
+        assert_eq!(next.yaw_cut, 0.5);
+
+        // `n` periods at the top voltage (`top`) or off it, with 0.8 of the level at most.
+        let periods = |s: &mut State, n: usize, top: bool| {
+            (0..n).for_each(|_| s.desaturate_yaw(top, 0.8, DT));
+            s.yaw_cut
+        };
+        let mut s = State::default();
+        let onset = libm::roundf(YAW_DESATURATION_ONSET_S / DT) as usize;
+        let cut = periods(&mut s, onset / 2, true);
+        assert!(close(cut, 0.5, 1e-3), "{cut}");
+        assert_eq!(
+            periods(&mut s, onset, true),
+            0.8,
+            "at most the share asked for"
+        );
+        let release = libm::roundf(YAW_DESATURATION_RELEASE_S / DT) as usize;
+        let cut = periods(&mut s, release / 2, false);
+        assert!(close(cut, 0.3, 1e-3), "{cut}");
+        periods(&mut s, release, false);
+        assert_eq!(s.yaw_cut, 0.0, "all of it taken back");
+        assert!(s.is_finite());
     }
 }
