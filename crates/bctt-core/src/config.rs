@@ -247,21 +247,22 @@ pub struct Options {
     pub drag_identification: Option<f32>,
     /// Yaw last against the motors' real top: while any motor's voltage is at the top of the
     /// ESC range, the yaw torque level of (34)-(36) gives up this share of itself, in (0, 1).
-    /// The levels of Proposition 1 hold for the nominal
-    /// motor; a weak motor, or a battery below what the nominal constants believe, reaches its
-    /// top voltage inside them, and the yaw torque that splits the rotor pairs is then what
-    /// the thrust and the roll and pitch torques go without. The share is given up within
-    /// [`YAW_DESATURATION_ONSET_S`] and taken back over [`YAW_DESATURATION_RELEASE_S`] once no voltage is at the top. `None`: the
-    /// levels of (34)-(36) as they are.
+    /// The levels of Proposition 1 hold for the nominal motor; a weak motor, or a battery
+    /// below what the nominal constants believe, reaches its top voltage inside them, and the
+    /// yaw torque that splits the rotor pairs is then what the thrust and the roll and pitch
+    /// torques go without. The share is given up within [`YAW_DESATURATION_ONSET_S`] and
+    /// taken back over [`YAW_DESATURATION_RELEASE_S`] once no voltage is at the top. It reads
+    /// the voltages the motor stage commands and the supply the levels follow, nothing else.
+    /// `None`: the levels of (34)-(36) as they are.
     pub yaw_desaturation: Option<f32>,
 }
 
 /// [`Options::yaw_desaturation`]: the time, s, in which the whole yaw torque level would be
-/// given up while a motor voltage is at its top. Fast against the roll and pitch loops
-/// (`P_3` 5.4 1/s in `robust`), so that the share is given up before the torque the roll and
-/// pitch need is lost. Over `batch --runs 300 --seed 1 --faults all --mismatch 0.2` with
-/// `examples/yaw-desaturation.toml`, 0.02, 0.05 and 0.1 s completed 95.7, 94.3 and 95.0 %
-/// (with a release of 1 s).
+/// given up while a motor voltage is at its top. Fast against the roll and pitch rate loops
+/// (`P_3` 7.7 1/s in `robust`), so that the share is given up before the roll and pitch lose
+/// the torque they need. Over `batch --runs 300 --seed 1 --faults all --mismatch 0.2` with
+/// `examples/yaw-desaturation.toml`, builds with 0.02, 0.05 and 0.1 s (and a release of 1 s)
+/// completed 95.7, 94.3 and 95.0 %.
 pub const YAW_DESATURATION_ONSET_S: f32 = 0.05;
 
 /// [`Options::yaw_desaturation`]: the time, s, in which the whole yaw torque level is taken
