@@ -77,7 +77,7 @@ def design(name):
     return ratios, FAST_YAW, {}
 
 
-def draw_file(rng, spread, ratios, yaw, extra=(), extra_rng=None):
+def draw_file(rng, spread, ratios, yaw, extra, extra_rng):
     """A gains file of one draw of the design `ratios` (and the yaw fields `yaw`), and the
     factors drawn; the options `extra` are drawn from their own stream `extra_rng`, so that
     `rng` draws what it draws without them."""
@@ -104,7 +104,7 @@ def draw_file(rng, spread, ratios, yaw, extra=(), extra_rng=None):
         )
         + " }",
     ]
-    for key, value in dict(extra).items():
+    for key, value in extra.items():
         f = extra_rng.uniform(1.0 - spread, 1.0 + spread)
         factors.append(f)
         lines.append(f"{key} = {value * f!r}")
