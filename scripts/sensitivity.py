@@ -1,23 +1,25 @@
 #!/usr/bin/env python3
 """Sensitivity of the default design (issue "Robust flight", acceptance "Sensitivity").
 
-Draws N seeded perturbations of `DesignSpec::robust`: every scalar design ratio (the 18 of the
-`[design]` table), the yaw-rate bound, the attitude observer's bandwidth and the yaw supervisor's
-`drift_lost`, each scaled by its own factor uniform in
-[1 - S, 1 + S] (Python's `random`, seeded). For each draw it writes a gains file, flies the
+Draws N seeded perturbations of `DesignSpec::robust_id`, the default: every scalar design ratio
+of `robust` (the 18 of the `[design]` table), the yaw-rate bound, the attitude observer's
+bandwidth and the yaw supervisor's `drift_lost`, each scaled by its own factor uniform in
+[1 - S, 1 + S] (Python's `random`, seeded), and the time constants of its two identifications
+and its yaw desaturation's share, drawn from a stream of their own (so that draw i scales the
+ratios as `--design robust`'s draw i does). For each draw it writes a gains file, flies the
 paper flight with every disturbance (`run --json`) and the survival matrix
 (`matrix --runs R --seed 1 --json`, ideal sensors), and prints one line per draw as it goes,
 then the summary. The bound asked for: each draw completes the paper flight and >= 90 % of
 the matrix.
 
     python3 scripts/sensitivity.py [--draws 20] [--spread 0.1] [--seed 1] [--runs 20] [--out DIR]
-                                   [--design robust|fast-position|yaw-desaturation]
+                                   [--design robust-id|robust|fast-position|yaw-desaturation]
 
+`--design robust` perturbs the `robust` preset: the same ratios, without the three options.
 `--design fast-position` perturbs `examples/fast-position.toml` instead: its velocity-filter,
 velocity and vertical ratios, and its yaw hold and reacquire rate beside `drift_lost`.
-`--design yaw-desaturation` perturbs `examples/yaw-desaturation.toml`: the draws of `robust`,
-and the time constants of its two identifications and its yaw desaturation's share, drawn
-from a stream of their own (so that draw i scales `robust`'s ratios as `robust`'s draw i does).
+`--design yaw-desaturation` perturbs `examples/yaw-desaturation.toml`, which is `robust-id`
+written out over `robust`: the same draws as `--design robust-id`.
 
 Needs the release build: `cargo build --release -p firmware-sim`.
 """
@@ -58,7 +60,7 @@ DRIFT_LOST = 0.05  # ROBUST_DRIFT_LOST, rad/s
 FAST_POSITION = {"velocity_ratio": 1.0, "velocity_filter_ratio": 2.0, "vertical_ratio": 1.5}
 FAST_YAW = {"thrust_hold_s": 0.5, "reacquire_rate": 0.2}
 
-# examples/yaw-desaturation.toml over robust: its `[options]` beyond robust's.
+# DesignSpec::robust_id over robust (examples/yaw-desaturation.toml): its options beyond robust's.
 DESATURATION = {"back_emf_identification": 1.0, "drag_identification": 1.0, "yaw_desaturation": 0.5}
 
 
@@ -67,7 +69,7 @@ def design(name):
     in drawing order."""
     if name == "robust":
         return ROBUST, {}, {}
-    if name == "yaw-desaturation":
+    if name in ("robust-id", "yaw-desaturation"):
         return ROBUST, {}, DESATURATION
     ratios = {}
     for key, value in ROBUST.items():
@@ -126,7 +128,9 @@ def main():
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--out", default="target/sensitivity")
     p.add_argument(
-        "--design", choices=["robust", "fast-position", "yaw-desaturation"], default="robust"
+        "--design",
+        choices=["robust-id", "robust", "fast-position", "yaw-desaturation"],
+        default="robust-id",
     )
     a = p.parse_args()
     ratios, yaw, extra = design(a.design)

@@ -39,7 +39,7 @@ pub enum Command {
     Pil(PilArgs),
     /// The gains and options, and the conditions of Theorem 1 with the largest alpha.
     Gains {
-        /// `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, or a TOML file.
+        /// `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, `robust-id`, or a TOML file.
         #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
         gains: String,
         /// Plant parameters whose nominal model validates the gains.
@@ -52,7 +52,7 @@ pub enum Command {
     /// The largest common scales of d2 and d3 (d1, d4, d5 full) at which the 100 s paper
     /// flight survives and tracks.
     Margin {
-        /// `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, or a TOML file.
+        /// `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, `robust-id`, or a TOML file.
         #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
         gains: String,
         /// Print one JSON object instead of the table.
@@ -67,7 +67,7 @@ pub enum Command {
     /// The tracking envelope: a figure-eight 1 m across at rising peak speeds; RMS and max
     /// position error against speed, and where thrust or tilt saturates.
     Envelope {
-        /// `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, or a TOML file.
+        /// `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, `robust-id`, or a TOML file.
         #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
         gains: String,
         /// Write the envelope figure (SVG) into this directory.
@@ -109,8 +109,8 @@ pub struct FlightArgs {
     /// scenario's, else consistent].
     #[arg(long)]
     pub params: Option<String>,
-    /// BCTTC gains: `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, or a TOML file [default: the scenario's,
-    /// else robust].
+    /// BCTTC gains: `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, `robust-id`, or a TOML file [default: the scenario's,
+    /// else robust-id].
     #[arg(long)]
     pub gains: Option<String>,
     /// PD gains: `flying` (flies behind the open-loop ESC) or `paper` (Section VI).

@@ -3,11 +3,13 @@
 //! Presets: `paper` (Section VI as printed, yaw-first, no thrust reserve), `baseline` (the
 //! known working starting point: roll/pitch first, reserve 0.85), `yaw-last` (hand-tuned for
 //! the full-size disturbances, with a yaw that yields), `tuned` (designed for the parameters
-//! flown by [`bctt_core::design()`] from [`DesignSpec::tuned`], chosen on the paper flight) and
-//! `robust` (the default, designed from [`DesignSpec::robust`], chosen on distributions). A
-//! file starts from a preset (`base = "robust"`, the default) or from a `[design]` table (any
-//! [`DesignSpec`] field except the yaw supervisor, over the spec of its base, `robust` or
-//! `tuned`, designed for the parameters flown), and
+//! flown by [`bctt_core::design()`] from [`DesignSpec::tuned`], chosen on the paper flight),
+//! `robust` (designed from [`DesignSpec::robust`], chosen on distributions) and `robust-id`
+//! (the default, [`DesignSpec::robust_id`]: `robust` with the back-EMF constant and the drag
+//! factor identified in flight and yaw last at the motors' top). A file starts from a preset
+//! (`base = "robust-id"`, the default) or from a `[design]` table (any [`DesignSpec`] field
+//! except the yaw supervisor and the three options of `robust-id`, over the spec of its base,
+//! `robust-id`, `robust` or `tuned`, designed for the parameters flown), and
 //! overrides any gain under its `Gains` field name
 //! (`p11, p12, p2, p3, p4, p5, k11, k12, k2, k4, k5, beta, gamma_l, gamma_rho, kappa_l,
 //! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =
@@ -43,7 +45,7 @@ use std::path::Path;
 use toml::Spanned;
 
 /// The preset the README's commands fly when `--gains` is not given.
-pub const DEFAULT_GAINS: &str = "robust";
+pub const DEFAULT_GAINS: &str = "robust-id";
 
 /// Gains, options and the name they go by.
 #[derive(Clone, Debug, PartialEq)]
@@ -59,10 +61,11 @@ pub struct NamedGains {
 }
 
 /// The preset names, as a message lists them.
-const PRESETS: &str = "`paper`, `baseline`, `yaw-last`, `tuned`, `robust`";
+const PRESETS: &str = "`paper`, `baseline`, `yaw-last`, `tuned`, `robust`, `robust-id`";
 
-/// A preset for `model`: `tuned` and `robust` are designed for it by [`bctt_core::design()`]
-/// with [`DesignSpec::tuned`] and [`DesignSpec::robust`], the others are fixed gain sets.
+/// A preset for `model`: `tuned`, `robust` and `robust-id` are designed for it by
+/// [`bctt_core::design()`] with [`DesignSpec::tuned`], [`DesignSpec::robust`] and
+/// [`DesignSpec::robust_id`], the others are fixed gain sets.
 fn preset(
     name: &str,
     model: &NominalModel,
@@ -78,11 +81,12 @@ fn preset(
     }
 }
 
-/// The spec of a designed preset: `tuned` or `robust`.
+/// The spec of a designed preset: `tuned`, `robust` or `robust-id`.
 fn designed_spec(name: &str) -> Option<DesignSpec> {
     match name {
         "tuned" => Some(DesignSpec::tuned()),
         "robust" => Some(DesignSpec::robust()),
+        "robust-id" => Some(DesignSpec::robust_id()),
         _ => None,
     }
 }
@@ -178,8 +182,8 @@ struct OptionsFile {
     yaw_yield: Option<YieldFile>,
 }
 
-/// `[design]`: [`DesignSpec`] fields over the spec of the file's base (`tuned` or `robust`);
-/// the yaw supervisor is set in `[options]`.
+/// `[design]`: [`DesignSpec`] fields over the spec of the file's base (`tuned`, `robust` or
+/// `robust-id`); the yaw supervisor and the identifications are set in `[options]`.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct DesignFile {
@@ -302,7 +306,7 @@ fn parse_full(
     let (mut gains, mut options, report) = if let Some(d) = &file.design {
         let Some(over) = designed_spec(base) else {
             return Err(base_error(format!(
-                "a [design] table designs the gains; it cannot start from `{base}` (use `robust` or `tuned`, or leave `base` out)"
+                "a [design] table designs the gains; it cannot start from `{base}` (use `robust-id`, `robust` or `tuned`, or leave `base` out)"
             )));
         };
         let out = design(model, &fed(d.spec(over), estimated)).map_err(|e| {

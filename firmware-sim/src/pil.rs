@@ -228,7 +228,7 @@ impl Remote {
             Ok(ToHost::Ready { fingerprint }) => Err(link_error(format!(
                 "the firmware flies configuration {fingerprint:#018x}, this flight needs \
                  {expected:#018x}: flash an image built for these options, or fly the image's own \
-                 (the paper flight, `robust` gains, ideal sensors, 1 kHz)"
+                 (the paper flight, `robust-id` gains, ideal sensors, 1 kHz)"
             ))),
             other => Err(link_error(format!("expected Ready, got {other:?}"))),
         }

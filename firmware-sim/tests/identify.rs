@@ -12,10 +12,14 @@ fn sim(args: &[&str]) -> Output {
 }
 
 /// The 25 s mismatched flight of draw 1 on `mocap` with `flag`: its run JSON, and its log.
+/// The estimator's identifications (`--identify`, `--identify-drag`) over `robust`, whose
+/// controller identifies nothing itself.
 fn identified_flight(flag: &str) -> (serde_json::Value, String) {
     let (v, log, _) = flight(
         flag,
         &[
+            "--gains",
+            "robust",
             "--sensors",
             "mocap",
             "--no-disturbances",
@@ -158,8 +162,17 @@ fn the_controllers_own_factors_are_logged_reported_and_drawn() {
     assert!((ce.unwrap() / f("ce") - 1.0).abs() < 1e-6, "{ce:?}");
     let figure = std::fs::read_to_string(plots.join("bcttc_identified.svg")).unwrap();
     assert!(figure.contains("drag factor k") && figure.contains("back-EMF constant C_e"));
-    // Without the option nothing is identified: no `identified`, no figure.
-    let (v, _, plots) = flight("no-drag", &["--fault-seed", "3", "--no-disturbances"]);
+    // Without the options (`robust`) nothing is identified: no `identified`, no figure.
+    let (v, _, plots) = flight(
+        "no-drag",
+        &[
+            "--fault-seed",
+            "3",
+            "--no-disturbances",
+            "--gains",
+            "robust",
+        ],
+    );
     assert!(v["identified"].is_null(), "{v}");
     assert!(!plots.join("bcttc_identified.svg").exists());
 }

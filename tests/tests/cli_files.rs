@@ -269,12 +269,13 @@ fn the_setpoint_shaper_is_set_turned_off_or_refused_by_line_and_field() {
 }
 
 #[test]
-fn the_back_emf_and_drag_identifications_are_off_by_default_and_a_file_sets_or_refuses_them() {
+fn the_back_emf_and_drag_identifications_are_the_defaults_and_a_file_sets_or_refuses_them() {
     let model = bctt_core::NominalModel::consistent();
     let resolve = |name: &str, text: &str| {
         firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
     };
     let robust = resolve("e0.toml", "base = \"robust\"\n").unwrap();
+    let default = resolve("e4.toml", "").unwrap();
     type Get = fn(&bctt_core::Options) -> Option<f32>;
     let keys: [(&str, Get); 2] = [
         ("back_emf_identification", |o| o.back_emf_identification),
@@ -282,6 +283,8 @@ fn the_back_emf_and_drag_identifications_are_off_by_default_and_a_file_sets_or_r
     ];
     for (key, get) in keys {
         assert_eq!(get(&robust.options), None, "{key}");
+        // The default, `robust-id`, identifies both with a time constant of 1 s.
+        assert_eq!(get(&default.options), Some(1.0), "{key}");
         let set = resolve("e1.toml", &format!("[options]\n{key} = 1.5\n")).unwrap();
         assert_eq!(get(&set.options), Some(1.5), "{key}");
         let off = resolve("e2.toml", &format!("[options]\n{key} = false\n")).unwrap();
@@ -303,17 +306,28 @@ fn the_back_emf_and_drag_identifications_are_off_by_default_and_a_file_sets_or_r
     assert_eq!(both.options, want);
     assert_eq!(both.gains, robust.gains);
     // `examples/yaw-desaturation.toml`: the identified example with half the yaw level given
-    // up at a motor's top voltage.
+    // up at a motor's top voltage, which is the default `robust-id`, gains and options.
     let file =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/yaw-desaturation.toml");
     let desat = firmware_sim::gains_file::resolve(file.to_str().unwrap(), &model).unwrap();
     want.yaw_desaturation = Some(0.5);
     assert_eq!(desat.options, want);
     assert_eq!(desat.gains, robust.gains);
+    assert_eq!((default.options, default.gains), (want, robust.gains));
+    let named = firmware_sim::gains_file::resolve("robust-id", &model).unwrap();
+    assert_eq!((named.options, named.gains), (want, robust.gains));
+    // `examples/nominal-constants.toml`: the default with all three off, which is `robust`.
+    let file =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/nominal-constants.toml");
+    let nominal = firmware_sim::gains_file::resolve(file.to_str().unwrap(), &model).unwrap();
+    assert_eq!(
+        (nominal.options, nominal.gains),
+        (robust.options, robust.gains)
+    );
 }
 
 #[test]
-fn the_yaw_desaturation_is_off_by_default_and_a_file_sets_or_refuses_it() {
+fn the_yaw_desaturation_is_the_defaults_and_a_file_sets_or_refuses_it() {
     let model = bctt_core::NominalModel::consistent();
     let resolve = |name: &str, text: &str| {
         firmware_sim::gains_file::resolve(write(name, text).to_str().unwrap(), &model)
@@ -321,6 +335,8 @@ fn the_yaw_desaturation_is_off_by_default_and_a_file_sets_or_refuses_it() {
     let key = "yaw_desaturation";
     let robust = resolve("y0.toml", "base = \"robust\"\n").unwrap();
     assert_eq!(robust.options.yaw_desaturation, None);
+    let default = resolve("y4.toml", "").unwrap();
+    assert_eq!(default.options.yaw_desaturation, Some(0.5));
     let set = resolve("y1.toml", &format!("[options]\n{key} = 0.25\n")).unwrap();
     assert_eq!(set.options.yaw_desaturation, Some(0.25));
     let off = resolve("y2.toml", &format!("[options]\n{key} = false\n")).unwrap();

@@ -45,9 +45,9 @@ fn ideal_sensors_estimate_the_truth_exactly() {
 /// The clean paper flight on `mocap` sensors, against the sensor acceptance: it completes with
 /// no violation, each axis's IAE within 15 % of the `ideal` flight's, the position within
 /// 0.1 m after 20 s, the voltage chatter within 0.3 V, and the estimate within 0.01 m,
-/// 0.05 m/s and 0.005 rad RMS after 2 s. Measured with the default (`robust`) gains: IAE
-/// +12 %, +8 %, -2 %; 0.051 m; 0.165 V; 3.9 mm, 0.012 m/s, 1.1 mrad (`tuned`: +13 %, +4 %,
-/// +2 %; 0.070 m; 0.15 V).
+/// 0.05 m/s and 0.005 rad RMS after 2 s. Measured with the default (`robust-id`) gains: IAE
+/// +6 %, +8 %, -3 %; 0.051 m; 0.165 V; 3.9 mm, 0.012 m/s, 1.1 mrad (`robust`: +12 %, +8 %,
+/// -2 %; `tuned`: +13 %, +4 %, +2 %; 0.070 m; 0.15 V).
 #[test]
 fn the_clean_flight_on_mocap_sensors_meets_its_figures() {
     let (_, ideal) = json(&["run", "--no-disturbances"]);

@@ -119,7 +119,7 @@ fn sensors_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
 }
 
 /// The seed-1 mismatch loses the vehicle with the `tuned` gains (exit 1, lost at 1.7 s) and is
-/// flown by the default (`robust`) gains, with zero violations; gusts are flown through by
+/// flown by the default (`robust-id`) gains, with zero violations; gusts are flown through by
 /// both, with position errors near a metre (`robust`, measured 0.83 and 0.87 m in x and y) or
 /// half a metre (`tuned`, 0.57 m). The old `noise` fault is refused, pointing at the sensor
 /// profiles.
@@ -131,7 +131,7 @@ fn mismatch_defeats_the_tuned_gains_gusts_do_not() {
     assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
     let (code, v) = json(&mismatch);
     assert_eq!(code, 0, "{v}");
-    assert_eq!(v["gains"], "robust");
+    assert_eq!(v["gains"], "robust-id");
     let (code, _) = json(&["run", "--faults", "noise"]);
     assert_eq!(code, 2);
     assert!(firmware_sim::faults::parse_list("noise")
@@ -262,14 +262,11 @@ fn the_readme_mismatch_batch_figure_holds() {
     assert_eq!(v["commands_out_of_range"], 0);
 }
 
-/// The `robust` preset's figures in the README, each a seeded, deterministic batch.
-/// d1, d3, d4 and d5 at full size, d2 off, 200 randomized flights on `mocap` sensors: every
-/// one completes and 191 track (`tuned`: 39 complete; with the yaw-rate loop below d3's
-/// anti-damping, 198 complete and 177 track). Exact: the batch is seeded, and which flights
-/// fail to track moves with the last bits of the estimate.
-#[test]
-fn robust_flies_the_physical_disturbances_on_sensors() {
-    let (_, v) = json(&[
+/// d1, d3, d4 and d5 at full size, d2 off, 200 randomized flights on `mocap` sensors, with
+/// `gains` (the default without): the completed and tracked fractions, with no panic and no
+/// command out of range.
+fn d2_off_on_mocap(gains: &[&str]) -> (f64, f64) {
+    let args = [
         "batch",
         "--runs",
         "200",
@@ -279,17 +276,40 @@ fn robust_flies_the_physical_disturbances_on_sensors() {
         "d2=0",
         "--sensors",
         "mocap",
-        "--gains",
-        "robust",
         "--json",
-    ]);
-    assert_eq!(v["completed_fraction"], 1.0, "{v}");
-    assert_eq!(v["tracked_fraction"], 0.955, "{v}");
+    ];
+    let (_, v) = json(&[&args[..], gains].concat());
     assert_eq!(v["panics"], 0);
     assert_eq!(v["commands_out_of_range"], 0);
+    let f = |k: &str| v[k].as_f64().unwrap();
+    (f("completed_fraction"), f("tracked_fraction"))
 }
 
-/// The paper flight with every disturbance at full size completes, at the README's IAE.
+/// The README's figures of that batch, each seeded and deterministic: with `robust` every
+/// flight completes and 191 track (`tuned`: 39 complete; with the yaw-rate loop below d3's
+/// anti-damping, 198 complete and 177 track); with the default, `robust-id`, every flight
+/// completes and 179 track. Exact: the batch is seeded, and which flights fail to track moves
+/// with the last bits of the estimate.
+#[test]
+fn robust_and_the_default_fly_the_physical_disturbances_on_sensors() {
+    assert_eq!(d2_off_on_mocap(&["--gains", "robust"]), (1.0, 0.955));
+    assert_eq!(d2_off_on_mocap(&[]), (1.0, 0.895));
+}
+
+/// The paper flight with every disturbance at full size completes, at the README's IAE, with
+/// the default gains and with `robust`.
+#[test]
+fn the_default_completes_the_paper_flight() {
+    let (code, v) = json(&["run", "--json"]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["gains"], "robust-id");
+    let iae = |a: &str| v["iae"][a].as_f64().unwrap();
+    // The README prints two decimals.
+    for (a, want) in [("x", 5.21), ("y", 11.25), ("z", 9.73)] {
+        assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
+    }
+}
+
 #[test]
 fn robust_completes_the_paper_flight() {
     let (code, v) = json(&["run", "--gains", "robust", "--json"]);

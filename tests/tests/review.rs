@@ -76,7 +76,10 @@ fn a_run_page_has_every_setting_metric_and_figure() {
         "run.html",
     );
     assert_eq!(code, 0);
-    check_page(&doc, &names("bcttc"));
+    // The default, `robust-id`, identifies C_e and k itself: the page draws them.
+    let mut figures = names("bcttc");
+    figures.push("bcttc_identified".into());
+    check_page(&doc, &figures);
     let outcome = text(&select(&doc, "section#outcome")[0]);
     assert!(outcome.contains("completed"), "{outcome}");
     let settings = text(&select(&doc, "section#settings")[0]);
@@ -123,6 +126,7 @@ fn a_compare_page_has_both_flights_and_the_comparison() {
         "compare_pd_rotor_squares".into(),
     ];
     figures.extend(names("bcttc"));
+    figures.push("bcttc_identified".into());
     figures.extend(names("pd"));
     check_page(&doc, &figures);
     let cmp = text(&select(&doc, "section#comparison")[0]);

@@ -571,8 +571,8 @@ fn compare_takes_no_ratio_over_flights_of_different_length() {
 
 /// `examples/fast-position.toml` flies the paper's flights to completion without a violation,
 /// inside the robust-flight issue's IAE bounds on x and z with every disturbance (x 5, z 8 m s)
-/// and on every axis without (no worse than `baseline` on x, y, z, and better than the
-/// default). With every disturbance its y is at the 8 m s: 8.16 as measured, and 7.48
+/// and on every axis without (no worse than `baseline` on x, y, z, and better than `robust`,
+/// its base). With every disturbance its y is at the 8 m s: 8.16 as measured, and 7.48
 /// to 8.16 over reacquire rates of 0.1 to 0.3 rad/s, so the test bounds it at 8.5, what that
 /// spread allows and no more. Without disturbances it yields yaw at the take-off's thrust cap
 /// and takes it back at 0.93 s through the reacquire turn (`YawYield::reacquire_rate`): its
@@ -592,29 +592,33 @@ fn the_fast_position_example_flies_the_paper_inside_the_iae_bounds() {
     }
     let (code, clean) = json(&["run", "--gains", gains, "--no-disturbances", "--json"]);
     let (_, base) = json(&["run", "--gains", "baseline", "--no-disturbances", "--json"]);
-    let (_, default) = json(&["run", "--no-disturbances", "--json"]);
+    let (_, robust) = json(&["run", "--gains", "robust", "--no-disturbances", "--json"]);
     assert_eq!(code, 0, "{clean}");
     no_violations(&clean);
     for axis in ["x", "y", "z"] {
         assert!(iae(&clean, axis) <= iae(&base, axis), "{axis}: {clean}");
-        assert!(iae(&clean, axis) < iae(&default, axis), "{axis}: {clean}");
+        assert!(iae(&clean, axis) < iae(&robust, axis), "{axis}: {clean}");
     }
     assert!(iae(&clean, "psi") < 1.0, "{clean}");
 }
 
-/// `examples/yaw-desaturation.toml` (the identified example with half the yaw torque level
-/// given up while a motor voltage is at its top) completes at least nine in ten flights of
-/// everything at once (the robust-flight issue's bound: every disturbance at full size, every
-/// fault, a 20 % mismatch), here over the batch's first 100 flights, and more than the
-/// identified example without it completes of the same flights. Measured: 96 and 76 of the
+/// The default, `robust-id` (the identified example with half the yaw torque level given up
+/// while a motor voltage is at its top), completes at least nine in ten flights of everything
+/// at once (the robust-flight issue's bound: every disturbance at full size, every fault, a
+/// 20 % mismatch), here over the batch's first 100 flights, and more than the identified
+/// example without the desaturation completes of the same flights. Measured: 96 and 76 of the
 /// 100, and 95.7 and 82.9 % of the 1000 (README, "Yaw last at the motors' top"); the bound
 /// is the issue's, and the flights are deterministic. Every command is in range and finite.
 #[test]
-fn the_yaw_desaturation_example_completes_nine_in_ten_of_everything_at_once() {
+fn the_default_completes_nine_in_ten_of_everything_at_once() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
-    let completed = |file: &str| {
-        let gains = dir.join(file);
-        let (_, v) = json(&[
+    let completed = |file: Option<&str>| {
+        let gains = file.map(|f| dir.join(f));
+        let gains: Vec<&str> = gains
+            .iter()
+            .flat_map(|g| ["--gains", g.to_str().unwrap()])
+            .collect();
+        let args = [
             "batch",
             "--runs",
             "100",
@@ -624,22 +628,21 @@ fn the_yaw_desaturation_example_completes_nine_in_ten_of_everything_at_once() {
             "all",
             "--mismatch",
             "0.2",
-            "--gains",
-            gains.to_str().unwrap(),
             "--json",
-        ]);
+        ];
+        let (_, v) = json(&[&args[..], &gains].concat());
         for k in [
             "panics",
             "refused",
             "non_finite_commands",
             "commands_out_of_range",
         ] {
-            assert_eq!(v[k], 0, "{file} {k}: {v}");
+            assert_eq!(v[k], 0, "{file:?} {k}: {v}");
         }
         v["completed_fraction"].as_f64().unwrap()
     };
-    let desaturated = completed("yaw-desaturation.toml");
-    assert!(desaturated >= 0.9, "{desaturated}");
-    let identified = completed("identified.toml");
-    assert!(desaturated > identified, "{desaturated} vs {identified}");
+    let default = completed(None);
+    assert!(default >= 0.9, "{default}");
+    let identified = completed(Some("identified.toml"));
+    assert!(default > identified, "{default} vs {identified}");
 }

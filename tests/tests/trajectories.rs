@@ -179,7 +179,7 @@ fn five_waypoints_from_a_file_are_flown_and_their_error_printed() {
 #[test]
 fn setpoints_of_the_paper_curve_fly_as_the_curve_itself() {
     // The Section VI curve sampled at 50 Hz, interpolated by the not-a-knot cubic spline: the
-    // IAE within 5 % of the analytic curve's (measured with the default gains: within 1.2 %).
+    // IAE within 5 % of the analytic curve's (measured with the default gains: within 0.6 %).
     let mut csv = String::from("t,x,y,z,yaw\n");
     for k in 0..=100 * 50 {
         let t = f64::from(k) / 50.0;

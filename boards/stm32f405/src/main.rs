@@ -2,7 +2,7 @@
 //!
 //! The pins are those of the Matek F405-STD (Betaflight target `MATEKF405STD`): motor outputs
 //! S1-S4 on PC6-PC9 (TIM8 CH1-CH4), the battery divider on PC5 (ADC1 IN15, 1:11), an 8 MHz
-//! crystal. The loop runs at 1 kHz from SysTick, with the BCTTC and the `robust` gains
+//! crystal. The loop runs at 1 kHz from SysTick, with the BCTTC and the `robust-id` gains
 //! designed for the consistent model (`firmware::replay::replay_config`).
 //!
 //! What it does not do yet: there is no IMU, pose or ESC-telemetry driver. The state source is a

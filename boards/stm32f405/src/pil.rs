@@ -3,7 +3,7 @@
 //! vehicle (`firmware-sim pil --serial` on a board, `firmware-sim pil --qemu` in QEMU's
 //! `netduinoplus2`).
 //!
-//! What it flies is fixed at build time: the BCTTC with the `robust` gains of the consistent
+//! What it flies is fixed at build time: the BCTTC with the `robust-id` gains of the consistent
 //! model at 1 kHz (`firmware::replay::replay_config`), the paper's Section VI trajectory, and
 //! the full state as its input (`--sensors ideal`). Its [`wire::fingerprint`] says so in the
 //! answer to `Hello`, and the simulator refuses to fly any other configuration against it.

@@ -133,6 +133,13 @@ pub struct DesignSpec {
     pub reference_shaping: Option<f32>,
     /// [`Options::dead_zone_inverse`].
     pub dead_zone_inverse: bool,
+    /// [`Options::back_emf_identification`]: its time constant, s.
+    pub back_emf_identification: Option<f32>,
+    /// [`Options::drag_identification`]: its time constant, s.
+    pub drag_identification: Option<f32>,
+    /// [`Options::yaw_desaturation`]: the share of the yaw torque level given up while a motor
+    /// voltage is at its top, in (0, 1).
+    pub yaw_desaturation: Option<f32>,
 }
 
 /// The poles of `robust`'s setpoint shaper ([`Options::reference_shaping`]), 1/s: a 1 m step
@@ -166,6 +173,18 @@ pub const ROBUST_ATTITUDE_OBSERVER: f32 = 1.0;
 /// (`matrix --runs 20 --seed 1`) 96.0 and 93.2 %, every subset completed in 95 % of its
 /// flights or more at both.
 pub const ROBUST_YAW_RATE_ERROR: f32 = 1.0;
+
+/// `robust-id`'s time constant of both identifications ([`Options::back_emf_identification`],
+/// [`Options::drag_identification`]), s: slow against the motor loop, so that the feed-forward
+/// and the levels it moves follow the vehicle, not its transients; fast against a battery's
+/// sag. `k` is within 3 % of the plant's after 5 s in every one of 200 mismatched flights
+/// without disturbances (median 0.41 %).
+pub const ROBUST_ID_IDENTIFICATION_S: f32 = 1.0;
+
+/// `robust-id`'s [`Options::yaw_desaturation`]: the share of the yaw torque level given up while
+/// a motor voltage is at its top. Over the first 300 flights of `batch --runs 1000 --seed 1
+/// --faults all --mismatch 0.2`, 0.3, 0.5 and 0.7 complete 95.0, 96.3 and 95.0 %.
+pub const ROBUST_ID_YAW_DESATURATION: f32 = 0.5;
 
 /// The bandwidths and authorities a design was built from.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -259,11 +278,14 @@ impl DesignSpec {
             max_yaw_rate: None,
             reference_shaping: None,
             dead_zone_inverse: false,
+            back_emf_identification: None,
+            drag_identification: None,
+            yaw_desaturation: None,
         }
     }
 
-    /// The ratios of the `robust` preset, the harness's default and the one the MCU replay and
-    /// the processor-in-the-loop image fly: [`DesignSpec::tuned`] with the roll/pitch rate loop
+    /// The ratios of the `robust` preset, on which the default [`DesignSpec::robust_id`] is
+    /// built: [`DesignSpec::tuned`] with the roll/pitch rate loop
     /// sized for a rate error of 2.75 rad/s instead of 2.03 (every stage above it 1.36 times
     /// slower), the reference fed forward (1 rad/s) and the observer on the propeller speeds
     /// (20 1/s), and a motor-loop integral corner at 1.5 times its bandwidth (`K_5 = 15 1/s`
@@ -296,6 +318,33 @@ impl DesignSpec {
         s.dead_zone_inverse = true;
         s.attitude_observer = Some(ROBUST_ATTITUDE_OBSERVER);
         s.yaw_yield.drift_lost = ROBUST_DRIFT_LOST;
+        s
+    }
+
+    /// The ratios of the `robust-id` preset, the harness's default and the one the MCU replay
+    /// and the processor-in-the-loop image fly: [`DesignSpec::robust`], with the vehicle's own
+    /// motor-level constants identified in flight and yaw last at the motors' real top.
+    /// - The back-EMF constant `C_e` of (17) ([`Options::back_emf_identification`], time
+    ///   constant [`ROBUST_ID_IDENTIFICATION_S`]), from the commanded voltages and the measured
+    ///   motor speeds.
+    /// - The drag factor `k` of (13) and (15) ([`Options::drag_identification`], the same time
+    ///   constant), from the measured motor and propeller speeds.
+    /// - While any motor voltage is at the top of the ESC range, the yaw torque level of
+    ///   (34)-(36) gives up [`ROBUST_ID_YAW_DESATURATION`] of itself
+    ///   ([`Options::yaw_desaturation`]).
+    ///
+    /// Proposition 1's levels then follow the vehicle's constants, as they follow the battery,
+    /// and a weak motor or a sagged battery that reaches its top voltage inside them takes the
+    /// yaw torque first. Chosen, as `robust` was, for its worst case over distributions: of
+    /// `batch --runs 1000 --seed 1 --faults all --mismatch 0.2` it completes 95.7 % where
+    /// `robust` completes 63.5 %, and of its 20 seeded ±10 % perturbations 19 pass where
+    /// `robust`'s pass 16. What it costs: about 5 points of tracking in the d2-off batch on
+    /// `mocap` (the project's errata, "The default: robust-id").
+    pub const fn robust_id() -> Self {
+        let mut s = Self::robust();
+        s.back_emf_identification = Some(ROBUST_ID_IDENTIFICATION_S);
+        s.drag_identification = Some(ROBUST_ID_IDENTIFICATION_S);
+        s.yaw_desaturation = Some(ROBUST_ID_YAW_DESATURATION);
         s
     }
 
@@ -453,6 +502,9 @@ fn options_of(spec: &DesignSpec) -> Options {
     o.max_yaw_rate = spec.max_yaw_rate;
     o.reference_shaping = spec.reference_shaping;
     o.dead_zone_inverse = spec.dead_zone_inverse;
+    o.back_emf_identification = spec.back_emf_identification;
+    o.drag_identification = spec.drag_identification;
+    o.yaw_desaturation = spec.yaw_desaturation;
     o
 }
 

@@ -46,7 +46,7 @@ impl Identifier {
     pub fn new(tau_s: f32, dt: f32, k: f32, prop: &[f32; 4]) -> Self {
         let squares: f32 = prop.iter().map(|w| w * w).sum();
         Self {
-            sums: LowPassRatio::new(tau_s, dt, k * squares, squares),
+            sums: LowPassRatio::new(tau_s, dt, k * squares, squares, MIN_SQUARES),
         }
     }
 

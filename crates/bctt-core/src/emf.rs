@@ -48,7 +48,7 @@ impl Identifier {
         let speeds: f32 = motor.iter().sum();
         let volts = ce_eta * speeds;
         Self {
-            sums: LowPassRatio::new(tau_s, dt, volts, speeds),
+            sums: LowPassRatio::new(tau_s, dt, volts, speeds, MIN_SPEED_SUM),
             applied: volts,
         }
     }
@@ -89,6 +89,28 @@ mod tests {
         // 10 time constants after the step: e^-10 of the 20 % start is 1e-5; f32 sums of
         // 10 000 periods leave about 1e-5 relative.
         assert!((got / truth - 1.0).abs() < 1e-4, "{got} against {truth}");
+    }
+
+    /// A start from rest: no ratio while the motors spin up, for one time constant above the
+    /// floor (99 periods at 0.1 s), then the low-passes start at the 100th sample. A spin-up
+    /// at twice the steady voltage, which a start at rest into the ratio would carry for
+    /// seconds, is left out but for the one sample that starts them: its 100 % excess decays
+    /// as `e^(-t / tau)`, 0.67 % after five time constants (within 1 %).
+    #[test]
+    fn a_start_from_rest_leaves_the_spin_up_out() {
+        let truth = 0.0415 * 0.9;
+        let w = [200.0; 4];
+        let steady: f32 = w.iter().map(|s| truth * s).sum();
+        let mut id = Identifier::new(0.1, DT, truth, &[0.0; 4]);
+        for k in 0..99 {
+            assert_eq!(id.step(&w, 2.0 * steady), None, "period {k}");
+        }
+        let mut last = None;
+        for _ in 0..500 {
+            last = id.step(&w, steady);
+        }
+        let got = last.unwrap();
+        assert!((got / truth - 1.0).abs() < 0.01, "{got} against {truth}");
     }
 
     #[test]

@@ -61,7 +61,10 @@ pub(crate) fn wrap_pi(a: f32) -> f32 {
 
 /// Two signals low-passed with one time constant, and their ratio: what an identification
 /// from a steady-state balance takes (`crate::emf`, `crate::drag`). The transients of the two
-/// enter both low-passes alike and average out over the time constant.
+/// enter both low-passes alike and average out over the time constant. A start below the
+/// least denominator (motors at rest) takes no sample until the denominator has been above it
+/// for one time constant, and then starts the low-passes at that sample: a spin-up from
+/// rest is one transient that does not average out.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct LowPassRatio {
     /// `1 - e^(-dt / tau)`.
@@ -70,22 +73,43 @@ pub(crate) struct LowPassRatio {
     num: f32,
     /// The low-passed denominator.
     den: f32,
+    /// Periods still to wait with the denominator above its least before the first sample
+    /// (0: sampling).
+    wait: u32,
 }
 
 impl LowPassRatio {
-    /// Time constant `tau_s` at a period of `dt` (s), started at `num` and `den`.
-    pub fn new(tau_s: f32, dt: f32, num: f32, den: f32) -> Self {
+    /// Time constant `tau_s` at a period of `dt` (s), started at `num` and `den`; when `den`
+    /// is below `min_den`, sampling waits as the type says.
+    pub fn new(tau_s: f32, dt: f32, num: f32, den: f32, min_den: f32) -> Self {
+        let wait = if den >= min_den {
+            0
+        } else {
+            // At least one period; a time constant of many periods fits u32 for any tau_s a
+            // configuration accepts (both are validated positive and finite).
+            libm::ceilf(tau_s / dt).max(1.0) as u32
+        };
         Self {
             gain: 1.0 - libm::expf(-dt / tau_s),
             num,
             den,
+            wait,
         }
     }
 
     /// One period on the samples `num` and `den`; their low-passed ratio, `None` while the
-    /// low-passed denominator is below `min_den`.
+    /// low-passed denominator is below `min_den` or the start waits.
     #[inline]
     pub fn step(&mut self, num: f32, den: f32, min_den: f32) -> Option<f32> {
+        if self.wait > 0 {
+            if den >= min_den {
+                self.wait -= 1;
+            }
+            if self.wait > 0 {
+                return None;
+            }
+            (self.num, self.den) = (num, den);
+        }
         self.num += self.gain * (num - self.num);
         self.den += self.gain * (den - self.den);
         (self.den >= min_den).then(|| self.num / self.den)

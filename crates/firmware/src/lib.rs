@@ -469,7 +469,8 @@ where
             .map_err(Fault::Controller)?;
         // Identifications that run after the command, the BCTTC's of the back-EMF constant
         // and of the drag factor, are flown by images built with the `back-emf` or the
-        // `drag-identification` feature only: the reference image stays without their code.
+        // `drag-identification` feature only (the STM32F405 image has both): an image for a
+        // controller without them stays without their code.
         #[cfg(any(feature = "back-emf", feature = "drag-identification"))]
         self.controller.observe(&meas, &out.voltages);
         let mut duties = [0u16; 4];

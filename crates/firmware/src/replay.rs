@@ -96,11 +96,11 @@ impl Record {
     }
 }
 
-/// The controller configuration of a replay: the consistent nominal model, the `robust` gains
+/// The controller configuration of a replay: the consistent nominal model, the `robust-id` gains
 /// (the harness's default) designed for it, 1 kHz: what the recorded SIL flight flies.
 pub fn replay_config() -> Option<Config> {
     let model = NominalModel::consistent();
-    let d = design(&model, &DesignSpec::robust()).ok()?;
+    let d = design(&model, &DesignSpec::robust_id()).ok()?;
     Config::try_new(model, d.gains, d.options, REPLAY_DT_S).ok()
 }
 

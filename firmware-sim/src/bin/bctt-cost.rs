@@ -1,5 +1,6 @@
 //! The workload `scripts/cost.sh` measures under callgrind: one of
-//! `bctt` (10 000 `Bctt::step`), `pd` (10 000 PD steps), `plant` (10 000 RK4 substeps) or
+//! `bctt` (10 000 `Bctt::step`, each followed by the identifications of
+//! `FlightController::observe` the flight loop runs after it), `pd` (10 000 PD steps), `plant` (10 000 RK4 substeps) or
 //! `estimator` (10 000 estimator steps on the flight's ideal sensor readings, a pose fix every
 //! tenth tick), each
 //! replaying inputs recorded from a paper flight after a 5 s warm-up, so the controller state
@@ -7,6 +8,7 @@
 //! functions `measure_*`; callgrind collects only inside them.
 
 use bctt_core::{Bctt, Measurement, Pd, PdGains, Reference};
+use firmware::FlightController;
 use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
 use firmware_sim::observe::{Observer, Row};
 use firmware_sim::sim::{self, measure};
@@ -34,6 +36,8 @@ fn measure_bctt(c: &mut Bctt, inputs: &[(Measurement, Reference, State, [f64; 4]
     let mut acc = 0.0;
     for (m, r, ..) in inputs {
         if let Ok(cmd) = c.step(black_box(m), black_box(r)) {
+            // The identifications that run after the command, as the flight loop calls them.
+            FlightController::observe(c, m, &cmd.voltages);
             acc += cmd.voltages[0];
         }
     }

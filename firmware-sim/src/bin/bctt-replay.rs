@@ -1,7 +1,7 @@
 //! Record a SIL flight's firmware inputs, and replay a recording through the flight loop.
 //!
 //! ```text
-//! bctt-replay record FILE [TICKS]   fly the paper flight (robust gains, every disturbance at
+//! bctt-replay record FILE [TICKS]   fly the paper flight (robust-id gains, every disturbance at
 //!                                   full size, 1 kHz) for TICKS ticks (default 10 000), write
 //!                                   what the firmware read each tick, and check that replaying
 //!                                   it gives the SIL's own voltages tick for tick
