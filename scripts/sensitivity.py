@@ -2,7 +2,7 @@
 """Sensitivity of the default design (issue "Robust flight", acceptance "Sensitivity").
 
 Draws N seeded perturbations of `DesignSpec::robust_id`, the default: every scalar design ratio
-of `robust` (the 18 of the `[design]` table), the yaw-rate bound, the attitude observer's
+of `robust` (the 18 of the `[design]` table), `robust-id`'s yaw-rate bound, the attitude observer's
 bandwidth and the yaw supervisor's `drift_lost`, each scaled by its own factor uniform in
 [1 - S, 1 + S] (Python's `random`, seeded), and the time constants of its two identifications
 and its yaw desaturation's share, drawn from a stream of their own (so that draw i scales the
@@ -18,8 +18,8 @@ the matrix.
 `--design robust` perturbs the `robust` preset: the same ratios, without the three options.
 `--design fast-position` perturbs `examples/fast-position.toml` instead: its velocity-filter,
 velocity and vertical ratios, and its yaw hold and reacquire rate beside `drift_lost`.
-`--design yaw-desaturation` perturbs `examples/yaw-desaturation.toml`, which is `robust-id`
-written out over `robust`: the same draws as `--design robust-id`.
+`--design yaw-desaturation` perturbs `examples/yaw-desaturation.toml`: the draws of
+`--design robust-id` with `robust`'s yaw-rate bound (0.5 rad/s) in place of `robust-id`'s.
 
 Needs the release build: `cargo build --release -p firmware-sim`.
 """
@@ -60,26 +60,29 @@ DRIFT_LOST = 0.05  # ROBUST_DRIFT_LOST, rad/s
 FAST_POSITION = {"velocity_ratio": 1.0, "velocity_filter_ratio": 2.0, "vertical_ratio": 1.5}
 FAST_YAW = {"thrust_hold_s": 0.5, "reacquire_rate": 0.2}
 
-# DesignSpec::robust_id over robust (examples/yaw-desaturation.toml): its options beyond robust's.
+# DesignSpec::robust_id over robust: its yaw-rate bound, and its options beyond robust's.
+ROBUST_ID_MAX_YAW_RATE = 0.25
 DESATURATION = {"back_emf_identification": 1.0, "drag_identification": 1.0, "yaw_desaturation": 0.5}
 
 
 def design(name):
-    """The design ratios, the yaw supervisor's extra fields and the extra options of `name`,
-    in drawing order."""
+    """The design ratios, the yaw supervisor's extra fields, the extra options and the
+    yaw-rate bound of `name`, in drawing order."""
     if name == "robust":
-        return ROBUST, {}, {}
-    if name in ("robust-id", "yaw-desaturation"):
-        return ROBUST, {}, DESATURATION
+        return ROBUST, {}, {}, MAX_YAW_RATE
+    if name == "robust-id":
+        return ROBUST, {}, DESATURATION, ROBUST_ID_MAX_YAW_RATE
+    if name == "yaw-desaturation":
+        return ROBUST, {}, DESATURATION, MAX_YAW_RATE
     ratios = {}
     for key, value in ROBUST.items():
         ratios[key] = FAST_POSITION.get(key, value)
         if key == "velocity_filter_ratio":
             ratios["vertical_ratio"] = FAST_POSITION["vertical_ratio"]
-    return ratios, FAST_YAW, {}
+    return ratios, FAST_YAW, {}, MAX_YAW_RATE
 
 
-def draw_file(rng, spread, ratios, yaw, extra, extra_rng):
+def draw_file(rng, spread, ratios, yaw, extra, extra_rng, max_yaw_rate):
     """A gains file of one draw of the design `ratios` (and the yaw fields `yaw`), and the
     factors drawn; the options `extra` are drawn from their own stream `extra_rng`, so that
     `rng` draws what it draws without them."""
@@ -98,7 +101,7 @@ def draw_file(rng, spread, ratios, yaw, extra, extra_rng):
             lines.append(f"{key} = {scale(value)!r}")
     lines += [
         "[options]",
-        f"max_yaw_rate = {scale(MAX_YAW_RATE)!r}",
+        f"max_yaw_rate = {scale(max_yaw_rate)!r}",
         f"attitude_observer = {scale(ATTITUDE_OBSERVER)!r}",
         "yaw_yield = { "
         + ", ".join(
@@ -133,7 +136,7 @@ def main():
         default="robust-id",
     )
     a = p.parse_args()
-    ratios, yaw, extra = design(a.design)
+    ratios, yaw, extra, max_yaw_rate = design(a.design)
     if not BIN.exists():
         sys.exit("build first: cargo build --release -p firmware-sim")
     out = ROOT / a.out
@@ -144,7 +147,7 @@ def main():
     rows = []
     start = time.time()
     for i in range(a.draws):
-        text, factors = draw_file(rng, a.spread, ratios, yaw, extra, extra_rng)
+        text, factors = draw_file(rng, a.spread, ratios, yaw, extra, extra_rng, max_yaw_rate)
         path = out / f"draw{i:02}.toml"
         path.write_text(text)
         paper = fly(["run", "--gains", str(path), "--json"])

@@ -306,17 +306,19 @@ fn the_back_emf_and_drag_identifications_are_the_defaults_and_a_file_sets_or_ref
     assert_eq!(both.options, want);
     assert_eq!(both.gains, robust.gains);
     // `examples/yaw-desaturation.toml`: the identified example with half the yaw level given
-    // up at a motor's top voltage, which is the default `robust-id`, gains and options.
+    // up at a motor's top voltage. The default `robust-id` is that with the yaw-rate feedback
+    // held within 0.25 rad/s: the same gains, as the bound is an option.
     let file =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/yaw-desaturation.toml");
     let desat = firmware_sim::gains_file::resolve(file.to_str().unwrap(), &model).unwrap();
     want.yaw_desaturation = Some(0.5);
     assert_eq!(desat.options, want);
     assert_eq!(desat.gains, robust.gains);
+    want.max_yaw_rate = Some(bctt_core::design::ROBUST_ID_MAX_YAW_RATE);
     assert_eq!((default.options, default.gains), (want, robust.gains));
     let named = firmware_sim::gains_file::resolve("robust-id", &model).unwrap();
     assert_eq!((named.options, named.gains), (want, robust.gains));
-    // `examples/nominal-constants.toml`: the default with all three off, which is `robust`.
+    // `examples/nominal-constants.toml`: the default with its four additions off: `robust`.
     let file =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/nominal-constants.toml");
     let nominal = firmware_sim::gains_file::resolve(file.to_str().unwrap(), &model).unwrap();

@@ -288,12 +288,12 @@ fn d2_off_on_mocap(gains: &[&str]) -> (f64, f64) {
 /// The README's figures of that batch, each seeded and deterministic: with `robust` every
 /// flight completes and 191 track (`tuned`: 39 complete; with the yaw-rate loop below d3's
 /// anti-damping, 198 complete and 177 track); with the default, `robust-id`, every flight
-/// completes and 179 track. Exact: the batch is seeded, and which flights fail to track moves
+/// completes and 197 track (179 with `robust`'s yaw-rate bound of 0.5 rad/s). Exact: the batch is seeded, and which flights fail to track moves
 /// with the last bits of the estimate.
 #[test]
 fn robust_and_the_default_fly_the_physical_disturbances_on_sensors() {
     assert_eq!(d2_off_on_mocap(&["--gains", "robust"]), (1.0, 0.955));
-    assert_eq!(d2_off_on_mocap(&[]), (1.0, 0.895));
+    assert_eq!(d2_off_on_mocap(&[]), (1.0, 0.985));
 }
 
 /// The paper flight with every disturbance at full size completes, at the README's IAE, with
@@ -305,7 +305,7 @@ fn the_default_completes_the_paper_flight() {
     assert_eq!(v["gains"], "robust-id");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
     // The README prints two decimals.
-    for (a, want) in [("x", 5.21), ("y", 11.25), ("z", 9.73)] {
+    for (a, want) in [("x", 5.06), ("y", 10.71), ("z", 9.63)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }
 }

@@ -603,11 +603,11 @@ fn the_fast_position_example_flies_the_paper_inside_the_iae_bounds() {
 }
 
 /// The default, `robust-id` (the identified example with half the yaw torque level given up
-/// while a motor voltage is at its top), completes at least nine in ten flights of everything
-/// at once (the robust-flight issue's bound: every disturbance at full size, every fault, a
-/// 20 % mismatch), here over the batch's first 100 flights, and more than the identified
-/// example without the desaturation completes of the same flights. Measured: 96 and 76 of the
-/// 100, and 95.7 and 82.9 % of the 1000 (README, "Yaw last at the motors' top"); the bound
+/// while a motor voltage is at its top, and the yaw-rate feedback within 0.25 rad/s),
+/// completes at least nine in ten flights of everything at once (the robust-flight issue's
+/// bound: every disturbance at full size, every fault, a 20 % mismatch), here over the
+/// batch's first 100 flights, and more than the identified example completes of the same
+/// flights. Measured: 97 and 76 of the 100 (README, "Yaw last at the motors' top"); the bound
 /// is the issue's, and the flights are deterministic. Every command is in range and finite.
 #[test]
 fn the_default_completes_nine_in_ten_of_everything_at_once() {

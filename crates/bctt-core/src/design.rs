@@ -186,6 +186,16 @@ pub const ROBUST_ID_IDENTIFICATION_S: f32 = 1.0;
 /// --faults all --mismatch 0.2`, 0.3, 0.5 and 0.7 complete 95.0, 96.3 and 95.0 %.
 pub const ROBUST_ID_YAW_DESATURATION: f32 = 0.5;
 
+/// `robust-id`'s [`Options::max_yaw_rate`], rad/s: the feedback part of the yaw-rate command
+/// within this of the yaw reference's own rate. With the identifications and the
+/// desaturation, a yaw captured again after a yield meets d3's anti-damping at the
+/// reference's yaw rate, and at 0.5 rad/s the yaw-rate loop asked for torques that spread the
+/// rotor pairs to their top (309 against 220 rad/s) until yaw yielded again, each time with
+/// the position 0.5 to 0.8 m off. Over `batch --runs 200 --seed 1 --dist-scale d2=0 --sensors
+/// mocap`, 0.2, 0.25, 0.3, 0.35, 0.4 and 0.5 rad/s track 192, 197, 194, 185, 173 and 179 of
+/// the 200 (`robust`: 191).
+pub const ROBUST_ID_MAX_YAW_RATE: f32 = 0.25;
+
 /// The bandwidths and authorities a design was built from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -332,19 +342,19 @@ impl DesignSpec {
     /// - While any motor voltage is at the top of the ESC range, the yaw torque level of
     ///   (34)-(36) gives up [`ROBUST_ID_YAW_DESATURATION`] of itself
     ///   ([`Options::yaw_desaturation`]).
+    /// - The feedback part of the yaw-rate command held within [`ROBUST_ID_MAX_YAW_RATE`] of
+    ///   the yaw reference's own rate ([`Options::max_yaw_rate`]; `robust` 0.5 rad/s).
     ///
     /// Proposition 1's levels then follow the vehicle's constants, as they follow the battery,
     /// and a weak motor or a sagged battery that reaches its top voltage inside them takes the
-    /// yaw torque first. Chosen, as `robust` was, for its worst case over distributions: of
-    /// `batch --runs 1000 --seed 1 --faults all --mismatch 0.2` it completes 95.7 % where
-    /// `robust` completes 63.5 %, and of its 20 seeded ±10 % perturbations 19 pass where
-    /// `robust`'s pass 16. What it costs: about 5 points of tracking in the d2-off batch on
-    /// `mocap` (the project's errata, "The default: robust-id").
+    /// yaw torque first. Chosen, as `robust` was, for its worst case over distributions (the
+    /// project's errata, "The default: robust-id").
     pub const fn robust_id() -> Self {
         let mut s = Self::robust();
         s.back_emf_identification = Some(ROBUST_ID_IDENTIFICATION_S);
         s.drag_identification = Some(ROBUST_ID_IDENTIFICATION_S);
         s.yaw_desaturation = Some(ROBUST_ID_YAW_DESATURATION);
+        s.max_yaw_rate = Some(ROBUST_ID_MAX_YAW_RATE);
         s
     }
 
