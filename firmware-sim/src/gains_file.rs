@@ -6,10 +6,11 @@
 //! flown by [`bctt_core::design()`] from [`DesignSpec::tuned`], chosen on the paper flight),
 //! `robust` (designed from [`DesignSpec::robust`], chosen on distributions) and `robust-id`
 //! (the default, [`DesignSpec::robust_id`]: `robust` with the back-EMF constant and the drag
-//! factor identified in flight and yaw last at the motors' top). A file starts from a preset
-//! (`base = "robust-id"`, the default) or from a `[design]` table (any [`DesignSpec`] field
-//! except the yaw supervisor and the three options of `robust-id`, over the spec of its base,
-//! `robust-id`, `robust` or `tuned`, designed for the parameters flown), and
+//! factor identified in flight, yaw last at the motors' top and a tighter yaw-rate bound). A
+//! file starts from a preset (`base = "robust-id"`, the default) or from a `[design]` table
+//! (the ratios and filter time constants of [`DesignSpec`]; the yaw supervisor, the yaw-rate
+//! bound and the identifications go in `[options]`) over the spec of its base (`robust-id`,
+//! `robust` or `tuned`), designed for the parameters flown, and
 //! overrides any gain under its `Gains` field name
 //! (`p11, p12, p2, p3, p4, p5, k11, k12, k2, k4, k5, beta, gamma_l, gamma_rho, kappa_l,
 //! kappa_rho, tanh_width, filter_tc`), plus an `[options]` table (`priority =

@@ -16,7 +16,8 @@
 //! Printed, one `name value` a line: `ticks`, `hash` (the same FNV-1a as `bctt-replay hash`),
 //! `systick_per_kinsn` (SysTick counts per 1000 instructions), `tick_instructions` and
 //! `bctt_instructions` (mean per tick: the whole flight-loop tick, and the controller's step
-//! with the identifications that follow it, `FlightController::observe`), `stack_bytes` (the high-water mark).
+//! with the identifications that follow it, `FlightController::observe`), `stack_bytes` (the
+//! high-water mark).
 
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_semihosting::{debug, hprintln, nr, syscall};

@@ -178,12 +178,13 @@ pub const ROBUST_YAW_RATE_ERROR: f32 = 1.0;
 /// [`Options::drag_identification`]), s: slow against the motor loop, so that the feed-forward
 /// and the levels it moves follow the vehicle, not its transients; fast against a battery's
 /// sag. `k` is within 3 % of the plant's after 5 s in every one of 200 mismatched flights
-/// without disturbances (median 0.41 %).
+/// without disturbances (median 0.42 %, worst 0.95 %).
 pub const ROBUST_ID_IDENTIFICATION_S: f32 = 1.0;
 
 /// `robust-id`'s [`Options::yaw_desaturation`]: the share of the yaw torque level given up while
 /// a motor voltage is at its top. Over the first 300 flights of `batch --runs 1000 --seed 1
-/// --faults all --mismatch 0.2`, 0.3, 0.5 and 0.7 complete 95.0, 96.3 and 95.0 %.
+/// --faults all --mismatch 0.2`, 0.3, 0.5 and 0.7 complete 95.0, 96.3 and 95.0 % (with
+/// `robust`'s yaw-rate bound, before [`ROBUST_ID_MAX_YAW_RATE`]).
 pub const ROBUST_ID_YAW_DESATURATION: f32 = 0.5;
 
 /// `robust-id`'s [`Options::max_yaw_rate`], rad/s: the feedback part of the yaw-rate command

@@ -1,6 +1,7 @@
 //! The workload `scripts/cost.sh` measures under callgrind: one of
 //! `bctt` (10 000 `Bctt::step`, each followed by the identifications of
-//! `FlightController::observe` the flight loop runs after it), `pd` (10 000 PD steps), `plant` (10 000 RK4 substeps) or
+//! `FlightController::observe` the flight loop runs after it), `pd` (10 000 PD steps),
+//! `plant` (10 000 RK4 substeps) or
 //! `estimator` (10 000 estimator steps on the flight's ideal sensor readings, a pose fix every
 //! tenth tick), each
 //! replaying inputs recorded from a paper flight after a 5 s warm-up, so the controller state
