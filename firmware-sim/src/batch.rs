@@ -147,7 +147,7 @@ pub struct WorstViolation {
     pub ticks: u64,
 }
 
-/// Nearest-rank percentiles of one axis' IAE over the completed flights (m s; psi rad s).
+/// Nearest-rank percentiles of one figure over the flights it is taken on, in its units.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Percentiles {
     /// Median.
@@ -246,6 +246,11 @@ pub struct Summary {
     pub faults_latched: u64,
     /// IAE percentiles over the completed flights.
     pub iae_percentiles: IaePercentiles,
+    /// Percentiles of each completed flight's largest position error after 20 s, the worst of
+    /// x, y and z, m: what [`TRACK_LIMIT_M`] is held against, so that a bound of one's own can
+    /// be read off (every flight within `b` when `max < b`). `None` (JSON `null`) when no
+    /// completed flight flew past 20 s.
+    pub error_after_20s: Option<Percentiles>,
     /// The worst constraint violation, if any.
     pub worst_violation: Option<WorstViolation>,
     /// The first 20 failures.
@@ -290,14 +295,14 @@ impl Summary {
         }
     }
 
-    /// Count one flown flight; its completed IAE go to `iae`.
-    fn flown(
-        &mut self,
-        i: usize,
-        r: &FlightResult,
-        iae: &mut [Vec<f64>; 4],
-        lost_at: &mut Vec<f64>,
-    ) {
+    /// Count one flown flight; its completed IAE go to `iae`, and its largest position error
+    /// after 20 s to `error`.
+    fn flown(&mut self, i: usize, r: &FlightResult, lists: &mut Lists) {
+        let Lists {
+            iae,
+            lost_at,
+            error,
+        } = lists;
         self.ticks += r.ticks;
         let v = &r.metrics.violations;
         self.non_finite_commands += v.non_finite;
@@ -312,6 +317,9 @@ impl Summary {
         } else {
             for (a, list) in iae.iter_mut().enumerate() {
                 list.push(r.metrics.iae[a]);
+            }
+            if let Some(m) = r.metrics.after_20s() {
+                error.push(m[0].max(m[1]).max(m[2]));
             }
             self.max_voltage_chatter_v = self
                 .max_voltage_chatter_v
@@ -349,6 +357,17 @@ impl Summary {
     }
 }
 
+/// What a summary takes percentiles of, gathered flight by flight.
+#[derive(Default)]
+struct Lists {
+    /// IAE of the completed flights, per axis.
+    iae: [Vec<f64>; 4],
+    /// When the lost flights were lost, s.
+    lost_at: Vec<f64>,
+    /// The completed flights' largest position error after 20 s, m.
+    error: Vec<f64>,
+}
+
 /// The summary of a batch's outcomes.
 pub fn summary(
     outcomes: &[FlightOutcome],
@@ -374,6 +393,7 @@ pub fn summary(
         commands_out_of_range: 0,
         faults_latched: 0,
         iae_percentiles: IaePercentiles::default(),
+        error_after_20s: None,
         worst_violation: None,
         failures: Vec::new(),
         failure_modes: FailureModes::default(),
@@ -381,11 +401,10 @@ pub fn summary(
         ticks_per_flight,
         timing: Timing::default(),
     };
-    let mut iae: [Vec<f64>; 4] = Default::default();
-    let mut lost_at = Vec::new();
+    let mut lists = Lists::default();
     for (i, o) in outcomes.iter().enumerate() {
         match o {
-            FlightOutcome::Flown(r) => s.flown(i, r, &mut iae, &mut lost_at),
+            FlightOutcome::Flown(r) => s.flown(i, r, &mut lists),
             FlightOutcome::Panicked(msg) => {
                 s.panics += 1;
                 s.fail(i, None, format!("panic: {msg}"));
@@ -396,6 +415,11 @@ pub fn summary(
             }
         }
     }
+    let Lists {
+        mut iae,
+        mut lost_at,
+        mut error,
+    } = lists;
     let completed = iae[0].len();
     let pct = |list: &mut Vec<f64>| {
         list.sort_by(f64::total_cmp);
@@ -406,6 +430,7 @@ pub fn summary(
         })
     };
     s.failure_modes.lost_at_s = pct(&mut lost_at);
+    s.error_after_20s = pct(&mut error);
     let [x, y, z, psi] = &mut iae;
     s.iae_percentiles = IaePercentiles {
         x: pct(x),
@@ -465,6 +490,13 @@ pub fn table(v: &Summary) -> String {
             ),
             None => writeln!(s, "  {a:<4} {:>10} {:>10} {:>10}", "—", "—", "—"),
         };
+    }
+    if let Some(p) = v.error_after_20s {
+        let _ = writeln!(
+            s,
+            "largest position error after 20 s over completed flights: p50 {:.3}, p95 {:.3}, max {:.3} m",
+            p.p50, p.p95, p.max
+        );
     }
     let f = &v.failure_modes;
     let lost = f.tilt + f.position + f.non_finite + f.firmware_fault + f.link;

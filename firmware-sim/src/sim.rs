@@ -9,7 +9,7 @@ use crate::metrics::Metrics;
 use crate::observe::{Observer, Row};
 use crate::sensors::{Sensing, SensorModel};
 use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
-use bctt_core::{Bctt, Config, Measurement, Pd, Reference, Trajectory};
+use bctt_core::{Bctt, Config, Measurement, NominalModel, Pd, Reference, Trajectory};
 use firmware::wire::{Answer, Inputs, Node, Samples, ToHost};
 use firmware::{ControlOutput, FlightController, FlightLoop};
 use nalgebra::Vector4;
@@ -148,16 +148,30 @@ pub enum Loss {
     Link,
 }
 
-/// Build the controller of a spec.
+/// The model the controller of a spec is built on: the spec's nominal model, and on modelled
+/// sensors a top motor speed `w_e^m` less what the estimate's motor speeds may lie from the
+/// truth ([`crate::sensors::motor_speed_margin`]). The speed guard of (28) holds the speed it
+/// is fed, so that on an estimate it must hold it that much lower for the motors to stay
+/// below `w_e^m`; Proposition 1's levels follow the lower top.
+pub fn controller_model(spec: &FlightSpec) -> Result<NominalModel, SimError> {
+    let mut m = spec.nominal;
+    if let Sensing::Modelled { profile, .. } = &spec.sensors {
+        m.we_max -= crate::sensors::motor_speed_margin(profile, spec.rate_hz, &m)
+            .map_err(|e| SimError::Spec(format!("sensors: {e}")))?;
+    }
+    Ok(m)
+}
+
+/// Build the controller of a spec, on [`controller_model`].
 pub fn build_controller(spec: &FlightSpec, dt: f32) -> Result<AnyController, SimError> {
     let meas = measure(&spec.initial);
+    let model = controller_model(spec)?;
     Ok(match &spec.controller {
         ControllerSpec::Bcttc { gains, options, .. } => {
-            let cfg =
-                Config::try_new(spec.nominal, **gains, *options, dt).map_err(SimError::Config)?;
+            let cfg = Config::try_new(model, **gains, *options, dt).map_err(SimError::Config)?;
             AnyController::Bctt(Box::new(Bctt::new(cfg, &meas)))
         }
-        ControllerSpec::Pd { gains, .. } => AnyController::Pd(Pd::new(spec.nominal, *gains)),
+        ControllerSpec::Pd { gains, .. } => AnyController::Pd(Pd::new(model, *gains)),
     })
 }
 

@@ -46,8 +46,8 @@ fn ideal_sensors_estimate_the_truth_exactly() {
 /// no violation, each axis's IAE within 15 % of the `ideal` flight's, the position within
 /// 0.1 m after 20 s, the voltage chatter within 0.3 V, and the estimate within 0.01 m,
 /// 0.05 m/s and 0.005 rad RMS after 2 s. Measured with the default (`robust-id`) gains: IAE
-/// +6 %, +8 %, -3 %; 0.051 m; 0.165 V; 3.9 mm, 0.012 m/s, 1.1 mrad (`robust`: +12 %, +8 %,
-/// -2 %; `tuned`: +13 %, +4 %, +2 %; 0.070 m; 0.15 V).
+/// +6 %, +7 %, -3 %; 0.051 m; 0.166 V; 3.9 mm, 0.012 m/s, 1.1 mrad (before the speed margin:
+/// `robust` +12 %, +8 %, -2 %; `tuned` +13 %, +4 %, +2 %, 0.070 m, 0.15 V).
 #[test]
 fn the_clean_flight_on_mocap_sensors_meets_its_figures() {
     let (_, ideal) = json(&["run", "--no-disturbances"]);
@@ -64,6 +64,29 @@ fn the_clean_flight_on_mocap_sensors_meets_its_figures() {
     assert!(e("position_m") <= 0.01, "{v}");
     assert!(e("velocity_mps") <= 0.05, "{v}");
     assert!(e("attitude_rad") <= 0.005, "{v}");
+}
+
+/// On `mocap` the speed guard of (28) holds the estimate, which lies from the motor by the
+/// telemetry's filtered noise; the controller's top motor speed is `w_e^m` less the
+/// estimator's margin (`estimator::Config::motor_speed_margin`, 2.44 rad/s), so that the
+/// motors stay below `w_e^m`. Without the margin 21 of the 200 flights of this batch passed
+/// the bound by more than its 0.5 % tolerance, flights 0 and 9 among them (up to 316.55 rad/s,
+/// 0.76 % over, at the take-off); with it none does (the batch's fastest motor 313.72 rad/s).
+#[test]
+fn on_sensors_the_motors_stay_below_their_top_speed() {
+    let (code, v) = json(&[
+        "batch",
+        "--runs",
+        "12",
+        "--seed",
+        "1",
+        "--no-disturbances",
+        "--sensors",
+        "mocap",
+    ]);
+    assert_eq!(code, 0, "{v}");
+    assert_eq!(v["completed_fraction"], 1.0, "{v}");
+    assert!(v["worst_violation"].is_null(), "{v}");
 }
 
 /// The same seed gives the same flight; another seed another draw of biases and noise.

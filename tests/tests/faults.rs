@@ -102,7 +102,7 @@ fn fault_lists_are_checked() {
 
 #[test]
 fn sensors_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
-    // Lost at 2.19 s (its 10 ms inner filters on mocap sensors), 22.25 s and 1.89 s (README);
+    // Lost at 1.49 s (its 10 ms inner filters on mocap sensors), 22.25 s and 1.89 s (README);
     // the bounds leave room for the last digits.
     for (args, lost_by) in [
         (&["--sensors", "mocap"][..], 10.0),
@@ -221,22 +221,37 @@ fn a_scenario_file_names_its_faults() {
     );
 }
 
+/// A first-order low-pass on the measured position and velocity (`--position-filter 0.05`)
+/// lets the baseline gains fly the clean paper flight on `mocap` in half of the sensor draws:
+/// of the seeds 1 to 10, five complete with it, none without (each lost by tilt within 2.2 s).
+/// Exact: each flight is seeded; 10 s cover every loss.
 #[test]
-fn a_position_low_pass_rides_out_the_sensor_noise() {
-    // The baseline gains are lost at 2.19 s on mocap sensors without it.
-    let (code, v) = json(&[
-        "run",
-        "--gains",
-        "baseline",
-        "--no-disturbances",
-        "--sensors",
-        "mocap",
-        "--position-filter",
-        "0.05",
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{v}");
-    assert!(v["max_abs_after_20s"]["z"].as_f64().unwrap() < 0.2, "{v}");
+fn a_position_low_pass_rides_out_the_sensor_noise_in_half_the_draws() {
+    let flies = |filter: bool| {
+        (1..=10)
+            .filter(|seed| {
+                let seed = seed.to_string();
+                let mut args = vec![
+                    "run",
+                    "--gains",
+                    "baseline",
+                    "--no-disturbances",
+                    "--sensors",
+                    "mocap",
+                    "--duration",
+                    "10",
+                    "--fault-seed",
+                    &seed,
+                    "--json",
+                ];
+                if filter {
+                    args.extend(["--position-filter", "0.05"]);
+                }
+                json(&args).1["completed"] == true
+            })
+            .count()
+    };
+    assert_eq!((flies(true), flies(false)), (5, 0));
 }
 
 /// The README's mismatch figure: all 200 seeded draws of a 20 % model mismatch complete
@@ -285,15 +300,15 @@ fn d2_off_on_mocap(gains: &[&str]) -> (f64, f64) {
     (f("completed_fraction"), f("tracked_fraction"))
 }
 
-/// The README's figures of that batch, each seeded and deterministic: with `robust` every
-/// flight completes and 191 track (`tuned`: 39 complete; with the yaw-rate loop below d3's
-/// anti-damping, 198 complete and 177 track); with the default, `robust-id`, every flight
-/// completes and 197 track (179 with `robust`'s yaw-rate bound of 0.5 rad/s). Exact: the batch is seeded, and which flights fail to track moves
-/// with the last bits of the estimate.
+/// The README's figures of that batch, each seeded and deterministic: with the default,
+/// `robust-id`, every flight completes and 195 track; with `robust` 199 complete and 186
+/// track. Before the speed margin (`firmware_sim::sim::controller_model`) they were 200 and
+/// 197, and 200 and 191 (`tuned`: 39 complete). Exact: the batch is seeded, and which flights
+/// fail to track moves with the last bits of the estimate.
 #[test]
 fn robust_and_the_default_fly_the_physical_disturbances_on_sensors() {
-    assert_eq!(d2_off_on_mocap(&["--gains", "robust"]), (1.0, 0.955));
-    assert_eq!(d2_off_on_mocap(&[]), (1.0, 0.985));
+    assert_eq!(d2_off_on_mocap(&["--gains", "robust"]), (0.995, 0.93));
+    assert_eq!(d2_off_on_mocap(&[]), (1.0, 0.975));
 }
 
 /// The paper flight with every disturbance at full size completes, at the README's IAE, with

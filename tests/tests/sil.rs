@@ -428,7 +428,7 @@ fn same_summary_on_one_and_two_threads(sensors: &str) {
 }
 
 /// Every failed flight of a batch is counted once in `failure_modes`: a lost flight by what
-/// ended it, a completed one that did not track as `untracked`. The paper's gains are unstable
+/// ended it, a completed one that did not track as `untracked`; `error_after_20s` agrees. The paper's gains are unstable
 /// at hover (every flight lost), 2 m/s^2 gusts leave the default gains completed but off by
 /// more than 0.5 m (README, "Faults and bad input"), and the default gains on a clean start fly
 /// and track every flight.
@@ -460,6 +460,20 @@ fn batch_failure_modes_count_every_failed_flight_once() {
         assert_eq!(n("untracked"), completed - tracked, "{args:?}: {v}");
         assert_eq!(lost == runs, lost_all, "{args:?}: {v}");
         assert_eq!(n("untracked") > 0.0, untracked, "{args:?}: {v}");
+        // The largest error after 20 s is what tracking is held against: null when no flight
+        // flew past 20 s, at or beyond the 0.5 m limit exactly when a completed flight did not
+        // track.
+        let e = &v["error_after_20s"];
+        if lost_all {
+            assert!(e.is_null(), "{v}");
+        } else {
+            let p = |k: &str| e[k].as_f64().unwrap_or_else(|| panic!("{k}: {v}"));
+            assert!(
+                0.0 < p("p50") && p("p50") <= p("p95") && p("p95") <= p("max"),
+                "{v}"
+            );
+            assert_eq!(p("max") >= 0.5, untracked, "{args:?}: {v}");
+        }
         let when = &f["lost_at_s"];
         if lost == 0.0 {
             assert!(when.is_null(), "{v}");
@@ -483,6 +497,10 @@ fn batch_failure_modes_count_every_failed_flight_once() {
         "5",
     ]);
     assert!(text.contains("lost 2 (at p50 "), "{text}");
+    assert!(
+        !text.contains("largest position error after 20 s"),
+        "{text}"
+    );
 }
 
 /// The margin is the largest scale at and below which every flown scale passes: `yaw-last`

@@ -5,6 +5,9 @@
 
 use biquad::{Coefficients, ToHertz, Type, Q_BUTTERWORTH_F32};
 
+/// Samples of the impulse response [`LowPass::noise_gain`] sums.
+const NOISE_GAIN_SAMPLES: usize = 2048;
+
 /// `N` identical low-passes, one per channel.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct LowPass<const N: usize> {
@@ -32,6 +35,25 @@ impl<const N: usize> LowPass<N> {
         };
         lp.settle(start);
         Some(lp)
+    }
+
+    /// The root of the sum of the squared impulse response: white noise of standard deviation
+    /// `sigma` per sample leaves the filter with `sigma` times this. Summed over
+    /// [`NOISE_GAIN_SAMPLES`] samples from a channel at rest; the tail left out is below f32
+    /// resolution for cutoffs above 1/1000 of the rate.
+    pub fn noise_gain(&self) -> f32 {
+        let mut lp = Self {
+            s1: [0.0; N],
+            s2: [0.0; N],
+            ..*self
+        };
+        let mut sum = 0.0f32;
+        for n in 0..NOISE_GAIN_SAMPLES {
+            let h = lp.run([if n == 0 { 1.0 } else { 0.0 }; N]).first().copied();
+            let h = h.unwrap_or(0.0);
+            sum += h * h;
+        }
+        libm::sqrtf(sum)
     }
 
     /// Put every channel in the steady state of a constant input `x`.

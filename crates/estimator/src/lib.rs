@@ -197,7 +197,42 @@ pub struct Config {
     pub drag_identification: bool,
 }
 
+/// Standard deviations of the low-passed telemetry's noise in
+/// [`Config::motor_speed_margin`].
+pub const MOTOR_SPEED_MARGIN_SIGMAS: f32 = 4.0;
+
 impl Config {
+    /// How far the motor speeds of the estimate may lie from the truth, rad/s:
+    /// [`MOTOR_SPEED_MARGIN_SIGMAS`] standard deviations of telemetry noise after this
+    /// configuration's telemetry low-pass, for readings with white noise of `noise` rad/s
+    /// quantized to `step` rad/s (a uniform error of variance `step^2 / 12`, which the noise
+    /// dithers when it is at least half a step).
+    ///
+    /// A speed guard of (28) fed the estimate holds the estimate, not the motor, below
+    /// `w_e^m`: the motor passes it by what the estimate is off. A controller fed an estimate
+    /// therefore takes `w_e^m` less this margin as its top motor speed, and every level of
+    /// Proposition 1 follows from it. The mocap figures (1 rad/s, 1.5 rad/s steps) after the
+    /// 150 Hz low-pass at 1 kHz give 2.44 rad/s, 0.78 % of 314.16 rad/s. An error when a
+    /// figure is negative or not finite, or the cutoff is not below the Nyquist rate.
+    pub fn motor_speed_margin(&self, noise: f32, step: f32) -> Result<f32, ConfigError> {
+        let bad = |v: f32| !(v.is_finite() && v >= 0.0);
+        if bad(noise) || bad(step) {
+            return Err(ConfigError {
+                field: if bad(noise) {
+                    "telemetry noise"
+                } else {
+                    "telemetry step"
+                },
+            });
+        }
+        let lp =
+            LowPass::new(1.0 / self.dt_s, self.telemetry_cutoff_hz, [0.0]).ok_or(ConfigError {
+                field: "telemetry_cutoff_hz",
+            })?;
+        let sigma = libm::sqrtf(noise * noise + step * step / 12.0);
+        Ok(MOTOR_SPEED_MARGIN_SIGMAS * sigma * lp.noise_gain())
+    }
+
     /// Filters and gains for a motion-capture pose fix and a flight-controller IMU: gyro 80 Hz
     /// and accelerometer 30 Hz low-passes (Crazyflie's), telemetry 50 Hz, Mahony `kp` 3 1/s and
     /// `ki` 1 1/s^2 (the pair with the smallest worst attitude error over ten seeds of the

@@ -485,3 +485,73 @@ fn the_drag_factor_stays_bounded() {
     assert!(e.drag_factor >= 1.0 - thrust::BOUND, "{e:?}");
     assert!(e.prop.iter().all(|w| w.is_finite() && *w > 0.0), "{e:?}");
 }
+
+/// The motor-speed margin is four standard deviations of the telemetry error that the
+/// estimate keeps. Telemetry of the hover speed with seeded normal noise of 1 rad/s, quantized
+/// to 1.5 rad/s (the harness's `mocap` figures), through the estimator: over 100 000 ticks the
+/// estimate's motor speeds lie from the truth by a standard deviation within 2 % of a quarter
+/// of the margin (seeds 1, 2, 3 and 7 gave 0.998 to 1.002 of it). The ticks are correlated
+/// over the low-pass's few-tick memory, so the sample's own standard error is near 0.3 %;
+/// the quantization's error is uniform only on average over the noise, which is what the rest
+/// of the 2 % leaves room for.
+#[test]
+fn the_motor_speed_margin_is_four_deviations_of_the_estimate() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let (p, plant, x, u, mut e) = hover();
+    let (imu, pose, tel) = samples(&plant, &p, &x, &u);
+    let cfg = Config::mocap(DT, p.g as f32, rotor(&p));
+    let (noise, step) = (1.0f32, 1.5f32);
+    let margin = cfg.motor_speed_margin(noise, step).unwrap();
+    // By hand: sqrt(1 + 1.5^2 / 12) = 1.0897 rad/s before the filter; a second-order
+    // Butterworth at 150 Hz of 1 kHz keeps about 0.56 of white noise (its noise bandwidth,
+    // near 1.1 times the cutoff, over the Nyquist rate, square-rooted): 2.44 rad/s.
+    assert!(margin > 2.3 && margin < 2.6, "{margin}");
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
+    let normal = Normal::new(0.0f32, noise).unwrap();
+    let (mut sum, mut sq, mut n) = (0.0f64, 0.0f64, 0.0f64);
+    for k in 0..101_000 {
+        let reading = tel.map(|w| ((w + normal.sample(&mut rng)) / step).round() * step);
+        let last = e
+            .step(&imu, (k % 10 == 0).then_some(&pose), &reading)
+            .unwrap();
+        if k >= 1000 {
+            for (m, w) in last.motor.iter().zip(tel) {
+                let d = f64::from(m - w);
+                sum += d;
+                sq += d * d;
+                n += 1.0;
+            }
+        }
+    }
+    let sd = (sq / n - (sum / n).powi(2)).sqrt();
+    let expect = f64::from(margin / MOTOR_SPEED_MARGIN_SIGMAS);
+    assert!((sd / expect - 1.0).abs() < 0.02, "{sd} against {expect}");
+}
+
+/// A figure that is negative or not finite is refused by name.
+#[test]
+fn the_motor_speed_margin_refuses_bad_figures() {
+    let p = Params::consistent();
+    let cfg = Config::mocap(DT, p.g as f32, rotor(&p));
+    assert_eq!(cfg.motor_speed_margin(0.0, 0.0), Ok(0.0));
+    for (noise, step, field) in [
+        (-1.0, 0.0, "telemetry noise"),
+        (f32::NAN, 0.0, "telemetry noise"),
+        (1.0, f32::INFINITY, "telemetry step"),
+    ] {
+        assert_eq!(
+            cfg.motor_speed_margin(noise, step),
+            Err(ConfigError { field }),
+            "{noise} {step}"
+        );
+    }
+    let mut slow = cfg;
+    slow.telemetry_cutoff_hz = 600.0;
+    assert_eq!(
+        slow.motor_speed_margin(1.0, 0.0),
+        Err(ConfigError {
+            field: "telemetry_cutoff_hz"
+        })
+    );
+}
