@@ -193,8 +193,10 @@ pub const ROBUST_ID_YAW_DESATURATION: f32 = 0.5;
 /// reference's yaw rate, and at 0.5 rad/s the yaw-rate loop asked for torques that spread the
 /// rotor pairs to their top (309 against 220 rad/s) until yaw yielded again, each time with
 /// the position 0.5 to 0.8 m off. Over `batch --runs 200 --seed 1 --dist-scale d2=0 --sensors
-/// mocap`, 0.2, 0.25, 0.3, 0.35, 0.4 and 0.5 rad/s track 192, 197, 194, 185, 173 and 179 of
-/// the 200 (`robust`: 191).
+/// mocap`, 0.2, 0.25, 0.3, 0.35, 0.4 and 0.5 rad/s track 179, 195, 194, 181, 173 and 179 of
+/// the 200 (`robust`: 186), with the top motor speed of a controller fed an estimate lowered
+/// by the estimate's margin (`firmware_sim::sim::controller_model`); 192, 197, 194, 185, 173
+/// and 179 (`robust` 191) before it.
 pub const ROBUST_ID_MAX_YAW_RATE: f32 = 0.25;
 
 /// The bandwidths and authorities a design was built from.
