@@ -222,11 +222,11 @@ fn a_scenario_file_names_its_faults() {
 }
 
 /// A first-order low-pass on the measured position and velocity (`--position-filter 0.05`)
-/// lets the baseline gains fly the clean paper flight on `mocap` in half of the sensor draws:
-/// of the seeds 1 to 10, five complete with it, none without (each lost by tilt within 2.2 s).
-/// Exact: each flight is seeded; 10 s cover every loss.
+/// lets the baseline gains fly the clean paper flight on `mocap` in some of the sensor draws:
+/// of the seeds 1 to 10, five complete with it, none without (each lost by tilt within 2.2 s);
+/// of the seeds 1 to 24, seven with it. Exact: each flight is seeded; 10 s cover every loss.
 #[test]
-fn a_position_low_pass_rides_out_the_sensor_noise_in_half_the_draws() {
+fn a_position_low_pass_rides_out_the_sensor_noise_in_some_draws() {
     let flies = |filter: bool| {
         (1..=10)
             .filter(|seed| {
