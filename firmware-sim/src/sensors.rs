@@ -25,22 +25,6 @@ pub fn rotor_model(m: &NominalModel) -> RotorModel {
     }
 }
 
-/// How far the estimate's motor speeds may lie from the truth on `profile` at `rate_hz`, rad/s:
-/// the estimator's [`estimator::Config::motor_speed_margin`] for the profile's telemetry, with
-/// the telemetry low-pass the harness's estimator runs. A controller fed the estimate takes
-/// `w_e^m` less this as its top motor speed.
-pub fn motor_speed_margin(
-    profile: &SensorProfile,
-    rate_hz: f64,
-    nominal: &NominalModel,
-) -> Result<f32, estimator::ConfigError> {
-    let cfg = estimator::Config::mocap((1.0 / rate_hz) as f32, nominal.g, rotor_model(nominal));
-    cfg.motor_speed_margin(
-        profile.telemetry_noise as f32,
-        profile.telemetry_step as f32,
-    )
-}
-
 /// The figures of a sensor set (standard deviations and bias bounds; zero turns one off).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct SensorProfile {

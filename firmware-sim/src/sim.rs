@@ -7,7 +7,7 @@ use crate::hal::{
 };
 use crate::metrics::Metrics;
 use crate::observe::{Observer, Row};
-use crate::sensors::{Sensing, SensorModel};
+use crate::sensors::{Sensing, SensorModel, SensorProfile};
 use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
 use bctt_core::{Bctt, Config, Measurement, NominalModel, Pd, Reference, Trajectory};
 use firmware::wire::{Answer, Inputs, Node, Samples, ToHost};
@@ -150,13 +150,19 @@ pub enum Loss {
 
 /// The model the controller of a spec is built on: the spec's nominal model, and on modelled
 /// sensors a top motor speed `w_e^m` less what the estimate's motor speeds may lie from the
-/// truth ([`crate::sensors::motor_speed_margin`]). The speed guard of (28) holds the speed it
-/// is fed, so that on an estimate it must hold it that much lower for the motors to stay
-/// below `w_e^m`; Proposition 1's levels follow the lower top.
+/// truth: [`estimator::Config::motor_speed_margin`] of the estimator [`build_source`] runs,
+/// for the profile's telemetry. The speed guard of (28) holds the speed it is fed, so that on
+/// an estimate it must hold it that much lower for the motors to stay below `w_e^m`;
+/// Proposition 1's levels follow the lower top.
 pub fn controller_model(spec: &FlightSpec) -> Result<NominalModel, SimError> {
     let mut m = spec.nominal;
     if let Sensing::Modelled { profile, .. } = &spec.sensors {
-        m.we_max -= crate::sensors::motor_speed_margin(profile, spec.rate_hz, &m)
+        let noise = (
+            profile.telemetry_noise as f32,
+            profile.telemetry_step as f32,
+        );
+        m.we_max -= estimator_config(spec, profile, 1.0 / spec.rate_hz)
+            .motor_speed_margin(noise.0, noise.1)
             .map_err(|e| SimError::Spec(format!("sensors: {e}")))?;
     }
     Ok(m)
@@ -310,17 +316,8 @@ impl Identified {
     }
 }
 
-/// The firmware's state source for `spec`: the truth, or the sensors through an estimator started
-/// where the vehicle stands.
-pub fn build_source(spec: &FlightSpec, dt: f64) -> Result<SimSource, SimError> {
-    let profile = match &spec.sensors {
-        Sensing::Ideal => {
-            return Ok(SimSource::Truth(SimSensors {
-                measurement: measure(&spec.initial),
-            }))
-        }
-        Sensing::Modelled { profile, .. } => profile,
-    };
+/// The estimator `spec` flies on `profile` at ticks of `dt` s.
+fn estimator_config(spec: &FlightSpec, profile: &SensorProfile, dt: f64) -> estimator::Config {
     let mut cfg = estimator::Config::mocap(
         dt as f32,
         spec.nominal.g,
@@ -338,6 +335,21 @@ pub fn build_source(spec: &FlightSpec, dt: f64) -> Result<SimSource, SimError> {
         cfg.thrust_per_square = spec.nominal.b / spec.nominal.m;
         cfg.drag_identification = spec.identify_drag;
     }
+    cfg
+}
+
+/// The firmware's state source for `spec`: the truth, or the sensors through an estimator started
+/// where the vehicle stands.
+pub fn build_source(spec: &FlightSpec, dt: f64) -> Result<SimSource, SimError> {
+    let profile = match &spec.sensors {
+        Sensing::Ideal => {
+            return Ok(SimSource::Truth(SimSensors {
+                measurement: measure(&spec.initial),
+            }))
+        }
+        Sensing::Modelled { profile, .. } => profile,
+    };
+    let cfg = estimator_config(spec, profile, dt);
     let m = measure(&spec.initial);
     let start = estimator::Start {
         position: m.position,
