@@ -202,13 +202,13 @@ impl Bctt {
         config
             .options()
             .back_emf_identification
-            .map(|tau| emf::Identifier::new(tau, config.dt(), m.ce * m.eta, &initial.motor))
+            .map(|tau| emf::Identifier::new(tau, config.dt(), m, &initial.motor))
     }
 
     fn drag_identifier(config: &Config, initial: &Measurement) -> Option<drag::Identifier> {
         let (o, m) = (config.options(), config.model());
         o.drag_identification
-            .map(|tau| drag::Identifier::new(tau, config.dt(), m.k, &initial.prop))
+            .map(|tau| drag::Identifier::new(tau, config.dt(), m, &initial.prop))
     }
 
     fn start(config: &Config, initial: &Measurement) -> State {

@@ -19,15 +19,21 @@
 //! average out biases it by `I_r d_4 / w^2` (with d4 of Section VI at full size, up to 6 % at
 //! hover). It needs the propeller speed measured, not estimated: a propeller speed estimated
 //! from the motor speed through (14) with the nominal `k` holds that `k` in steady state, and
-//! the ratio returns it. Below [`MIN_SQUARES`] the ratio is not taken. The factor it hands on
+//! the ratio returns it. Below [`min_squares`] of the configured vehicle the ratio is not taken. The factor it hands on
 //! is bounded to [`FACTOR_RANGE`] around the nominal `k`.
 
 use crate::law::LowPassRatio;
 use crate::model::NominalModel;
 
 /// Least sum of the four squared propeller speeds (rad^2/s^2) at which the ratio is taken: a
-/// quarter of the hover speed of the consistent vehicle on each propeller.
-pub const MIN_SQUARES: f32 = 4.0 * 57.0 * 57.0;
+/// quarter of the hover speed of the vehicle `m` on each propeller,
+/// [`NominalModel::hover`]'s `w` (12 723 rad^2/s^2 on the consistent vehicle, 56.4 rad/s a
+/// propeller). Below it the propeller's linear drag and its own acceleration are no longer
+/// small against `k w^2`.
+pub fn min_squares(m: &NominalModel) -> f32 {
+    let quarter = 0.25 * m.hover().w;
+    4.0 * quarter * quarter
+}
 
 /// The identified `k` stays within these factors of the nominal one.
 pub const FACTOR_RANGE: (f32, f32) = (0.7, 1.3);
@@ -41,12 +47,12 @@ pub(crate) struct Identifier {
 }
 
 impl Identifier {
-    /// An identifier of time constant `tau_s` at a period of `dt` s, started at the nominal
-    /// `k` (N m s^2) and the measured propeller speeds `prop` (rad/s).
-    pub fn new(tau_s: f32, dt: f32, k: f32, prop: &[f32; 4]) -> Self {
+    /// An identifier of time constant `tau_s` at a period of `dt` s for the vehicle `m`,
+    /// started at its nominal `k` (N m s^2) and the measured propeller speeds `prop` (rad/s).
+    pub fn new(tau_s: f32, dt: f32, m: &NominalModel, prop: &[f32; 4]) -> Self {
         let squares: f32 = prop.iter().map(|w| w * w).sum();
         Self {
-            sums: LowPassRatio::new(tau_s, dt, k * squares, squares, MIN_SQUARES),
+            sums: LowPassRatio::new(tau_s, dt, m.k * squares, squares, min_squares(m)),
         }
     }
 
@@ -59,7 +65,7 @@ impl Identifier {
         let (load, squares) = motor.iter().zip(prop).fold((0.0, 0.0), |(l, s), (we, w)| {
             (l + n_r_over_eta * we * we - m.c * w, s + w * w)
         });
-        self.sums.step(load, squares, MIN_SQUARES)
+        self.sums.step(load, squares)
     }
 }
 
@@ -82,7 +88,7 @@ mod tests {
         let nominal = NominalModel::consistent();
         let truth = 0.85 * nominal.k;
         let mut w = [225.0; 4];
-        let mut id = Identifier::new(1.0, DT, nominal.k, &w);
+        let mut id = Identifier::new(1.0, DT, &nominal, &w);
         let mut last = None;
         for k in 0..20_000 {
             if k == 10_000 {
@@ -100,9 +106,33 @@ mod tests {
     #[test]
     fn takes_no_ratio_while_the_propellers_are_slow() {
         let m = NominalModel::consistent();
-        let mut id = Identifier::new(1.0, DT, m.k, &[0.0; 4]);
+        let mut id = Identifier::new(1.0, DT, &m, &[0.0; 4]);
         for _ in 0..100 {
             assert_eq!(id.step(&m, &[10.0; 4], &[10.0; 4]), None);
         }
+    }
+
+    /// The floor follows the vehicle configured: a vehicle of twice the mass hovers at
+    /// sqrt(2) times the propeller speed (floor 79.8 against 56.4 rad/s a propeller), so
+    /// propellers at 70 rad/s are above the consistent vehicle's floor and below the heavy
+    /// one's: one identifies, the other waits.
+    #[test]
+    fn the_floor_is_a_quarter_of_the_configured_vehicles_hover_speed() {
+        let light = NominalModel::consistent();
+        let heavy = NominalModel {
+            m: 2.0 * light.m,
+            ..light
+        };
+        let quarter = |m: &NominalModel| libm::sqrtf(min_squares(m) / 4.0);
+        assert!((quarter(&light) - 0.25 * light.hover().w).abs() < 1e-3);
+        assert!((quarter(&heavy) / quarter(&light) - core::f32::consts::SQRT_2).abs() < 1e-3);
+        let w = [70.0; 4];
+        let identifies = |m: &NominalModel| {
+            let mut id = Identifier::new(0.05, DT, m, &w);
+            let motor = w.map(|w| motor_for(m.k, w));
+            (0..200).all(|_| id.step(m, &motor, &w).is_some())
+        };
+        assert!(identifies(&light));
+        assert!(!identifies(&heavy));
     }
 }

@@ -19,14 +19,19 @@
 //! lag of the speed behind the voltage in a transient enters both low-passes alike and averages
 //! out over the time constant. It needs no sensor the loop does not have: the voltage is its
 //! own, the motor speeds are what it is fed (ESC telemetry on a vehicle). Below
-//! [`MIN_SPEED_SUM`] the ratio is not taken. The factor it hands on is bounded to
+//! [`min_speed_sum`] of the configured vehicle the ratio is not taken. The factor it hands on is bounded to
 //! [`FACTOR_RANGE`] around the nominal `C_e`.
 
 use crate::law::LowPassRatio;
+use crate::model::NominalModel;
 
 /// Least sum of the four measured motor speeds (rad/s) at which the ratio is taken: a quarter
-/// of the hover speed of the consistent vehicle on each motor.
-pub const MIN_SPEED_SUM: f32 = 4.0 * 57.0;
+/// of the hover speed of the vehicle `m` on each motor, [`NominalModel::hover`]'s `we`
+/// (227.4 rad/s on the consistent vehicle, whose threshold is 227.4). Below it the dead zone
+/// and the load term are no longer small against `C_e eta w_e`.
+pub fn min_speed_sum(m: &NominalModel) -> f32 {
+    m.hover().we
+}
 
 /// The identified `C_e` stays within these factors of the nominal one.
 pub const FACTOR_RANGE: (f32, f32) = (0.7, 1.3);
@@ -41,14 +46,14 @@ pub(crate) struct Identifier {
 }
 
 impl Identifier {
-    /// An identifier of time constant `tau_s` at a period of `dt` s, started at the nominal
-    /// `ce_eta` (`C_e eta`, V s) and the measured motor speeds `motor` (rad/s), with the
-    /// voltage that holds them as the first period's.
-    pub fn new(tau_s: f32, dt: f32, ce_eta: f32, motor: &[f32; 4]) -> Self {
+    /// An identifier of time constant `tau_s` at a period of `dt` s for the vehicle `m`,
+    /// started at its nominal `C_e eta` (V s) and the measured motor speeds `motor` (rad/s),
+    /// with the voltage that holds them as the first period's.
+    pub fn new(tau_s: f32, dt: f32, m: &NominalModel, motor: &[f32; 4]) -> Self {
         let speeds: f32 = motor.iter().sum();
-        let volts = ce_eta * speeds;
+        let volts = m.ce * m.eta * speeds;
         Self {
-            sums: LowPassRatio::new(tau_s, dt, volts, speeds, MIN_SPEED_SUM),
+            sums: LowPassRatio::new(tau_s, dt, volts, speeds, min_speed_sum(m)),
             applied: volts,
         }
     }
@@ -58,7 +63,7 @@ impl Identifier {
     /// the next. The estimate of `C_e eta` (V s), `None` while the motors turn too slowly.
     pub fn step(&mut self, motor: &[f32; 4], applied: f32) -> Option<f32> {
         let sum: f32 = motor.iter().sum();
-        let est = self.sums.step(self.applied, sum, MIN_SPEED_SUM);
+        let est = self.sums.step(self.applied, sum);
         self.applied = applied;
         est
     }
@@ -70,13 +75,22 @@ mod tests {
 
     const DT: f32 = 1e-3;
 
+    /// The consistent vehicle with `C_e eta` of `ce_eta` (V s).
+    fn with_ce_eta(ce_eta: f32) -> NominalModel {
+        let m = NominalModel::consistent();
+        NominalModel {
+            ce: ce_eta / m.eta,
+            ..m
+        }
+    }
+
     /// A motor whose voltage is `ce_eta w` in steady state: the identifier finds `ce_eta`
     /// from a nominal one 20 % off, and it follows a step of the operating point.
     #[test]
     fn finds_the_steady_ratio_of_voltage_to_speed() {
         let (truth, nominal) = (0.0415 * 0.9, 0.0415 * 0.9 * 1.2);
         let mut w = [227.0; 4];
-        let mut id = Identifier::new(1.0, DT, nominal, &w);
+        let mut id = Identifier::new(1.0, DT, &with_ce_eta(nominal), &w);
         let mut last = None;
         for k in 0..20_000 {
             if k == 10_000 {
@@ -101,7 +115,7 @@ mod tests {
         let truth = 0.0415 * 0.9;
         let w = [200.0; 4];
         let steady: f32 = w.iter().map(|s| truth * s).sum();
-        let mut id = Identifier::new(0.1, DT, truth, &[0.0; 4]);
+        let mut id = Identifier::new(0.1, DT, &with_ce_eta(truth), &[0.0; 4]);
         for k in 0..99 {
             assert_eq!(id.step(&w, 2.0 * steady), None, "period {k}");
         }
@@ -115,9 +129,32 @@ mod tests {
 
     #[test]
     fn takes_no_ratio_while_the_motors_are_slow() {
-        let mut id = Identifier::new(1.0, DT, 0.037, &[0.0; 4]);
+        let mut id = Identifier::new(1.0, DT, &with_ce_eta(0.037), &[0.0; 4]);
         for _ in 0..100 {
             assert_eq!(id.step(&[10.0; 4], 1.5), None);
         }
+    }
+
+    /// The floor follows the vehicle configured: a vehicle of twice the mass hovers at about
+    /// sqrt(2) times the motor speed (1.403 times: the propeller's linear drag grows as `w`,
+    /// not `w^2`), so its floor is 319.0 against 227.4 rad/s of motor speeds summed, and motors at 70 rad/s each (280 summed) are above the consistent
+    /// vehicle's floor and below the heavy one's: one identifies, the other waits.
+    #[test]
+    fn the_floor_is_a_quarter_of_the_configured_vehicles_hover_speed() {
+        let light = NominalModel::consistent();
+        let heavy = NominalModel {
+            m: 2.0 * light.m,
+            ..light
+        };
+        let ratio = heavy.hover().we / light.hover().we;
+        assert!((ratio - 1.403).abs() < 1e-3, "{ratio}");
+        assert_eq!(min_speed_sum(&light), light.hover().we);
+        let w = [70.0; 4];
+        let identifies = |m: &NominalModel| {
+            let mut id = Identifier::new(0.05, DT, m, &w);
+            (0..200).all(|_| id.step(&w, 4.0 * m.ce * m.eta * 70.0).is_some())
+        };
+        assert!(identifies(&light));
+        assert!(!identifies(&heavy));
     }
 }

@@ -76,6 +76,8 @@ pub(crate) struct LowPassRatio {
     /// Periods still to wait with the denominator above its least before the first sample
     /// (0: sampling).
     wait: u32,
+    /// The least denominator at which the ratio is taken.
+    min_den: f32,
 }
 
 impl LowPassRatio {
@@ -94,13 +96,15 @@ impl LowPassRatio {
             num,
             den,
             wait,
+            min_den,
         }
     }
 
     /// One period on the samples `num` and `den`; their low-passed ratio, `None` while the
-    /// low-passed denominator is below `min_den` or the start waits.
+    /// low-passed denominator is below its least or the start waits.
     #[inline]
-    pub fn step(&mut self, num: f32, den: f32, min_den: f32) -> Option<f32> {
+    pub fn step(&mut self, num: f32, den: f32) -> Option<f32> {
+        let min_den = self.min_den;
         if self.wait > 0 {
             if den >= min_den {
                 self.wait -= 1;

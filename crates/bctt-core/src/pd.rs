@@ -7,7 +7,8 @@
 //! saturated as (74)'s first line does, `phi_d` and `theta_d` from `U_1` by the nonsingular
 //! form of (74); the attitude PD acts on the
 //! Euler angles and their rates `G_2(chi_2) chi_3`, with `phi_d' = theta_d' = 0` (the PD has no
-//! derivative of the extracted angles) and `psi_d'` from the reference. The torques
+//! derivative of the extracted angles) and `psi_d'` from the reference, the yaw error wrapped
+//! to [-pi, pi] as the BCTTC's is. The torques
 //! `U_2, U_3, U_4` and `T` are mapped to rotor squares by the inverse of (7), (13), i.e. (100);
 //! every negative square is counted (the paper's Fig. 15) and clipped to `[0, (w^m)^2]`. An
 //! open-loop ESC mapping, the steady-state inverse of the motor and propeller chain, turns the
@@ -164,7 +165,10 @@ impl Pd {
         let psi_dot = (sphi * q + cphi * r) / cth;
         let u2 = -g.kp2 * (phi - att.phi_d) - g.kd2 * phi_dot;
         let u3 = -g.kp3 * (theta - att.theta_d) - g.kd3 * theta_dot;
-        let u4 = -g.kp4 * (psi - reference.yaw) - g.kd4 * (psi_dot - reference.yaw_rate);
+        // The yaw error wrapped to [-pi, pi], as the BCTTC's: a heading that crosses +-pi is a
+        // small error, not a full turn.
+        let e_psi = crate::law::wrap_pi(psi - reference.yaw);
+        let u4 = -g.kp4 * e_psi - g.kd4 * (psi_dot - reference.yaw_rate);
         let squares = rotor_squares(thrust, &Vector3::new(u2, u3, u4), m.b, m.k, m.l);
         let negative = squares.iter().filter(|q| **q < 0.0).count() as u8;
         let w_max_sq = m.w_max * m.w_max;
@@ -193,5 +197,40 @@ impl Pd {
             self.negative_ticks = self.negative_ticks.saturating_add(1);
         }
         Ok(cmd)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A heading just past +pi with the reference just past -pi is a small error: the PD asks
+    /// for the rotor squares of that small error, not of a turn the long way round (6.2 rad).
+    #[test]
+    fn the_yaw_error_is_wrapped_across_pi() {
+        let m = NominalModel::consistent();
+        let h = m.hover();
+        let squares = |psi: f32, psi_ref: f32| {
+            let mut meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
+            meas.euler[2] = psi;
+            let r = Reference::hover([0.0, 0.0, 1.0], psi_ref);
+            let mut pd = Pd::new(m, PdGains::flying());
+            pd.step(&meas, &r).unwrap().rotor_squares
+        };
+        // 3.1 - (-3.1) = 6.2 rad is -0.0832 rad wrapped.
+        let across = squares(3.1, -3.1);
+        let near = squares(6.2 - 2.0 * core::f32::consts::PI, 0.0);
+        let level = squares(0.0, 0.0);
+        for i in 0..4 {
+            // The two small errors agree to the f32 rounding of the wrap (1e-6 rad of yaw,
+            // about 0.05 of a square of 5e4 rad^2/s^2 at these gains; unwrapped, 6.2 rad asks
+            // for 75 times the yaw torque); and they do turn the rotor pairs apart (2 800
+            // rad^2/s^2 from the level hover's).
+            assert!((across[i] - near[i]).abs() < 0.05, "{across:?} {near:?}");
+            assert!(
+                (across[i] - level[i]).abs() > 1000.0,
+                "{across:?} {level:?}"
+            );
+        }
     }
 }

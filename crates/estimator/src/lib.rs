@@ -514,7 +514,9 @@ impl<const D: usize> Estimator<D> {
         let a = self.att.q * V3::from(imu.accel) - V3::new(0.0, 0.0, c.gravity);
         let m = self.model;
         self.pos.propagate(a, &m);
-        self.since_fix += 1;
+        // Saturating: a source that never delivers a fix must not overflow the count (the
+        // interval it gives then only grows, which the correction reads as a long gap).
+        self.since_fix = self.since_fix.saturating_add(1);
         if let Some(p) = pose {
             let interval = self.since_fix as f32 * c.dt_s;
             let ago = c.pose_delay_ticks;

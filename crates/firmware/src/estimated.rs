@@ -4,8 +4,11 @@
 //! controller do not change: the controller is fed the estimate instead of the truth.
 //!
 //! A read that fails, a sample the estimator refuses (non-finite, beyond full scale) and a pose
-//! fix that has not come for [`POSE_TIMEOUT_S`] are [`SensingError`]s: the loop latches them as
-//! [`crate::Fault::Sensor`] and commands zero throttle. The gyro and the accelerometer
+//! fix that has not come for [`POSE_TIMEOUT_S`] are [`SensingError`]s. The loop's sensor policy
+//! ([`crate::FlightLoop::tick`]) holds the period on an IMU or telemetry sample not ready, or a
+//! single bus error, within their limits, and latches [`crate::Fault::Sensor`] with zero
+//! throttle on the rest. A pose driver that has no fix ready ([`ErrorKind::NotReady`]) has
+//! simply delivered none: its staleness is counted here, against [`POSE_TIMEOUT_S`]. The gyro and the accelerometer
 //! integrate only for so long before position and heading drift (about 0.5 m after 0.5 s with
 //! an accelerometer bias of 0.1 m/s^2 and a tilt error of 5 mrad), which sets the timeout.
 
@@ -129,9 +132,16 @@ impl<I: Imu, P: PoseSource, M: MotorTelemetry, const D: usize> StateSource
 
     fn read(&mut self) -> Result<Measurement, SensingError> {
         let imu = self.imu.read().map_err(failed(Sensor::Imu))?;
-        let fix = self.pose.read().map_err(failed(Sensor::Pose))?;
+        let fix = match self.pose.read() {
+            Err(e) if e.kind() == ErrorKind::NotReady => None,
+            other => other.map_err(failed(Sensor::Pose))?,
+        };
         let tel = self.telemetry.read().map_err(failed(Sensor::Telemetry))?;
-        let since = if fix.is_some() { 0 } else { self.since_fix + 1 };
+        let since = if fix.is_some() {
+            0
+        } else {
+            self.since_fix.saturating_add(1)
+        };
         if since > self.timeout_ticks {
             return Err(SensingError::PoseLost);
         }

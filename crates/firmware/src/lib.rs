@@ -204,7 +204,41 @@ pub enum Fault {
     Esc(u8),
     /// The wire to the simulator or the sensors failed ([`wire`]'s fault policy).
     Link(LinkFault),
+    /// The controller's configuration asks for something this image was built without:
+    /// refused by [`FlightLoop::arm`], so that nothing is flown without it unnoticed.
+    Unbuilt(Feature),
 }
+
+/// A build feature of this crate that a configuration may need.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Feature {
+    /// `back-emf`: the BCTTC's identification of `C_e` of (17) after each command
+    /// ([`bctt_core::Options::back_emf_identification`]).
+    BackEmf,
+    /// `drag-identification`: the BCTTC's identification of `k` of (13) and (15) from the
+    /// measured rotor speeds ([`bctt_core::Options::drag_identification`]).
+    DragIdentification,
+}
+
+/// The longest run of consecutive periods the IMU (or a full-state source) may be not ready
+/// before the loop latches [`Fault::Sensor`], s. Each period it misses is flown on the
+/// commands held from the last one that ran, as the wire does with a missed frame. Five
+/// milliseconds at the strongest roll torque this class of vehicle has (about 48 rad/s^2 on
+/// the consistent vehicle) add at most 0.24 rad/s and 0.6 mrad, which the rate loop takes back
+/// in one of its time constants; a gyro sampling at 1 kHz or faster that misses five periods in
+/// a row is failing, not jittering.
+pub const IMU_MISS_LIMIT_S: f32 = 0.005;
+
+/// The longest run of consecutive periods the ESC telemetry may be not ready before the loop
+/// latches [`Fault::Sensor`], s: as [`IMU_MISS_LIMIT_S`], doubled, since a bidirectional DShot
+/// reply is lost now and then on a healthy link and the motor speed moves with the motor's
+/// time constant (tens of milliseconds), not the attitude's.
+pub const TELEMETRY_MISS_LIMIT_S: f32 = 0.010;
+
+/// Bus errors in consecutive periods that latch [`Fault::Sensor`]: one is a missed period on
+/// held commands (a glitch on the wire); a second in a row is a failing bus.
+pub const BUS_ERROR_LIMIT: u8 = 2;
 
 /// Why the wire latched [`Fault::Link`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -251,8 +285,15 @@ pub struct Frame {
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct TickReport {
-    /// Time of this tick, `ticks * dt`, s.
+    /// The time the reference was sampled at, s: `ticks * dt` in f32 ([`FlightLoop::tick`]).
     pub t_s: f32,
+    /// Time of this tick, ns: `ticks` whole periods of [`FlightLoop::period_ns`], exact for as
+    /// long as the tick counter runs (2^32 ticks: 49.7 days at 1 kHz, 6.2 days at 8 kHz).
+    pub time_ns: u64,
+    /// The sensor whose sample was not ready (or whose bus failed once), when this period was
+    /// missed on the commands held from the last one that ran; within the sensor's limit
+    /// ([`IMU_MISS_LIMIT_S`], [`TELEMETRY_MISS_LIMIT_S`], [`BUS_ERROR_LIMIT`]).
+    pub held: Option<SensorFault>,
     /// The reference the controller tracked.
     pub reference: Reference,
     /// The controller output, when it ran.
@@ -273,10 +314,16 @@ pub struct TickReport {
     /// in images with the `back-emf` feature), as it holds it after this period's
     /// [`FlightController::observe`].
     pub back_emf_factor: Option<f32>,
-    /// Duty cycles written.
+    /// Duty cycles written (in a held period, those held).
     pub duties: [u16; 4],
     /// The latched fault, if any.
     pub fault: Option<Fault>,
+}
+
+/// What one period did: flew, or missed on held commands.
+enum Period {
+    Flew(ControlOutput, Measurement, [u16; 4], f32),
+    Held(SensorFault),
 }
 
 /// One step of the position and velocity low-pass; the first reading (or one after a non-finite
@@ -309,6 +356,17 @@ pub fn volts_to_duty(volts: f32, supply_v: f32, max: u16) -> u16 {
     (frac * f32::from(max) + 0.5) as u16
 }
 
+/// `dt_s` in whole nanoseconds, saturating (a non-finite or negative period gives 0).
+fn period_ns(dt_s: f32) -> u32 {
+    // Every u32 is an f64 exactly; `as` saturates.
+    libm::round(f64::from(dt_s) * 1e9) as u32
+}
+
+/// `limit_s` in whole periods of `dt_s`, at least one.
+fn limit_ticks(limit_s: f32, dt_s: f32) -> u32 {
+    (libm::roundf(limit_s / dt_s) as u32).max(1)
+}
+
 /// The flight loop. `N` telemetry frames are kept (4 KiB of loop fits about 64).
 pub struct FlightLoop<C, E, S, B, T, const N: usize> {
     controller: C,
@@ -317,8 +375,18 @@ pub struct FlightLoop<C, E, S, B, T, const N: usize> {
     battery: B,
     trajectory: T,
     dt_s: f32,
+    /// The period in whole nanoseconds: the clock [`TickReport::time_ns`] counts in.
+    period_ns: u32,
     ticks: u32,
     missed: u32,
+    /// Consecutive periods missed for a sensor not ready, and their limits in periods (IMU or
+    /// full state, telemetry); consecutive bus errors; every period held so far.
+    not_ready: u32,
+    not_ready_limit: [u32; 2],
+    bus_errors: u8,
+    held: u32,
+    /// The duty cycles last written, held through a missed period.
+    duties: [u16; 4],
     /// Low-pass on position and velocity: `e^(-dt / tau)`, and the filtered values.
     pv_filter: Option<(f32, [f32; 6])>,
     armed: bool,
@@ -334,7 +402,8 @@ where
     B: BatterySensor,
     T: Trajectory,
 {
-    /// A disarmed loop ticking every `dt_s` seconds.
+    /// A disarmed loop ticking every `dt_s` seconds (its clock counts whole nanoseconds of it,
+    /// [`FlightLoop::period_ns`]).
     pub fn new(
         controller: C,
         escs: [E; 4],
@@ -350,8 +419,17 @@ where
             battery,
             trajectory,
             dt_s,
+            period_ns: period_ns(dt_s),
             ticks: 0,
             missed: 0,
+            not_ready: 0,
+            not_ready_limit: [
+                limit_ticks(IMU_MISS_LIMIT_S, dt_s),
+                limit_ticks(TELEMETRY_MISS_LIMIT_S, dt_s),
+            ],
+            bus_errors: 0,
+            held: 0,
+            duties: [0; 4],
             pv_filter: None,
             armed: false,
             fault: None,
@@ -372,8 +450,14 @@ where
     }
 
     /// Arm: command zero throttle on every ESC and hold it for `hold_ms` milliseconds, then
-    /// accept ticks. A failed ESC write latches [`Fault::Esc`] and leaves the loop disarmed.
+    /// accept ticks. A failed ESC write latches [`Fault::Esc`] and leaves the loop disarmed; a
+    /// controller that needs an identification this image was built without is refused with
+    /// [`Fault::Unbuilt`] naming the feature, and the loop stays disarmed.
     pub fn arm<D: DelayNs>(&mut self, delay: &mut D, hold_ms: u32) -> Result<(), Fault> {
+        if let Some(f) = self.unbuilt() {
+            fmt::error!("refused to arm: the image lacks {}", f);
+            return Err(Fault::Unbuilt(f));
+        }
         self.write_zero()?;
         delay.delay_ms(hold_ms);
         self.armed = true;
@@ -381,12 +465,23 @@ where
         Ok(())
     }
 
-    /// One control period. Never panics: every failure latches a fault and zero throttle.
+    /// One control period. Never panics: a failure latches a fault and zero throttle; a
+    /// sensor not ready (or a single bus error) within its limit misses the period on the
+    /// commands held from the last one ([`TickReport::held`]).
+    ///
+    /// The reference is sampled at `ticks * dt` in f32 ([`TickReport::t_s`]): below 2^24 ticks
+    /// (4.7 h at 1 kHz) the f32 product, which is exact in its operands and rounded once, and
+    /// past that the f32 nearest the exact clock [`TickReport::time_ns`]. Nothing is
+    /// accumulated. The f32 itself resolves a millisecond up to 16 384 s (4.5 h); a trajectory
+    /// sampled later steps by 2 ms or more, since [`Trajectory::sample`] takes f32 seconds.
+    /// The clock, [`TickReport::time_ns`], stays exact.
     pub fn tick(&mut self) -> TickReport {
-        let t_s = self.ticks as f32 * self.dt_s;
+        let t_s = self.reference_time();
         let reference = self.trajectory.sample(t_s);
         let mut report = TickReport {
             t_s,
+            time_ns: self.time_ns(),
+            held: None,
             reference,
             output: None,
             measurement: None,
@@ -403,13 +498,14 @@ where
             return report;
         }
         match self.run(&reference) {
-            Ok((out, meas, duties, battery_v)) => {
+            Ok(Period::Flew(out, meas, duties, battery_v)) => {
                 report.output = Some(out);
                 report.measurement = Some(meas);
                 report.thrust_factor = self.sensors.thrust_factor();
                 report.drag_factor = self.drag_factor();
                 report.back_emf_factor = self.back_emf_factor();
                 report.duties = duties;
+                self.duties = duties;
                 self.telemetry.write(Frame {
                     tick: self.ticks,
                     voltages: out.voltages,
@@ -418,6 +514,11 @@ where
                     thrust: out.thrust,
                     saturation: out.saturation,
                 });
+            }
+            Ok(Period::Held(why)) => {
+                self.held = self.held.saturating_add(1);
+                report.held = Some(why);
+                report.duties = self.duties;
             }
             Err(f) => {
                 fmt::error!("fault latched at tick {}: {}", self.ticks, f);
@@ -430,16 +531,61 @@ where
         report
     }
 
-    fn run(
-        &mut self,
-        reference: &Reference,
-    ) -> Result<(ControlOutput, Measurement, [u16; 4], f32), Fault> {
-        let mut meas = self.sensors.read().map_err(|e| {
-            Fault::Sensor(SensorFault {
-                sensor: sensor::Error::sensor(&e),
-                kind: sensor::Error::kind(&e),
-            })
-        })?;
+    /// The reference's time for this tick, s ([`FlightLoop::tick`]).
+    fn reference_time(&self) -> f32 {
+        if self.ticks < 1 << 24 {
+            // Both factors exact in f32 (the tick below 2^24), one rounding: the bits every
+            // flight has been sampled at.
+            self.ticks as f32 * self.dt_s
+        } else {
+            (self.time_ns() as f64 * 1e-9) as f32
+        }
+    }
+
+    /// The sensor policy on a failed state read: a sample not ready, or a bus error, within
+    /// its limit holds the period; beyond it, and any other failure, latches.
+    fn sensor_failed(&mut self, fault: SensorFault) -> Result<Period, Fault> {
+        use sensor::{ErrorKind, Sensor};
+        let latch = Err(Fault::Sensor(fault));
+        match (fault.sensor, fault.kind) {
+            // The pose's staleness is its own limit, counted by the source
+            // ([`estimated::POSE_TIMEOUT_S`]): reported, it is past it.
+            (Sensor::Pose, _) => latch,
+            (sensor, ErrorKind::NotReady | ErrorKind::Timeout) => {
+                self.not_ready = self.not_ready.saturating_add(1);
+                let limit = match sensor {
+                    Sensor::Telemetry => self.not_ready_limit[1],
+                    _ => self.not_ready_limit[0],
+                };
+                if self.not_ready > limit {
+                    latch
+                } else {
+                    Ok(Period::Held(fault))
+                }
+            }
+            (_, ErrorKind::Bus) => {
+                self.bus_errors = self.bus_errors.saturating_add(1);
+                if self.bus_errors >= BUS_ERROR_LIMIT {
+                    latch
+                } else {
+                    Ok(Period::Held(fault))
+                }
+            }
+            _ => latch,
+        }
+    }
+
+    fn run(&mut self, reference: &Reference) -> Result<Period, Fault> {
+        let mut meas = match self.sensors.read() {
+            Ok(m) => m,
+            Err(e) => {
+                return self.sensor_failed(SensorFault {
+                    sensor: sensor::Error::sensor(&e),
+                    kind: sensor::Error::kind(&e),
+                })
+            }
+        };
+        (self.not_ready, self.bus_errors) = (0, 0);
         if let Some((a, f)) = &mut self.pv_filter {
             meas = low_pass(*a, f, meas);
         }
@@ -470,7 +616,8 @@ where
         // Identifications that run after the command, the BCTTC's of the back-EMF constant
         // and of the drag factor, are flown by images built with the `back-emf` or the
         // `drag-identification` feature only (the STM32F405 image has both): an image for a
-        // controller without them stays without their code.
+        // controller without them stays without their code, and refuses to arm a controller
+        // that asks for them ([`Fault::Unbuilt`]).
         #[cfg(any(feature = "back-emf", feature = "drag-identification"))]
         self.controller.observe(&meas, &out.voltages);
         let mut duties = [0u16; 4];
@@ -479,7 +626,20 @@ where
             esc.set_duty_cycle(duties[i])
                 .map_err(|_| Fault::Esc(i as u8))?;
         }
-        Ok((out, meas, duties, vb))
+        Ok(Period::Flew(out, meas, duties, vb))
+    }
+
+    /// The feature the controller's configuration needs that this image lacks, if any.
+    fn unbuilt(&self) -> Option<Feature> {
+        if !cfg!(feature = "back-emf") && self.controller.identified_back_emf_factor().is_some() {
+            return Some(Feature::BackEmf);
+        }
+        if !cfg!(feature = "drag-identification")
+            && self.controller.identified_drag_factor().is_some()
+        {
+            return Some(Feature::DragIdentification);
+        }
+        None
     }
 
     /// The drag factor for [`TickReport::drag_factor`]: the controller's own identification
@@ -502,6 +662,7 @@ where
     }
 
     fn write_zero(&mut self) -> Result<(), Fault> {
+        self.duties = [0; 4];
         for (i, esc) in self.escs.iter_mut().enumerate() {
             esc.set_duty_cycle_fully_off()
                 .map_err(|_| Fault::Esc(i as u8))?;
@@ -545,6 +706,21 @@ where
     /// Ticks run since construction.
     pub fn ticks(&self) -> u32 {
         self.ticks
+    }
+
+    /// The control period the clock counts, ns: `dt_s` to the nearest nanosecond.
+    pub fn period_ns(&self) -> u32 {
+        self.period_ns
+    }
+
+    /// The time of the next tick, ns: whole periods, no rounding ([`TickReport::time_ns`]).
+    pub fn time_ns(&self) -> u64 {
+        u64::from(self.ticks) * u64::from(self.period_ns)
+    }
+
+    /// Periods missed on held commands for a sensor not ready or a bus error, so far.
+    pub fn held(&self) -> u32 {
+        self.held
     }
 
     /// The control period, s.

@@ -175,6 +175,7 @@ impl OutputHash {
             Some(Fault::Battery(_)) => 3,
             Some(Fault::Esc(_)) => 4,
             Some(Fault::Link(_)) => 5,
+            Some(Fault::Unbuilt(_)) => 6,
         };
         self.0.write(&[fault]);
     }
@@ -210,7 +211,9 @@ impl<C: crate::FlightController, const N: usize> Replay<C, N> {
             ReplayedReference::default(),
             REPLAY_DT_S,
         );
-        // Kept duties cannot fail a write, so arming cannot fail.
+        // Kept duties cannot fail a write; a controller this image cannot fly
+        // ([`Fault::Unbuilt`]) leaves the loop disarmed, and every tick's zero duties and
+        // missing outputs then differ from the host's in the hash.
         let _ = flight.arm(delay, 0);
         Self {
             flight,

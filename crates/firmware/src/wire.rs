@@ -160,7 +160,8 @@ pub enum ToHost {
 pub enum Status {
     /// The controller ran and the duties are its commands.
     Flying,
-    /// The period was missed ([`Inputs::skip`]); the ESCs keep their duty.
+    /// The period was missed ([`Inputs::skip`], or a sensor not ready within its limit,
+    /// [`crate::TickReport::held`]); the ESCs keep their duty.
     Missed,
     /// A fault is latched: zero throttle.
     Faulted,
@@ -447,8 +448,9 @@ impl Node {
         let status = match (fw.fault(), fw.is_armed(), &report) {
             (Some(_), _, _) => Status::Faulted,
             (None, false, _) => Status::Disarmed,
-            (None, true, Some(_)) => Status::Flying,
-            (None, true, None) => Status::Missed,
+            (None, true, Some(r)) if r.output.is_some() => Status::Flying,
+            // A timer overrun, or a sensor not ready within its limit: commands held.
+            (None, true, _) => Status::Missed,
         };
         self.answer(inputs.tick, status, report.as_ref(), fw.fault())
     }

@@ -189,6 +189,9 @@ fn a_failing_driver_latches_its_error_kind_and_zero_throttle() {
     fl.arm(&mut Clock::default(), 1).unwrap();
     assert!(fl.tick().fault.is_none());
     fl.sensors_mut().1 = true;
+    // One bus error misses the period on held duties; the second in a row latches.
+    let once = fl.tick();
+    assert!(once.fault.is_none() && once.held.is_some());
     let rep = fl.tick();
     assert_eq!(
         rep.fault,
@@ -270,4 +273,246 @@ fn the_loop_feeds_the_drag_identification_its_measured_speeds() {
     let f = factor_after(on);
     assert!((f - 1.15).abs() < 0.005, "{f}");
     assert_eq!(factor_after(Options::baseline()), 1.0);
+}
+
+/// A driver error naming its sensor, as [`firmware::Estimated`]'s do.
+#[derive(Debug, Clone, Copy)]
+struct Failed(firmware::sensor::Sensor, SensorErrorKind);
+impl firmware::sensor::Error for Failed {
+    fn kind(&self) -> SensorErrorKind {
+        self.1
+    }
+    fn sensor(&self) -> firmware::sensor::Sensor {
+        self.0
+    }
+}
+
+/// The state, or the failure set for this read.
+struct Flaky(Measurement, Option<Failed>);
+impl StateSource for Flaky {
+    type Error = Failed;
+    fn read(&mut self) -> Result<Measurement, Failed> {
+        match self.1 {
+            Some(e) => Err(e),
+            None => Ok(self.0),
+        }
+    }
+}
+
+type FlakyLoop = FlightLoop<Bctt, Pwm, Flaky, Battery, Hover, 8>;
+
+/// An armed hovering loop on a [`Flaky`] source that has flown one good period.
+fn flaky_loop() -> FlakyLoop {
+    let model = NominalModel::consistent();
+    let h = model.hover();
+    let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
+    let cfg = Config::try_new(model, Gains::baseline(), Options::baseline(), 1e-3).unwrap();
+    let mut fl = FlightLoop::new(
+        Bctt::new(cfg, &meas),
+        [0, 1, 2, 3].map(|_| Pwm {
+            duty: 7,
+            fail: false,
+        }),
+        Flaky(meas, None),
+        Battery(Some(14.8)),
+        Hover {
+            position: [0.0, 0.0, 1.0],
+            yaw: 0.0,
+        },
+        1e-3,
+    );
+    fl.arm(&mut Clock::default(), 0).unwrap();
+    assert!(fl.tick().output.is_some());
+    fl
+}
+
+/// `periods` periods failing with `e`, then one good one; the reports of the failing ones and
+/// the good one's.
+fn fail_for(
+    fl: &mut FlakyLoop,
+    e: Failed,
+    periods: usize,
+) -> (Vec<firmware::TickReport>, firmware::TickReport) {
+    fl.sensors_mut().1 = Some(e);
+    let reps = (0..periods).map(|_| fl.tick()).collect();
+    fl.sensors_mut().1 = None;
+    (reps, fl.tick())
+}
+
+use firmware::sensor::Sensor;
+use firmware::{SensorFault, IMU_MISS_LIMIT_S, TELEMETRY_MISS_LIMIT_S};
+
+/// The limit of `limit_s` at 1 kHz, in periods.
+fn periods(limit_s: f32) -> usize {
+    (limit_s / 1e-3).round() as usize
+}
+
+/// An IMU not ready for up to its limit (5 periods at 1 kHz) misses each period on the duties
+/// held from the last one that ran, and the next good sample flies on; one period more
+/// latches the fault, named, with zero throttle.
+#[test]
+fn an_imu_not_ready_within_its_limit_holds_the_commands_and_beyond_it_latches() {
+    let imu = Failed(Sensor::Imu, SensorErrorKind::NotReady);
+    let limit = periods(IMU_MISS_LIMIT_S);
+    assert_eq!(limit, 5);
+    for run in [1, 3, limit] {
+        let mut fl = flaky_loop();
+        let before = fl.escs().each_ref().map(|e| e.duty);
+        assert!(before.iter().all(|&d| d > 0));
+        let (held, next) = fail_for(&mut fl, imu, run);
+        for rep in &held {
+            assert_eq!(rep.fault, None, "run {run}");
+            assert!(rep.output.is_none());
+            assert_eq!(
+                rep.held,
+                Some(SensorFault {
+                    sensor: Sensor::Imu,
+                    kind: SensorErrorKind::NotReady
+                })
+            );
+            assert_eq!(rep.duties, before, "the report carries the held duties");
+        }
+        assert_eq!(fl.held(), run as u32);
+        assert!(next.output.is_some() && next.fault.is_none(), "run {run}");
+    }
+    let mut fl = flaky_loop();
+    let (reps, after) = fail_for(&mut fl, imu, limit + 1);
+    assert!(reps[..limit].iter().all(|r| r.fault.is_none()));
+    let named = Some(firmware::Fault::Sensor(SensorFault {
+        sensor: Sensor::Imu,
+        kind: SensorErrorKind::NotReady,
+    }));
+    assert_eq!(reps[limit].fault, named);
+    assert!(fl.escs().iter().all(|e| e.duty == 0));
+    assert_eq!(
+        after.fault, named,
+        "latched: a good sample does not clear it"
+    );
+    assert!(after.output.is_none());
+}
+
+/// The counts are of consecutive periods: misses separated by a good sample never add up.
+#[test]
+fn only_consecutive_misses_count_toward_the_limit() {
+    let imu = Failed(Sensor::Imu, SensorErrorKind::NotReady);
+    let mut fl = flaky_loop();
+    for _ in 0..10 {
+        let (held, next) = fail_for(&mut fl, imu, periods(IMU_MISS_LIMIT_S));
+        assert!(held.iter().all(|r| r.fault.is_none()));
+        assert!(next.output.is_some());
+    }
+    assert_eq!(fl.held(), 50);
+}
+
+/// Telemetry has its own, longer limit (10 periods at 1 kHz).
+#[test]
+fn telemetry_not_ready_has_its_own_limit() {
+    let tel = Failed(Sensor::Telemetry, SensorErrorKind::NotReady);
+    let limit = periods(TELEMETRY_MISS_LIMIT_S);
+    assert_eq!(limit, 10);
+    let mut fl = flaky_loop();
+    let (held, next) = fail_for(&mut fl, tel, limit);
+    assert!(held.iter().all(|r| r.fault.is_none()) && next.output.is_some());
+    let (reps, _) = fail_for(&mut fl, tel, limit + 1);
+    assert!(reps[limit].fault.is_some() && reps[limit - 1].fault.is_none());
+}
+
+/// One bus error misses a period; a second in a row latches. An invalid sample latches at
+/// once, and so does the pose source's own staleness (reported past its timeout).
+#[test]
+fn a_repeated_bus_error_an_invalid_sample_and_a_lost_pose_latch() {
+    let bus = Failed(Sensor::Imu, SensorErrorKind::Bus);
+    let mut fl = flaky_loop();
+    let (once, next) = fail_for(&mut fl, bus, 1);
+    assert!(once[0].fault.is_none() && once[0].held.is_some() && next.output.is_some());
+    let (twice, _) = fail_for(&mut fl, bus, 2);
+    assert!(twice[0].fault.is_none());
+    assert_eq!(
+        twice[1].fault,
+        Some(firmware::Fault::Sensor(SensorFault {
+            sensor: Sensor::Imu,
+            kind: SensorErrorKind::Bus
+        }))
+    );
+    for e in [
+        Failed(Sensor::Imu, SensorErrorKind::Invalid),
+        Failed(Sensor::Pose, SensorErrorKind::Timeout),
+        Failed(Sensor::Telemetry, SensorErrorKind::Other),
+    ] {
+        let mut fl = flaky_loop();
+        let (reps, _) = fail_for(&mut fl, e, 1);
+        assert_eq!(
+            reps[0].fault,
+            Some(firmware::Fault::Sensor(SensorFault {
+                sensor: e.0,
+                kind: e.1
+            })),
+            "{e:?}"
+        );
+    }
+}
+
+/// The clock counts whole nanoseconds of the period: at tick 10^8 of a 1 kHz loop it reads
+/// 100 000 s to the nanosecond (an f32 clock, `ticks as f32 * dt`, is 4.75 ms off there:
+/// 1e-3 as an f32 is 1.0000000475e-3 s), and the reference is sampled at the f32 nearest it.
+#[test]
+fn the_clock_is_exact_to_the_nanosecond_at_a_hundred_million_ticks() {
+    let mut fl = flaky_loop();
+    assert_eq!(fl.period_ns(), 1_000_000);
+    let rep = fl.tick();
+    assert_eq!(rep.time_ns, 1_000_000);
+    assert_eq!(rep.t_s, 1.0 * 1e-3_f32);
+    for _ in 2..100_000_000u32 {
+        fl.miss();
+    }
+    let rep = fl.tick();
+    assert_eq!(fl.ticks(), 100_000_001);
+    assert_eq!(rep.time_ns, 100_000_000_000_000);
+    assert_eq!(rep.t_s, 100_000.0);
+}
+
+/// A configuration that identifies `C_e` or `k` after each command needs the image built with
+/// `back-emf` or `drag-identification`: without the feature the loop refuses to arm, naming
+/// it, and holds zero throttle; with it, it arms.
+#[test]
+fn a_configuration_the_image_cannot_fly_is_refused_at_arming() {
+    use firmware::Feature;
+    let model = NominalModel::consistent();
+    let h = model.hover();
+    let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
+    let arm = |options: Options| {
+        let cfg = Config::try_new(model, Gains::baseline(), options, 1e-3).unwrap();
+        let mut fl = loop_of(Bctt::new(cfg, &meas), meas, None);
+        let r = fl.arm(&mut Clock::default(), 1);
+        let rep = fl.tick();
+        (
+            r,
+            fl.is_armed(),
+            rep.output.is_some(),
+            fl.escs().each_ref().map(|e| e.duty),
+        )
+    };
+    let mut emf = Options::baseline();
+    emf.back_emf_identification = Some(1.0);
+    let mut drag = Options::baseline();
+    drag.drag_identification = Some(0.5);
+    for (options, feature, built) in [
+        (emf, Feature::BackEmf, cfg!(feature = "back-emf")),
+        (
+            drag,
+            Feature::DragIdentification,
+            cfg!(feature = "drag-identification"),
+        ),
+    ] {
+        let (r, armed, flew, duties) = arm(options);
+        if built {
+            assert_eq!((r, armed, flew), (Ok(()), true, true), "{feature:?}");
+        } else {
+            assert_eq!(r, Err(firmware::Fault::Unbuilt(feature)));
+            assert!(!armed && !flew);
+            assert_eq!(duties, [0; 4], "disarmed ticks hold zero throttle");
+        }
+    }
+    // A configuration without identifications arms in every build.
+    assert_eq!(arm(Options::baseline()).0, Ok(()));
 }
