@@ -35,4 +35,4 @@ echo "nostd_text_bytes $text"
 echo "nostd_bss_bytes $bss"
 # On the MCU: the replay of a recorded SIL flight on the emulated STM32F405 (scripts/arm-replay.sh),
 # bit-identical to the host or nothing is printed and the script fails.
-bash scripts/arm-replay.sh | grep -E '^arm_(tick|bctt)_instructions |^arm_(flash|ram|stack)_bytes |_hash '
+bash scripts/arm-replay.sh | grep -E '^arm_(tick|bctt)_instructions(_max)? |^arm_(flash|ram|stack)_bytes |_hash '

@@ -1,26 +1,18 @@
-//! The image that is flashed: clocks, motor outputs, battery divider, the 1 kHz loop.
+//! The image that is flashed: clocks, motor outputs, battery divider, the 1 kHz loop. What it
+//! flies, and on which pins and rates, is set in `config.rs`.
 
+use crate::config::{controller_config, ARM_MS, PWM_HZ, RATE_HZ, SYSCLK_HZ, VBAT_DIVIDER};
+use crate::failsafe::halt;
 use bctt_core::reference::Hover;
 use core::convert::Infallible;
 use firmware::sensor::{self, BatterySensor, StateSource};
-use firmware::{replay::replay_config, FlightLoop};
+use firmware::FlightLoop;
 use stm32f4xx_hal::adc::config::{AdcConfig, SampleTime};
 use stm32f4xx_hal::adc::Adc;
 use stm32f4xx_hal::gpio::{Analog, PC5};
 use stm32f4xx_hal::pac;
 use stm32f4xx_hal::prelude::*;
 use stm32f4xx_hal::rcc::Config as RccConfig;
-
-/// System clock, Hz: 168 MHz from the 8 MHz crystal.
-const SYSCLK_HZ: u32 = 168_000_000;
-/// Control rate, Hz.
-const RATE_HZ: u32 = 1000;
-/// ESC PWM frequency, Hz.
-const PWM_HZ: u32 = 16_000;
-/// The battery divider of the Matek F405-STD: 1:11 (Betaflight's `vbat_scale` 110).
-const VBAT_DIVIDER: f32 = 11.0;
-/// Hold zero throttle this long before the first tick, ms (ESCs arm on it).
-const ARM_MS: u32 = 2000;
 
 /// The state-estimate mailbox: `ready` is 1 once `words` hold a measurement (position,
 /// velocity, Euler angles, body rates, propeller and motor speeds, in the order of
@@ -109,7 +101,7 @@ pub fn run() -> ! {
         adc: Adc::new(dp.ADC1, true, AdcConfig::default(), &mut rcc),
         pin: gpioc.pc5.into_analog(),
     };
-    let Some(config) = replay_config() else {
+    let Some(config) = controller_config() else {
         halt()
     };
     let h = config.model().hover();
@@ -119,7 +111,7 @@ pub fn run() -> ! {
         position: [0.0, 0.0, 1.0],
         yaw: 0.0,
     };
-    let dt = 1.0 / RATE_HZ as f32;
+    let dt = config.dt();
     let mut fl: FlightLoop<_, _, _, _, _, 64> =
         FlightLoop::new(controller, escs, MailboxState, vbat, hold, dt);
     if fl.arm(&mut Cycles, ARM_MS).is_err() {
@@ -137,11 +129,5 @@ pub fn run() -> ! {
             // The tick took longer than a period: count the one missed, keep the clock.
             fl.miss();
         }
-    }
-}
-
-fn halt() -> ! {
-    loop {
-        cortex_m::asm::wfi();
     }
 }

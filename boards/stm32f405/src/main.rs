@@ -14,19 +14,22 @@
 //! QEMU's `netduinoplus2` instead: see `qemu.rs`. With the `pil` feature it flies a simulated
 //! vehicle over the wire on USART1 instead, on a board or (with `qemu` too) in QEMU: see
 //! `pil.rs`.
+//!
+//! When the loop can no longer run (a panic, a hard fault), `failsafe.rs` stops every ESC output
+//! before the core halts.
 #![no_std]
 #![no_main]
 
 #[cfg(not(any(feature = "qemu", feature = "pil")))]
 mod board;
+#[cfg(not(any(feature = "qemu", feature = "pil")))]
+mod config;
+mod failsafe;
 #[cfg(feature = "pil")]
 mod pil;
 #[cfg(all(feature = "qemu", not(feature = "pil")))]
 mod qemu;
 mod stack;
-
-#[cfg(not(feature = "qemu"))]
-use panic_halt as _;
 
 // The vector table comes from the device crate; the QEMU build uses no peripheral of it.
 use stm32f4xx_hal as _;

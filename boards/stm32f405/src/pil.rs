@@ -50,6 +50,7 @@ mod port {
 
     #[panic_handler]
     fn panic(info: &core::panic::PanicInfo) -> ! {
+        crate::failsafe::stop_escs();
         hprintln!("panic: {}", info);
         debug::exit(debug::EXIT_FAILURE);
         loop {

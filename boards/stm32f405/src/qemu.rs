@@ -16,9 +16,14 @@
 //! Printed, one `name value` a line: `ticks`, `hash` (the same FNV-1a as `bctt-replay hash`),
 //! `systick_per_kinsn` (SysTick counts per 1000 instructions), `tick_instructions` and
 //! `bctt_instructions` (mean per tick: the whole flight-loop tick, and the controller's step
-//! with the identifications that follow it, `FlightController::observe`), `stack_bytes` (the
-//! high-water mark).
+//! with the identifications that follow it, `FlightController::observe`),
+//! `tick_instructions_max` (the longest tick of the replay), `stack_bytes` (the high-water
+//! mark).
+//!
+//! The ESC channels are the memory cells of `failsafe::ESC_DUTY`; a panic or a hard fault stops
+//! them and prints them (`failsafe.rs`).
 
+use crate::failsafe::MemEsc;
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_semihosting::{debug, hprintln, nr, syscall};
 use firmware::replay::{replay_controller, Record, Replay, RECORD_BYTES};
@@ -31,9 +36,12 @@ const CALIBRATION_ITERATIONS: u32 = 1_000_000;
 
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {
-    hprintln!("panic: {}", info);
-    exit(debug::EXIT_FAILURE)
+    crate::failsafe::report_and_exit(info)
 }
+
+/// The tick of the replay at which `panic-test` and `hardfault-test` fail.
+#[cfg(any(feature = "panic-test", feature = "hardfault-test"))]
+const FAIL_AT_TICK: u32 = 2000;
 
 fn fail(what: &str) -> ! {
     hprintln!("error: {}", what);
@@ -109,6 +117,14 @@ impl<C: FlightController> FlightController for Timed<C> {
         self.inner.observe(meas, voltages);
         self.counts += u64::from(elapsed(t0, SYST::get_current()));
     }
+
+    fn identified_drag_factor(&self) -> Option<f32> {
+        self.inner.identified_drag_factor()
+    }
+
+    fn identified_back_emf_factor(&self) -> Option<f32> {
+        self.inner.identified_back_emf_factor()
+    }
 }
 
 struct NoDelay;
@@ -152,23 +168,37 @@ pub fn run() -> ! {
     let Some(bctt) = replay_controller(&first) else {
         fail("controller configuration")
     };
-    let mut replay: Replay<Timed<bctt_core::Bctt>, 64> = Replay::new(
+    let mut replay: Replay<Timed<bctt_core::Bctt>, 64, MemEsc> = Replay::with_escs(
         Timed {
             inner: bctt,
             counts: 0,
         },
+        core::array::from_fn(MemEsc),
         &mut NoDelay,
     );
     let mut tick_counts = 0u64;
+    let mut tick_max = 0u32;
     while got >= RECORD_BYTES {
         for chunk in buf[..got - got % RECORD_BYTES].chunks_exact(RECORD_BYTES) {
             let Ok(bytes) = chunk.try_into() else {
                 fail("record size")
             };
             let r = Record::decode(bytes);
+            #[cfg(feature = "panic-test")]
+            if replay.ticks == FAIL_AT_TICK {
+                panic!("forced at tick {} (panic-test)", FAIL_AT_TICK);
+            }
+            #[cfg(feature = "hardfault-test")]
+            if replay.ticks == FAIL_AT_TICK {
+                // An undefined instruction: a usage fault, escalated to a hard fault (the
+                // configurable faults are off).
+                cortex_m::asm::udf();
+            }
             let t0 = SYST::get_current();
             replay.step(&r);
-            tick_counts += u64::from(elapsed(t0, SYST::get_current()));
+            let counts = elapsed(t0, SYST::get_current());
+            tick_counts += u64::from(counts);
+            tick_max = tick_max.max(counts);
         }
         got = read(fd, &mut buf);
     }
@@ -180,6 +210,10 @@ pub fn run() -> ! {
     hprintln!("hash 0x{:016x}", replay.hash.value());
     hprintln!("systick_per_kinsn {}", per_kinsn);
     hprintln!("tick_instructions {}", per_tick(tick_counts));
+    hprintln!(
+        "tick_instructions_max {}",
+        u64::from(tick_max) * 1000 / per_kinsn
+    );
     hprintln!(
         "bctt_instructions {}",
         per_tick(replay.flight.controller().counts)

@@ -91,6 +91,19 @@ impl Consts {
             motor: motor::Consts::new(g, o, m, dt),
         }
     }
+
+    /// These constants for `cfg`, whose model differs from theirs in `b`, `k` or `C_e` alone
+    /// (what [`Bctt::rescale`] moves): the same values as [`Consts::new`], with only the terms
+    /// that read those three rebuilt (`b / k` of the body rates, the motor stage's terms of
+    /// `C_e`), so that a rebuild costs a fraction of a control period rather than a second one.
+    fn rescaled(&self, cfg: &Config) -> Self {
+        let m = cfg.model();
+        Self {
+            rates: self.rates.rescaled(m),
+            motor: self.motor.rescaled(m, cfg.dt()),
+            ..*self
+        }
+    }
 }
 
 /// The controller's dynamic state: each stage's filters, compensators, adaptive estimates and
@@ -333,10 +346,11 @@ impl Bctt {
         }
         let mut model = *self.config.model();
         set(&mut model);
-        let c = &self.config;
-        let config = Config::try_new(model, *c.gains(), *c.options(), c.dt())
+        let config = self
+            .config
+            .with_model(model)
             .map_err(|_| StepError::OutOfDomain(signal))?;
-        self.k = Consts::new(&config);
+        self.k = self.k.rescaled(&config);
         let reserve = config.options().thrust_reserve;
         self.lim = Limits::new(config.model(), reserve, Some(self.lim.u_top));
         self.config = config;
@@ -614,6 +628,45 @@ mod tests {
     fn hover_meas() -> Measurement {
         let h = model().hover();
         Measurement::at_rest([0.0, 0.0, 2.0], h.w, h.we)
+    }
+
+    /// The rebuild of a rescale keeps the constants that do not read `b`, `k` or `C_e` and
+    /// rebuilds those that do: for each of the three moved alone and all three together, on
+    /// the baseline and on every design preset, the result is `Consts::new` of the moved
+    /// model, bit for bit (so the identifications fly as a full rebuild would).
+    #[test]
+    fn a_rescale_rebuilds_the_constants_a_full_rebuild_would() {
+        use crate::design::{design, DesignSpec};
+        let m = model();
+        let mut configs = vec![(Gains::baseline(), Options::baseline())];
+        for spec in [
+            DesignSpec::tuned(),
+            DesignSpec::robust(),
+            DesignSpec::robust_id(),
+        ] {
+            let d = design(&m, &spec).unwrap();
+            configs.push((d.gains, d.options));
+        }
+        let moves: [&dyn Fn(&mut NominalModel); 4] = [
+            &|m| m.b *= 1.13,
+            &|m| m.k *= 0.87,
+            &|m| m.ce *= 1.21,
+            &|m| {
+                m.b *= 0.9;
+                m.k *= 1.1;
+                m.ce *= 0.8
+            },
+        ];
+        for (g, o) in configs {
+            let cfg = Config::try_new(m, g, o, DT).unwrap();
+            let before = Consts::new(&cfg);
+            for mv in moves {
+                let mut moved = m;
+                mv(&mut moved);
+                let cfg = Config::try_new(moved, g, o, DT).unwrap();
+                assert_eq!(before.rescaled(&cfg), Consts::new(&cfg));
+            }
+        }
     }
 
     #[test]

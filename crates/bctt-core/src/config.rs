@@ -655,6 +655,14 @@ impl Config {
         })
     }
 
+    /// This configuration on the model `model`, which is validated as [`Config::try_new`]
+    /// validates it; the gains, options and period, validated already, are kept unchecked.
+    /// What a rescale of the identified factors builds, inside a control period.
+    pub fn with_model(&self, model: NominalModel) -> Result<Self, ConfigError> {
+        check_model(&model)?;
+        Ok(Self { model, ..*self })
+    }
+
     /// The nominal model.
     pub fn model(&self) -> &NominalModel {
         &self.model
@@ -684,6 +692,27 @@ mod tests {
         let mut o = Options::baseline();
         o.attitude_observer = Some(lambda);
         Config::try_new(NominalModel::consistent(), Gains::baseline(), o, dt)
+    }
+
+    /// `with_model` builds what `try_new` builds on the same model, and refuses what it
+    /// refuses, by the same field.
+    #[test]
+    fn with_model_validates_the_model_as_try_new_does() {
+        let m = NominalModel::consistent();
+        let cfg = Config::try_new(m, Gains::baseline(), Options::yaw_last(), 1e-3).unwrap();
+        let moved = NominalModel {
+            b: 1.1 * m.b,
+            ce: 0.9 * m.ce,
+            ..m
+        };
+        let full = Config::try_new(moved, Gains::baseline(), Options::yaw_last(), 1e-3);
+        assert_eq!(cfg.with_model(moved), full);
+        for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            let moved = NominalModel { k: bad, ..m };
+            let full = Config::try_new(moved, Gains::baseline(), Options::yaw_last(), 1e-3);
+            assert!(full.is_err());
+            assert_eq!(cfg.with_model(moved), full, "{bad}");
+        }
     }
 
     #[test]

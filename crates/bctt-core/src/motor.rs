@@ -71,6 +71,24 @@ impl Consts {
             speed_guard: o.speed_guard,
         }
     }
+
+    /// These constants for the model `m`, where it differs from the one they were built for
+    /// in `b`, `k` or `C_e` alone (the identifications'): the terms of `C_e` rebuilt, `e^(-dt
+    /// G_5)` only when `G_5` moved. [`Consts::new`] of the new model, bit for bit.
+    pub fn rescaled(&self, m: &NominalModel, dt: f32) -> Self {
+        let g5 = m.g5();
+        Self {
+            mu_decay: if g5 == self.g5 {
+                self.mu_decay
+            } else {
+                decay(g5, dt)
+            },
+            back_emf: m.cm * m.ce * m.eta / m.ra,
+            g5,
+            inv_g5_dt: 1.0 / (g5 * dt),
+            ..*self
+        }
+    }
 }
 
 /// The stage's state.

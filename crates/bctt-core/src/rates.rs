@@ -66,6 +66,16 @@ impl Consts {
             yaw_robust: o.yaw_robust,
         }
     }
+
+    /// These constants for the model `m`, where it differs from the one they were built for
+    /// in the thrust factor `b` or the drag factor `k` alone (the identifications'): only
+    /// `b / k` reads them. [`Consts::new`] of the new model, without its exponentials.
+    pub fn rescaled(&self, m: &NominalModel) -> Self {
+        Self {
+            b_over_k: m.b / m.k,
+            ..*self
+        }
+    }
 }
 
 /// The stage's state.

@@ -186,14 +186,15 @@ impl OutputHash {
     }
 }
 
-/// The replay loop: the BCTTC, kept duties, the recorded inputs, `N` telemetry frames.
-pub type ReplayLoop<C, const N: usize> =
-    FlightLoop<C, KeptDuty, ReplayedState, ReplayedBattery, ReplayedReference, N>;
+/// The replay loop: the BCTTC, ESC channels `E` (kept duties unless said), the recorded
+/// inputs, `N` telemetry frames.
+pub type ReplayLoop<C, const N: usize, E = KeptDuty> =
+    FlightLoop<C, E, ReplayedState, ReplayedBattery, ReplayedReference, N>;
 
 /// A flight loop replaying records, and the hash of what it did.
-pub struct Replay<C, const N: usize> {
+pub struct Replay<C, const N: usize, E = KeptDuty> {
     /// The loop.
-    pub flight: ReplayLoop<C, N>,
+    pub flight: ReplayLoop<C, N, E>,
     /// The outputs so far.
     pub hash: OutputHash,
     /// Ticks replayed.
@@ -203,17 +204,30 @@ pub struct Replay<C, const N: usize> {
 impl<C: crate::FlightController, const N: usize> Replay<C, N> {
     /// An armed loop around `controller` (arming holds zero throttle through `delay`).
     pub fn new<D: embedded_hal::delay::DelayNs>(controller: C, delay: &mut D) -> Self {
+        Self::with_escs(controller, [KeptDuty::default(); 4], delay)
+    }
+}
+
+impl<C: crate::FlightController, const N: usize, E: SetDutyCycle> Replay<C, N, E> {
+    /// [`Replay::new`] on the ESC channels `escs`, which must take every write (an MCU image
+    /// keeps them where its fail-safe finds them). Their `max_duty_cycle` must be `u16::MAX`,
+    /// as [`KeptDuty`]'s, for the duties to be the host's.
+    pub fn with_escs<D: embedded_hal::delay::DelayNs>(
+        controller: C,
+        escs: [E; 4],
+        delay: &mut D,
+    ) -> Self {
         let mut flight = FlightLoop::new(
             controller,
-            [KeptDuty::default(); 4],
+            escs,
             ReplayedState::default(),
             ReplayedBattery(0.0),
             ReplayedReference::default(),
             REPLAY_DT_S,
         );
-        // Kept duties cannot fail a write; a controller this image cannot fly
-        // ([`Fault::Unbuilt`]) leaves the loop disarmed, and every tick's zero duties and
-        // missing outputs then differ from the host's in the hash.
+        // A failing channel, or a controller this image cannot fly ([`Fault::Unbuilt`]),
+        // leaves the loop disarmed, and every tick's zero duties and missing outputs then
+        // differ from the host's in the hash.
         let _ = flight.arm(delay, 0);
         Self {
             flight,
