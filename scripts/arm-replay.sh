@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Replay a recorded SIL flight on an emulated STM32F405 (QEMU netduinoplus2) and compare every
-# output with the host, bit for bit. Prints one `name value` a line (INTERFACES.md style):
+# output with the host, bit for bit. Prints one `name value` a line (`docs/INTERFACES.md` style):
 #   arm_replay_ticks, host_hash, arm_hash          the stream and both output hashes
 #   arm_tick_instructions, arm_bctt_instructions   Thumb-2 instructions per tick (QEMU icount,
 #                                                  SysTick calibrated on a loop of known length)

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Deterministic cost figures: instructions per step counted by callgrind (repeatable for the
 # same binary and inputs whatever else the machine does), struct sizes, and the footprint of
-# the no_std proof binary. Output: one `name number` a line (INTERFACES.md).
+# the no_std proof binary. Output: one `name number` a line (`docs/INTERFACES.md`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

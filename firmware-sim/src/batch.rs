@@ -214,8 +214,8 @@ pub struct Timing {
     pub ticks_per_s: f64,
 }
 
-/// The batch summary of INTERFACES.md. Everything but [`Timing`] depends only on the flights,
-/// never on the thread count.
+/// The batch summary of `docs/INTERFACES.md`. Everything but [`Timing`] depends only on the
+/// flights, never on the thread count.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
     /// Flights.

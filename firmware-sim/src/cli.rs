@@ -1,4 +1,4 @@
-//! The command line of `firmware-sim` (INTERFACES.md).
+//! The command line of `firmware-sim` (`docs/INTERFACES.md`).
 
 use crate::fileerr::FileError;
 use crate::gains_file::{self, DEFAULT_GAINS};

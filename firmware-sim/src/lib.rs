@@ -3,7 +3,8 @@
 //! [`hal`] implements the embedded-hal traits the firmware is generic over (ESC channels,
 //! sensors, battery, a simulated clock) on top of the plant; [`sim`] steps the real firmware
 //! loop at a fixed rate against the simulated motors; [`cli`] is the `firmware-sim` command
-//! line (INTERFACES.md): flights, comparisons with the PD baseline, logs, metrics and plots.
+//! line (`docs/INTERFACES.md`): flights, comparisons with the PD baseline, logs, metrics and
+//! plots.
 
 pub mod atomic;
 pub mod batch;

@@ -24,7 +24,7 @@ pub struct Subset {
     pub tracked_fraction: f64,
 }
 
-/// The matrix (INTERFACES.md).
+/// The matrix (`docs/INTERFACES.md`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Matrix {
     /// Flights per subset.

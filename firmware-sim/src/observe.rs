@@ -1,5 +1,5 @@
 //! What a flight hands out each tick: the [`Row`], the [`Observer`] trait that receives it,
-//! and the CSV log of INTERFACES.md.
+//! and the CSV log of `docs/INTERFACES.md`.
 
 use bctt_core::Reference;
 use firmware::ControlOutput;
@@ -69,7 +69,7 @@ impl<O: Observer + ?Sized> Observer for &mut O {
     }
 }
 
-/// The CSV log of INTERFACES.md: one row per tick. Columns after `psid` are extensions:
+/// The CSV log of `docs/INTERFACES.md`: one row per tick. Columns after `psid` are extensions:
 /// `v1..v4` (nominal ESC input, V), `td` (desired thrust, N), `phid, thetad` (rad),
 /// `w1d..w4d` (desired propeller speeds, rad/s), `negsq` (negative rotor squares demanded),
 /// `yawyield` (1 while yaw has yielded), `sat` (saturation flags: 1 position, 2 thrust, 4/8/16

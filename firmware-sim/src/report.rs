@@ -1,4 +1,4 @@
-//! The metrics JSON of INTERFACES.md and the tables people read.
+//! The metrics JSON of `docs/INTERFACES.md` and the tables people read.
 
 use crate::metrics::{IaeHistory, Metrics, AXES};
 use crate::sim::{FlightResult, Outcome};

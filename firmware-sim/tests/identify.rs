@@ -52,15 +52,17 @@ fn flight(tag: &str, args: &[&str]) -> (serde_json::Value, String, std::path::Pa
     ];
     all.extend_from_slice(args);
     let out = sim(&all);
-    // Exit 1 would be a constraint violation: this mismatched draw overshoots the motor-speed
-    // bound on 83 ticks (the speed guard of (28) uses the nominal motor constants).
-    assert!(
-        matches!(out.status.code(), Some(0 | 1)),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Exit 0: completed with no constraint violation (exit 1 is a violation). These draws
+    // keep every motor under its bound since the speed guard of (28) leaves the estimate's
+    // margin (`estimator::Config::motor_speed_margin`); before it, the first draw on `mocap`
+    // broke it.
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stderr)));
+    assert_eq!(out.status.code(), Some(0), "{v}");
     assert_eq!(v["completed"], true, "{v}");
+    for (name, count) in v["violations"].as_object().expect("violations") {
+        assert_eq!(count, 0, "{name}: {v}");
+    }
     (v, std::fs::read_to_string(&log).unwrap(), plots)
 }
 

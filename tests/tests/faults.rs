@@ -11,10 +11,20 @@ fn json(args: &[&str]) -> (u8, serde_json::Value) {
     let mut out = Vec::new();
     let code = execute(&cli, &mut out);
     let text = String::from_utf8(out).unwrap();
-    (
-        code,
-        serde_json::from_str(&text).unwrap_or(serde_json::Value::Null),
-    )
+    // Exit 2 (refused input) prints no JSON; every other answer must be JSON, or the test
+    // fails here with what was printed instead of on a missing field later.
+    let v = match serde_json::from_str(&text) {
+        Ok(v) => v,
+        Err(_) if code == 2 => serde_json::Value::Null,
+        Err(e) => panic!("exit {code}, not JSON ({e}): {text}"),
+    };
+    (code, v)
+}
+
+/// `measured` within 10 %: a seeded flight lands on the same tick every run, so a loss or an
+/// error that moves by a tenth has changed the flight.
+fn near(measured: f64, got: f64) -> bool {
+    (got / measured - 1.0).abs() < 0.1
 }
 
 #[test]
@@ -102,23 +112,23 @@ fn fault_lists_are_checked() {
 
 #[test]
 fn sensors_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
-    // Lost at 1.49 s (its 10 ms inner filters on mocap sensors), 22.25 s and 1.89 s (README);
-    // the bounds leave room for the last digits.
-    for (args, lost_by) in [
-        (&["--sensors", "mocap"][..], 10.0),
-        (&["--faults", "gust"], 30.0),
-        (&["--mismatch", "0.2"], 10.0),
+    // Lost at 1.486 s (its 10 ms inner filters on mocap sensors), 22.253 s and 1.892 s
+    // (README), each within 10 % ([`near`]).
+    for (args, lost_at) in [
+        (&["--sensors", "mocap"][..], 1.486),
+        (&["--faults", "gust"], 22.253),
+        (&["--mismatch", "0.2"], 1.892),
     ] {
         let mut a = vec!["run", "--gains", "baseline", "--no-disturbances", "--json"];
         a.extend_from_slice(args);
         let (code, v) = json(&a);
         assert_eq!(code, 1, "{args:?}: {v}");
         assert_eq!(v["completed"], false);
-        assert!(v["diverged_at_s"].as_f64().unwrap() < lost_by, "{v}");
+        assert!(near(lost_at, v["diverged_at_s"].as_f64().unwrap()), "{v}");
     }
 }
 
-/// The seed-1 mismatch loses the vehicle with the `tuned` gains (exit 1, lost at 1.7 s) and is
+/// The seed-1 mismatch loses the vehicle with the `tuned` gains (exit 1, lost at 1.682 s) and is
 /// flown by the default (`robust-id`) gains, with zero violations; gusts are flown through by
 /// both, with position errors near a metre (`robust`, measured 0.83 and 0.87 m in x and y) or
 /// half a metre (`tuned`, 0.57 m). The old `noise` fault is refused, pointing at the sensor
@@ -128,7 +138,7 @@ fn mismatch_defeats_the_tuned_gains_gusts_do_not() {
     let mismatch = ["run", "--no-disturbances", "--mismatch", "0.2", "--json"];
     let (code, v) = json(&[&mismatch[..], &["--gains", "tuned"]].concat());
     assert_eq!(code, 1, "{v}");
-    assert!(v["diverged_at_s"].as_f64().unwrap() < 10.0, "{v}");
+    assert!(near(1.682, v["diverged_at_s"].as_f64().unwrap()), "{v}");
     let (code, v) = json(&mismatch);
     assert_eq!(code, 0, "{v}");
     assert_eq!(v["gains"], "robust-id");
@@ -137,7 +147,8 @@ fn mismatch_defeats_the_tuned_gains_gusts_do_not() {
     assert!(firmware_sim::faults::parse_list("noise")
         .unwrap_err()
         .contains("--sensors mocap"));
-    for (gains, range) in [("tuned", 0.3..0.8), ("robust", 0.6..1.1)] {
+    // Measured: `tuned` 0.575 and 0.574 m, `robust` 0.835 and 0.870 m; each within 10 %.
+    for (gains, measured) in [("tuned", [0.575, 0.574]), ("robust", [0.835, 0.870])] {
         let a = [
             "run",
             "--no-disturbances",
@@ -149,9 +160,9 @@ fn mismatch_defeats_the_tuned_gains_gusts_do_not() {
         ];
         let (code, v) = json(&a);
         assert_eq!(code, 0, "{v}");
-        for axis in ["x", "y"] {
+        for (axis, m) in ["x", "y"].into_iter().zip(measured) {
             let e = v["max_abs_after_20s"][axis].as_f64().unwrap();
-            assert!(range.contains(&e), "{gains} {axis}: {e}");
+            assert!(near(m, e), "{gains} {axis}: {e}");
         }
     }
 }

@@ -110,11 +110,33 @@ fn a_lost_flight_says_where_and_has_no_after_20_s_figure() {
     );
     assert_eq!(code, 1);
     check_page(&doc, &names("bcttc"));
+    // The page gives the time of the loss the run reports (1.892 s for this flight), to the
+    // millisecond, in the outcome and in what the metrics cover.
+    let cli = Cli::try_parse_from([
+        "firmware-sim",
+        "run",
+        "--gains",
+        "paper",
+        "--no-disturbances",
+        "--json",
+    ])
+    .unwrap();
+    let mut out = Vec::new();
+    assert_eq!(execute(&cli, &mut out), 1);
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    let lost = v["diverged_at_s"].as_f64().unwrap();
+    assert!(lost > 0.0 && lost < 100.0, "{v}");
     let outcome = text(&select(&doc, "section#outcome")[0]);
-    assert!(outcome.contains("lost at t = 1.892 s"), "{outcome}");
+    assert!(
+        outcome.contains(&format!("lost at t = {lost:.3} s")),
+        "{outcome}"
+    );
     let metrics = text(&select(&doc, "section#metrics")[0]);
     assert_eq!(metrics.matches('—').count(), 4, "{metrics}");
-    assert!(metrics.contains("cover the 1.892 s flown"), "{metrics}");
+    assert!(
+        metrics.contains(&format!("cover the {lost:.3} s flown")),
+        "{metrics}"
+    );
 }
 
 #[test]

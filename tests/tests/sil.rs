@@ -227,10 +227,7 @@ fn default_substeps_converge() {
     assert_eq!(r.outcome, Outcome::Completed);
     let plant = Plant::new(spec.params, PaperDisturbances::FULL);
     let dt = 1.0 / spec.rate_hz;
-    let n = std::env::var("BCTT_SUBSTEPS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(spec.substeps);
+    let n = spec.substeps;
     let scale: Vec<f64> = (0..20)
         .map(|i| if i < 12 { 1.0 } else { spec.params.w_max })
         .collect();
@@ -565,14 +562,23 @@ fn a_flight_lost_before_20_s_has_no_after_20_s_figure() {
 
 #[test]
 fn compare_takes_no_ratio_over_flights_of_different_length() {
-    // With every disturbance the PD is lost at 1.888 s and the BCTTC flies the 100 s.
+    // With every disturbance the PD is lost (at 1.888 s) and the BCTTC flies the 100 s: the
+    // table says when, and the common interval is the PD's, to the tick.
     let (code, table) = text_of(&["compare"]);
     assert_eq!(code, 0, "{table}");
     assert!(!table.contains("IAE ratio ITAE ratio"), "{table}");
-    assert!(table.contains("PD lost at 1.888 s: no ratio"), "{table}");
     let (_, out) = text_of(&["compare", "--json"]);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert_eq!(v["common"]["ticks"], 1888, "{v}");
+    assert_eq!(v["bcttc"]["completed"], true, "{v}");
+    assert_eq!(v["pd"]["completed"], false, "{v}");
+    let lost = v["pd"]["diverged_at_s"].as_f64().unwrap();
+    assert!(
+        table.contains(&format!("PD lost at {lost:.3} s: no ratio")),
+        "{table}"
+    );
+    let rate = v["pd"]["rate_hz"].as_f64().unwrap();
+    assert_eq!(v["common"]["ticks"], (lost * rate).round() as u64, "{v}");
+    assert_eq!(v["common"]["t_s"], lost, "{v}");
     // Over the interval both flew, the BCTTC is ahead on every axis.
     for axis in ["x", "y", "z", "psi"] {
         let b = v["common"]["bcttc_iae"][axis].as_f64().unwrap();

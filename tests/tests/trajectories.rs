@@ -170,9 +170,12 @@ fn five_waypoints_from_a_file_are_flown_and_their_error_printed() {
     let (code, out) = run(&["run", "--scenario", p.to_str().unwrap(), "--json"]);
     assert_eq!(code, 0, "{out}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    for axis in ["x", "y", "z"] {
+    // Measured 0.58, 0.57 and 3.4 mm RMS: each bounded at three times its figure, so that a
+    // waypoint flown late, a leg cut short or a spline that overshoots fails (the legs are a
+    // metre; a tenth of a second late on the 0.33 m/s leg is 3 cm).
+    for (axis, measured) in [("x", 0.58e-3), ("y", 0.57e-3), ("z", 3.4e-3)] {
         let rms = v["rms"][axis].as_f64().unwrap();
-        assert!(rms > 0.0 && rms < 0.5, "{axis}: {rms}");
+        assert!(rms > 0.0 && rms < 3.0 * measured, "{axis}: {rms}");
     }
 }
 

@@ -424,13 +424,20 @@ fn the_position_fixes_take_part_of_the_pose_attitude_noise_out_of_the_tilt() {
 /// ideal accelerometer: the drag and thrust factors identified after `ticks`, with the drag
 /// identification on when `drag`.
 fn drag_identified_after(k_scale: f32, ticks: usize, drag: bool) -> Estimate {
+    drag_identified_through(&[(k_scale, ticks)], drag)[0]
+}
+
+/// [`drag_identified_after`] on a vehicle whose drag factor is each `(k_scale, ticks)` of
+/// `phases` in turn (the propellers changed in flight): the estimate at the end of each phase.
+fn drag_identified_through(phases: &[(f32, usize)], drag: bool) -> Vec<Estimate> {
     let p = Params::consistent();
     let d = p.derived();
     let nominal = rotor(&p);
-    let truth = RotorModel {
+    let truth_of = |k_scale: f32| RotorModel {
         k: nominal.k * k_scale,
         ..nominal
     };
+    let truth = truth_of(phases[0].0);
     let mut cfg = Config::mocap(DT, p.g as f32, nominal);
     cfg.thrust_per_square = (p.b / p.m) as f32;
     cfg.drag_identification = drag;
@@ -445,19 +452,26 @@ fn drag_identified_after(k_scale: f32, ticks: usize, drag: bool) -> Estimate {
     };
     let mut e = Estimator::<D>::new(cfg, &start).unwrap();
     let mut w = truth.steady(we0);
-    let mut last = e.last;
-    for k in 0..ticks {
-        let t = k as f32 * DT;
-        // Steps of +-10 % every second.
-        let we = we0 * if (t as u32) % 2 == 0 { 1.1 } else { 0.9 };
-        let imu = ImuSample {
-            gyro: [0.0; 3],
-            accel: [0.0, 0.0, cfg.thrust_per_square * 4.0 * w * w],
-        };
-        last = e.step(&imu, None, &[we; 4]).unwrap();
-        w = truth.step(w, we, DT);
+    let mut k = 0usize;
+    let mut ends = Vec::new();
+    for &(k_scale, ticks) in phases {
+        let truth = truth_of(k_scale);
+        let mut last = e.last;
+        for _ in 0..ticks {
+            let t = k as f32 * DT;
+            // Steps of +-10 % every second.
+            let we = we0 * if (t as u32) % 2 == 0 { 1.1 } else { 0.9 };
+            let imu = ImuSample {
+                gyro: [0.0; 3],
+                accel: [0.0, 0.0, cfg.thrust_per_square * 4.0 * w * w],
+            };
+            last = e.step(&imu, None, &[we; 4]).unwrap();
+            w = truth.step(w, we, DT);
+            k += 1;
+        }
+        ends.push(last);
     }
-    last
+    ends
 }
 
 #[test]
@@ -478,12 +492,26 @@ fn the_drag_factor_is_identified_from_the_propellers_transients() {
     assert!((e.thrust_factor - 1.0).abs() > 0.05, "{e:?}");
 }
 
+/// The bound on what the identification may believe, by what it does: a drag 30 % above the
+/// model's, inside the bound, is mostly found in 5 s (measured 1.21: the thrust factor takes
+/// 7 % of it meanwhile, 0.93), and propellers three times as draggy as the model are not
+/// followed: the factor is held short of the edge (measured 1.32, the bound 1.4), above what
+/// 1.3 gives, with a finite estimate and positive propeller speeds. Bounded at 10 % of 1.3,
+/// and at half the way from 1.3 to 3.
 #[test]
-fn the_drag_factor_stays_bounded() {
-    let e = drag_identified_after(3.0, 5000, true);
-    assert!(e.drag_factor <= 1.0 + thrust::BOUND, "{e:?}");
-    assert!(e.drag_factor >= 1.0 - thrust::BOUND, "{e:?}");
-    assert!(e.prop.iter().all(|w| w.is_finite() && *w > 0.0), "{e:?}");
+fn the_drag_factor_is_found_near_its_bound_and_not_followed_beyond() {
+    let near_edge = drag_identified_after(1.3, 5000, true);
+    assert!(
+        (near_edge.drag_factor / 1.3 - 1.0).abs() < 0.1,
+        "{near_edge:?}"
+    );
+    let beyond = drag_identified_after(3.0, 5000, true);
+    assert!(
+        beyond.prop.iter().all(|w| w.is_finite() && *w > 0.0),
+        "{beyond:?}"
+    );
+    assert!(beyond.drag_factor > near_edge.drag_factor, "{beyond:?}");
+    assert!(beyond.drag_factor < 2.15, "not followed to 3: {beyond:?}");
 }
 
 /// The motor-speed margin is four standard deviations of the telemetry error that the

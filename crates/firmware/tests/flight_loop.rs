@@ -232,15 +232,24 @@ fn the_position_filter_passes_the_first_reading_and_lags_a_step() {
     let mut plain = flight_loop();
     plain.arm(&mut Clock::default(), 1).unwrap();
     assert_eq!(plain.tick().output.unwrap().voltages, first.voltages);
-    // A 1 m step in the measured z: after one 1 ms tick the filter has moved 1 - e^(-1/50).
-    fl.sensors_mut().0.position[2] += 1.0;
-    plain.sensors_mut().0.position[2] += 1.0;
-    let a = fl.tick().output.unwrap();
-    let b = plain.tick().output.unwrap();
-    assert!(
-        a.thrust > b.thrust,
-        "the filtered loop sees a smaller altitude excess"
-    );
+    // A 1 m step in the measured z: after one 1 ms tick the filter has moved 1 - e^(-1/50)
+    // of it (0.0198 m), so the filtered loop commands exactly what the plain loop commands
+    // when it is fed that much of the step, `z + 1 + a (z - (z + 1))` with a = e^(-1/50).
+    let z = fl.sensors_mut().0.position[2];
+    let a = libm::expf(-1e-3 / 0.05);
+    fl.sensors_mut().0.position[2] = z + 1.0;
+    plain.sensors_mut().0.position[2] = (z + 1.0) + a * (z - (z + 1.0));
+    let moved = plain.sensors_mut().0.position[2] - z;
+    assert!((moved - (1.0 - a)).abs() < 1e-6 && (moved - 0.0198).abs() < 1e-4);
+    let filtered = fl.tick().output.unwrap();
+    let fed = plain.tick().output.unwrap();
+    assert_eq!(filtered, fed);
+    // And the whole step, unfiltered, commands something else.
+    let mut stepped = flight_loop();
+    stepped.arm(&mut Clock::default(), 1).unwrap();
+    stepped.tick();
+    stepped.sensors_mut().0.position[2] = z + 1.0;
+    assert_ne!(stepped.tick().output.unwrap().thrust, filtered.thrust);
 }
 
 /// Built with `drag-identification`, the loop hands each tick's measured motor and propeller
