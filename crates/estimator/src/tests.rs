@@ -583,3 +583,21 @@ fn the_motor_speed_margin_refuses_bad_figures() {
         })
     );
 }
+
+/// Propellers changed in flight for ones 15 % draggier (docs/ERRATA.md, "A propeller change in
+/// flight is taken by the thrust factor first"): at the same motor speeds the propellers slow
+/// and the thrust drops, which the accelerometer sees at once and the thrust factor (time
+/// constant 2 s) takes, while the drag factor, from the transients, follows slowly. Measured
+/// 5 s after the change: drag factor 0.968, thrust factor 0.851 (the truth 1.15 and 1); 40 s
+/// after a start three times too draggy, the drag factor 1.054 and the thrust factor 0.918.
+/// Each within 0.02 of its figure.
+#[test]
+fn a_propeller_change_in_flight_is_taken_by_the_thrust_factor_first() {
+    let ends = drag_identified_through(&[(1.0, 5000), (1.15, 5000)], true);
+    let e = ends[1];
+    assert!((e.drag_factor - 0.968).abs() < 0.02, "{e:?}");
+    assert!((e.thrust_factor - 0.851).abs() < 0.02, "{e:?}");
+    let e = drag_identified_through(&[(3.0, 5000), (1.15, 40_000)], true)[1];
+    assert!((e.drag_factor - 1.054).abs() < 0.02, "{e:?}");
+    assert!((e.thrust_factor - 0.918).abs() < 0.02, "{e:?}");
+}
