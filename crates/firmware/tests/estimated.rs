@@ -180,10 +180,15 @@ fn a_pose_fix_that_stops_latches_a_timeout_within_half_a_second() {
 }
 
 #[test]
-fn an_imu_error_or_a_refused_sample_latches_zero_throttle() {
+fn a_repeated_imu_error_or_a_refused_sample_latches_zero_throttle() {
     let mut fl = flight_loop(10);
     assert!(fl.tick().fault.is_none());
     fl.sensors_mut().imu_mut().fail = true;
+    // One bus error misses the period on the duties held; the second in a row latches.
+    let held = fl.tick();
+    assert!(held.fault.is_none(), "{held:?}");
+    assert_eq!(held.held.map(|h| h.sensor), Some(Sensor::Imu));
+    assert!(fl.escs().iter().all(|e| e.0 > 0), "held, not cut");
     assert_eq!(fl.tick().fault, sensor_fault(Sensor::Imu, ErrorKind::Bus));
     assert!(fl.escs().iter().all(|e| e.0 == 0));
 
