@@ -119,10 +119,7 @@ mod tests {
     #[test]
     fn the_floor_is_a_quarter_of_the_configured_vehicles_hover_speed() {
         let light = NominalModel::consistent();
-        let heavy = NominalModel {
-            m: 2.0 * light.m,
-            ..light
-        };
+        let heavy = crate::testutil::heavy();
         let quarter = |m: &NominalModel| libm::sqrtf(min_squares(m) / 4.0);
         assert!((quarter(&light) - 0.25 * light.hover().w).abs() < 1e-3);
         assert!((quarter(&heavy) / quarter(&light) - core::f32::consts::SQRT_2).abs() < 1e-3);

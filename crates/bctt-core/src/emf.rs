@@ -137,15 +137,13 @@ mod tests {
 
     /// The floor follows the vehicle configured: a vehicle of twice the mass hovers at about
     /// sqrt(2) times the motor speed (1.403 times: the propeller's linear drag grows as `w`,
-    /// not `w^2`), so its floor is 319.0 against 227.4 rad/s of motor speeds summed, and motors at 70 rad/s each (280 summed) are above the consistent
-    /// vehicle's floor and below the heavy one's: one identifies, the other waits.
+    /// not `w^2`), so its floor is 319.0 against 227.4 rad/s of motor speeds summed, and
+    /// motors at 70 rad/s each (280 summed) are above the consistent vehicle's floor and below
+    /// the heavy one's: one identifies, the other waits.
     #[test]
     fn the_floor_is_a_quarter_of_the_configured_vehicles_hover_speed() {
         let light = NominalModel::consistent();
-        let heavy = NominalModel {
-            m: 2.0 * light.m,
-            ..light
-        };
+        let heavy = crate::testutil::heavy();
         let ratio = heavy.hover().we / light.hover().we;
         assert!((ratio - 1.403).abs() < 1e-3, "{ratio}");
         assert_eq!(min_speed_sum(&light), light.hover().we);

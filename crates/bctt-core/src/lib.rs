@@ -54,4 +54,14 @@ mod testutil {
     pub fn close(a: f32, b: f32, rel: f32) -> bool {
         (a - b).abs() <= rel * b.abs().max(1e-6)
     }
+
+    /// A second vehicle: the consistent one at twice the mass (it hovers about sqrt(2) times
+    /// as fast), for what must follow the vehicle configured.
+    pub fn heavy() -> crate::NominalModel {
+        let light = crate::NominalModel::consistent();
+        crate::NominalModel {
+            m: 2.0 * light.m,
+            ..light
+        }
+    }
 }
