@@ -492,12 +492,13 @@ fn the_drag_factor_is_identified_from_the_propellers_transients() {
     assert!((e.thrust_factor - 1.0).abs() > 0.05, "{e:?}");
 }
 
-/// The bound on what the identification may believe, by what it does: a drag 30 % above the
-/// model's, inside the bound, is mostly found in 5 s (measured 1.21: the thrust factor takes
-/// 7 % of it meanwhile, 0.93), and propellers three times as draggy as the model are not
-/// followed: the factor is held short of the edge (measured 1.32, the bound 1.4), above what
-/// 1.3 gives, with a finite estimate and positive propeller speeds. Bounded at 10 % of 1.3,
-/// and at half the way from 1.3 to 3.
+/// The bounds on what the identification may believe, by what they do: a drag 30 % above the
+/// model's, inside them, is mostly found in 5 s (measured 1.21: the thrust factor takes 7 % of
+/// it meanwhile, 0.93), and propellers three times as draggy as the model are not followed:
+/// the thrust factor reaches its bound (0.6) first, after which the transients teach nothing
+/// of the drag factor, held at 1.32 (its own bound is 1.4), above what 1.3 gives, with a
+/// finite estimate and positive propeller speeds. Bounded at 10 % of 1.3, and at half the way
+/// from 1.3 to 3.
 #[test]
 fn the_drag_factor_is_found_near_its_bound_and_not_followed_beyond() {
     let near_edge = drag_identified_after(1.3, 5000, true);
