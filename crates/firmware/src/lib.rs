@@ -7,17 +7,22 @@
 //!    IMU, a late pose fix and ESC telemetry through the state estimator) and the supply voltage
 //!    from a [`BatterySensor`] (their errors are bounded kinds, [`sensor::ErrorKind`], kept in
 //!    the latched fault with the sensor's name), and sample the [`Trajectory`] at
-//!    `t = ticks * dt`;
+//!    `t = ticks * dt` (no time is accumulated);
 //! 2. hand the controller the thrust factor the state source identified, if it has one, and
 //!    step it ([`FlightController`]), which returns four armature voltages already inside the
 //!    ESC input range;
 //! 3. convert volts to duty cycles with the measured supply voltage and write them through
 //!    [`embedded_hal::pwm::SetDutyCycle`], one channel per ESC.
 //!
-//! Any error (a controller that refuses its input, a sensor or battery reading that fails or
-//! is not finite, an ESC write that fails) latches a [`Fault`] and commands zero throttle from
-//! then on. The loop must be armed first ([`FlightLoop::arm`]): zero throttle held for a set time
-//! through [`embedded_hal::delay::DelayNs`], as ESCs require before they accept throttle.
+//! A sensor sample not ready, or a single bus error, misses the period on the duties held from
+//! the last one, within a limit per sensor ([`IMU_MISS_LIMIT_S`], [`TELEMETRY_MISS_LIMIT_S`],
+//! [`BUS_ERROR_LIMIT`]). Any other error (a sensor past its limit, a sample that fails its
+//! checks, a controller that refuses its input, a battery reading that fails or is not finite,
+//! an ESC write that fails) latches a [`Fault`] and commands zero throttle from then on. The
+//! loop must be armed first ([`FlightLoop::arm`]): zero throttle held for a set time through
+//! [`embedded_hal::delay::DelayNs`], as ESCs require before they accept throttle; a controller
+//! that needs a feature the image lacks is refused there ([`Fault::Unbuilt`]). The clock counts
+//! whole periods in nanoseconds ([`TickReport::time_ns`]), exact for as long as it runs.
 //! A fixed ring buffer ([`heapless::HistoryBuf`]) keeps the most recent telemetry frames.
 //! [`wire`] carries a period's samples in and the loop's answer out, so that a simulator can
 //! fly this loop in another process, in an emulator or on a board.
