@@ -283,8 +283,23 @@ mod tests {
         impl embedded_hal::delay::DelayNs for NoDelay {
             fn delay_ns(&mut self, _: u32) {}
         }
-        let mut a: Replay<Bctt, 4> = Replay::new(replay_controller(&rec).unwrap(), &mut NoDelay);
-        let mut b: Replay<Bctt, 4> = Replay::new(replay_controller(&rec).unwrap(), &mut NoDelay);
+        // An image built without the identification features refuses to arm `robust-id`
+        // (`Fault::Unbuilt`): there the replay flies its gains with the identifications off.
+        let built = cfg!(all(feature = "back-emf", feature = "drag-identification"));
+        let refused: Replay<Bctt, 4> = Replay::new(replay_controller(&rec).unwrap(), &mut NoDelay);
+        assert_eq!(refused.flight.is_armed(), built);
+        let controller = || {
+            let c = replay_config().unwrap();
+            let mut o = *c.options();
+            if !built {
+                (o.back_emf_identification, o.drag_identification) = (None, None);
+            }
+            let c = Config::try_new(*c.model(), *c.gains(), o, c.dt()).unwrap();
+            Bctt::new(c, &rec.measurement)
+        };
+        let mut a: Replay<Bctt, 4> = Replay::new(controller(), &mut NoDelay);
+        let mut b: Replay<Bctt, 4> = Replay::new(controller(), &mut NoDelay);
+        assert!(a.flight.is_armed() && b.flight.is_armed());
         a.step(&rec);
         b.step(&rec);
         assert_eq!(a.hash.value(), b.hash.value());

@@ -23,6 +23,15 @@ fn flight() -> (Loop, Node, Measurement) {
     let h = NominalModel::consistent().hover();
     let start = Measurement::at_rest([0.0, 0.0, 0.0], h.w, h.we);
     let cfg = replay_config().expect("the replay configuration is valid");
+    // Built without the identification features (`cargo test -p firmware`), the loop refuses
+    // `robust-id` (`Fault::Unbuilt`): the wire is tested on its gains with them off.
+    let cfg = if cfg!(all(feature = "back-emf", feature = "drag-identification")) {
+        cfg
+    } else {
+        let mut o = *cfg.options();
+        (o.back_emf_identification, o.drag_identification) = (None, None);
+        bctt_core::Config::try_new(*cfg.model(), *cfg.gains(), o, cfg.dt()).unwrap()
+    };
     let mut fw = FlightLoop::new(
         Bctt::new(cfg, &start),
         [KeptDuty::default(); 4],
@@ -31,7 +40,8 @@ fn flight() -> (Loop, Node, Measurement) {
         PaperTrajectory,
         REPLAY_DT_S,
     );
-    fw.arm(&mut NoDelay, 0).expect("kept duties cannot fail");
+    fw.arm(&mut NoDelay, 0)
+        .expect("kept duties cannot fail, and the image flies the configuration");
     (fw, Node::new(REPLAY_DT_S, false), start)
 }
 
