@@ -1,0 +1,15 @@
+//! Drivers between the flight loop (`crates/firmware`) and a flight controller's hardware:
+//! `no_std`, no allocation, no panic on any input.
+//!
+//! - [`dshot`]: DShot600 frames for the ESCs (through the `dshot-frame` crate, in the
+//!   bidirectional mode's complemented checksum), the ESCs' eRPM replies decoded from their
+//!   GCR and NRZI line code (written here: `dshot-frame`'s reply type checks the
+//!   non-complemented checksum and decodes no GCR), eRPM to motor speed, and the armature
+//!   voltage the controller commands as a DShot throttle value on the measured battery
+//!   voltage, the ESC model (18)-(19) of the paper.
+//! - [`dshot::EscTelemetry`]: the four decoded speeds as the firmware's
+//!   [`firmware::MotorTelemetry`], with corrupt replies counted and refused and a motor that
+//!   stops answering latched as a fault.
+#![cfg_attr(not(test), no_std)]
+
+pub mod dshot;
