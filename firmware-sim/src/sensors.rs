@@ -25,6 +25,24 @@ pub fn rotor_model(m: &NominalModel) -> RotorModel {
     }
 }
 
+/// A motor speed `w` (rad/s) as the board decodes it from the ESC's bidirectional DShot reply
+/// for a motor of `pole_pairs`: the electrical period in whole microseconds, packed into the
+/// reply's 12 bits, sent in its line code and decoded (`drivers::dshot`). Slower than the
+/// reply can carry (a period above 511 << 7 us) is a stopped motor.
+pub fn through_dshot(w: f32, pole_pairs: u8) -> f32 {
+    use drivers::dshot;
+    let electrical = w.abs() * f32::from(pole_pairs);
+    // 2 pi 1e6 / (rad/s): microseconds per electrical revolution.
+    let period = 2e6 * core::f32::consts::PI / electrical;
+    let value = if period.is_finite() && period < 1e7 {
+        dshot::period_value(libm::roundf(period) as u32)
+    } else {
+        dshot::STOPPED
+    };
+    let line = dshot::encode_reply(dshot::reply_word(value));
+    dshot::decode_reply(line).map_or(0.0, |r| r.motor_speed(pole_pairs))
+}
+
 /// The figures of a sensor set (standard deviations and bias bounds; zero turns one off).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct SensorProfile {
@@ -48,6 +66,8 @@ pub struct SensorProfile {
     pub telemetry_step: f64,
     /// Telemetry noise, rad/s.
     pub telemetry_noise: f64,
+    /// The motors' pole pairs when the telemetry goes through DShot replies (0: it does not).
+    pub telemetry_dshot_pole_pairs: f64,
 }
 
 impl SensorProfile {
@@ -64,6 +84,7 @@ impl SensorProfile {
         pose_attitude_noise: 0.0,
         telemetry_step: 0.0,
         telemetry_noise: 0.0,
+        telemetry_dshot_pole_pairs: 0.0,
     };
 
     /// A motion-capture flight (the figures of the module's doc).
@@ -78,6 +99,7 @@ impl SensorProfile {
         pose_attitude_noise: 0.005,
         telemetry_step: 1.5,
         telemetry_noise: 1.0,
+        telemetry_dshot_pole_pairs: 0.0,
     };
 
     /// Every noise and bias figure times `k` (the quantization and the timing stay).
@@ -107,6 +129,10 @@ impl SensorProfile {
                 return Err(name);
             }
         }
+        let pp = self.telemetry_dshot_pole_pairs;
+        if pp != pp.round() || pp > 255.0 {
+            return Err("telemetry_dshot_pole_pairs");
+        }
         if self.pose_period_s > 1.0 || self.pose_delay_s > 1.0 {
             return Err(if self.pose_period_s > 1.0 {
                 "pose_period_s"
@@ -118,7 +144,7 @@ impl SensorProfile {
     }
 
     /// The figures with their names, in the order of the file format.
-    pub fn fields(&self) -> [(&'static str, f64); 10] {
+    pub fn fields(&self) -> [(&'static str, f64); 11] {
         [
             ("gyro_noise", self.gyro_noise),
             ("gyro_bias", self.gyro_bias),
@@ -130,6 +156,10 @@ impl SensorProfile {
             ("pose_attitude_noise", self.pose_attitude_noise),
             ("telemetry_step", self.telemetry_step),
             ("telemetry_noise", self.telemetry_noise),
+            (
+                "telemetry_dshot_pole_pairs",
+                self.telemetry_dshot_pole_pairs,
+            ),
         ]
     }
 
@@ -145,6 +175,7 @@ impl SensorProfile {
             "pose_attitude_noise" => &mut self.pose_attitude_noise,
             "telemetry_step" => &mut self.telemetry_step,
             "telemetry_noise" => &mut self.telemetry_noise,
+            "telemetry_dshot_pole_pairs" => &mut self.telemetry_dshot_pole_pairs,
             _ => return None,
         })
     }
@@ -321,7 +352,12 @@ impl SensorModel {
             } else {
                 w
             };
-            self.noisy(q, p.telemetry_noise)
+            let w = self.noisy(q, p.telemetry_noise);
+            // Checked whole, 0..=255.
+            match p.telemetry_dshot_pole_pairs as u8 {
+                0 => w,
+                pole_pairs => through_dshot(w, pole_pairs),
+            }
         });
         self.tick += 1;
         (imu, pose, tel)
@@ -332,6 +368,25 @@ impl SensorModel {
 mod tests {
     use super::*;
     use plant::nalgebra::Vector3;
+
+    /// Through the DShot reply: the vector of `crates/drivers` (897.6 rad/s at 7 pole pairs is
+    /// a period of 1000 us, carried exactly); over the speeds a motor flies, the reply's
+    /// 9-bit mantissa keeps the error within one step, 1/256 of the period (0.39 %; the
+    /// exponent's shift truncates, so the speed reads high); below what 12 bits carry, and at
+    /// rest, a stopped motor; a motor turning backwards reports its speed's magnitude.
+    #[test]
+    fn telemetry_through_dshot_carries_the_speed_to_the_replys_resolution() {
+        assert!((through_dshot(897.6, 7) - 897.6).abs() < 0.05);
+        for k in 0..=600 {
+            let w = 20.0 + k as f32;
+            let got = through_dshot(w, 7);
+            let rel = got / w - 1.0;
+            assert!((-1e-3..=1.0 / 256.0 + 1e-3).contains(&rel), "{w}: {got}");
+        }
+        assert_eq!(through_dshot(0.0, 7), 0.0);
+        assert_eq!(through_dshot(0.5, 7), 0.0);
+        assert_eq!(through_dshot(-227.0, 7), through_dshot(227.0, 7));
+    }
 
     #[test]
     fn a_pose_fix_reports_the_attitude_not_the_turns() {

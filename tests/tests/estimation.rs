@@ -169,3 +169,33 @@ fn bad_sensor_arguments_exit_2() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `examples/mocap-dshot.toml`: the telemetry through bidirectional DShot replies and the
+/// board's decoder (`crates/drivers`), 7 pole pairs, in place of `mocap`'s 1.5 rad/s step. The
+/// clean paper flight completes with no violation; measured against `mocap`, the IAE moves by
+/// -0.02, -0.18 and +0.39 % (x, y, z; bounded at 1 %), and the propeller-speed estimate's RMS
+/// error grows from 0.13 to 0.44 rad/s (bounded at 0.6): the reply's period truncates to its
+/// 9-bit mantissa, so the speeds read high by up to 0.39 %, which the noise does not average
+/// out.
+#[test]
+fn telemetry_through_dshot_replies_flies_the_clean_flight() {
+    let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/mocap-dshot.toml");
+    let (code, dshot) = json(&["run", "--no-disturbances", "--sensors", file]);
+    assert_eq!(code, 0, "{dshot}");
+    let (_, mocap) = json(&["run", "--no-disturbances", "--sensors", "mocap"]);
+    for (name, count) in dshot["violations"].as_object().unwrap() {
+        assert_eq!(count, 0, "{name}");
+    }
+    for axis in ["x", "y", "z"] {
+        let ratio = f(&dshot, &["iae", axis]) / f(&mocap, &["iae", axis]);
+        assert!((ratio - 1.0).abs() < 0.01, "{axis}: {ratio}");
+    }
+    let prop = |v: &serde_json::Value| f(v, &["estimation_rms", "prop_speed_radps"]);
+    assert!(
+        prop(&mocap) < 0.2 && prop(&dshot) < 0.6,
+        "{} {}",
+        prop(&mocap),
+        prop(&dshot)
+    );
+    assert!(prop(&dshot) > prop(&mocap));
+}
