@@ -1,6 +1,9 @@
 //! Drivers between the flight loop (`crates/firmware`) and a flight controller's hardware:
 //! `no_std`, no allocation, no panic on any input.
 //!
+//! - [`imu`]: the gyro and accelerometer over an embedded-hal 1.0 `SpiDevice`, MPU6000,
+//!   ICM20602, MPU6500, ICM20689 or ICM42688P by WHO_AM_I, as the firmware's
+//!   [`firmware::Imu`] in SI units and body axes.
 //! - [`dshot`]: DShot600 frames for the ESCs (through the `dshot-frame` crate, in the
 //!   bidirectional mode's complemented checksum), the ESCs' eRPM replies decoded from their
 //!   GCR and NRZI line code (written here: `dshot-frame`'s reply type checks the
@@ -13,3 +16,4 @@
 #![cfg_attr(not(test), no_std)]
 
 pub mod dshot;
+pub mod imu;
