@@ -327,27 +327,37 @@ mod tests {
         ]
     }
 
-    /// The MPU6000's set-up, every transaction in the datasheet's order (BOARD.md), and its
-    /// waits: 100 ms after the reset and after the signal-path reset.
-    #[test]
-    fn an_mpu6000_is_set_up_in_the_datasheet_sequence() {
+    /// The MPU family's set-up as BOARD.md orders it, for a chip answering `who`: WHO_AM_I,
+    /// the reset, the MPU6000's signal-path reset, WHO_AM_I again, then the registers with the
+    /// clock source `clock` and the low-pass `dlpf`.
+    fn mpu_sequence(who: u8, clock: u8, dlpf: u8) -> Vec<T<u8>> {
         let mut ex: Vec<T<u8>> = Vec::new();
-        ex.extend(r(0x75, 0x68));
+        ex.extend(r(0x75, who));
         ex.extend(w(0x6B, 0x80));
-        ex.extend(w(0x68, 0x07));
-        ex.extend(r(0x75, 0x68));
+        if who == 0x68 {
+            ex.extend(w(0x68, 0x07));
+        }
+        ex.extend(r(0x75, who));
         for (reg, v) in [
-            (0x6B, 0x03),
+            (0x6B, clock),
             (0x6A, 0x10),
             (0x19, 0x00),
             (0x1B, 0x18),
             (0x1C, 0x18),
-            (0x1A, 0x01),
+            (0x1A, dlpf),
             (0x37, 0x10),
             (0x38, 0x01),
         ] {
             ex.extend(w(reg, v));
         }
+        ex
+    }
+
+    /// The MPU6000's set-up, every transaction in the datasheet's order (BOARD.md), and its
+    /// waits: 100 ms after the reset and after the signal-path reset; 1 kHz, DLPF 1.
+    #[test]
+    fn an_mpu6000_is_set_up_in_the_datasheet_sequence() {
+        let ex = mpu_sequence(0x68, 0x03, 0x01);
         let mut waits = Waits::default();
         let imu = SpiImu::new(
             Mock::new(&ex),
@@ -364,24 +374,10 @@ mod tests {
     /// The ICM20602 of the F405-STD: no signal-path reset, its clock 0x01, 8 kHz (DLPF off).
     #[test]
     fn an_icm20602_at_8_khz_differs_where_the_datasheet_does() {
-        let mut ex: Vec<T<u8>> = Vec::new();
-        ex.extend(r(0x75, 0x12));
-        ex.extend(w(0x6B, 0x80));
-        ex.extend(r(0x75, 0x12));
-        for (reg, v) in [
-            (0x6B, 0x01),
-            (0x6A, 0x10),
-            (0x19, 0x00),
-            (0x1B, 0x18),
-            (0x1C, 0x18),
-            (0x1A, 0x00),
-            (0x37, 0x10),
-            (0x38, 0x01),
-        ] {
-            ex.extend(w(reg, v));
-        }
+        let ex = mpu_sequence(0x12, 0x01, 0x00);
         let mut waits = Waits::default();
         let imu = SpiImu::new(Mock::new(&ex), &mut waits, OutputRate::Khz8, Rotation::Cw0).unwrap();
+        assert_eq!(imu.chip(), Chip::Icm20602);
         assert_eq!(waits.0, vec![100]);
         imu.release().done();
     }
