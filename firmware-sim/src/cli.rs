@@ -32,8 +32,9 @@ pub struct Cli {
 pub enum Command {
     /// One closed-loop flight; prints a metrics table (or JSON).
     Run(RunArgs),
-    /// BCTTC and the PD baseline on the same flight: a Table II analog.
-    Compare(FlightArgs),
+    /// Two controllers on the same flight (the BCTTC and the PD baseline unless told): a
+    /// Table II analog.
+    Compare(CompareArgs),
     /// Processor-in-the-loop: `run`, with the firmware in a child process, on a board on a
     /// serial port, or in QEMU, in lockstep over the wire.
     Pil(PilArgs),
@@ -70,9 +71,26 @@ pub enum Command {
         /// `paper`, `baseline`, `yaw-last`, `tuned`, `robust`, `robust-id`, or a TOML file.
         #[arg(long, default_value = gains_file::DEFAULT_GAINS)]
         gains: String,
+        /// Which controller flies.
+        #[arg(long, value_enum, default_value = "bcttc")]
+        controller: ControllerKind,
+        /// PX4 parameters, as for `run`.
+        #[arg(long)]
+        px4_gains: Option<String>,
         /// Write the envelope figure (SVG) into this directory.
         #[arg(long)]
         plots: Option<PathBuf>,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Tune the PX4 peer for this vehicle as a PX4 user does (docs/PX4_TUNING.md): the
+    /// thrust model from a static thrust test, then the rate and attitude gains from attitude
+    /// steps; prints the chosen set and the evidence.
+    Px4Tune {
+        /// Write the chosen set as a QGroundControl parameter file.
+        #[arg(long)]
+        params_file: Option<PathBuf>,
         /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
@@ -91,12 +109,28 @@ pub enum Command {
 }
 
 /// Which controller flies.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize,
+)]
 pub enum ControllerKind {
     /// The backpropagating-constraints controller.
+    #[default]
     Bcttc,
     /// The PD baseline of Section VI behind an open-loop ESC.
     Pd,
+    /// PX4's multicopter cascade (the peer), with `--px4-gains`.
+    Px4,
+}
+
+impl ControllerKind {
+    /// The name on the command line: `bcttc`, `pd` or `px4`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Bcttc => "bcttc",
+            Self::Pd => "pd",
+            Self::Px4 => "px4",
+        }
+    }
 }
 
 /// Options shared by `run` and `compare`.
@@ -116,6 +150,15 @@ pub struct FlightArgs {
     /// PD gains: `flying` (flies behind the open-loop ESC) or `paper` (Section VI).
     #[arg(long, default_value = "flying")]
     pub pd_gains: String,
+    /// Which controller flies (`compare`: the first of the two).
+    #[arg(long, value_enum, default_value = "bcttc")]
+    #[serde(default)]
+    pub controller: ControllerKind,
+    /// PX4 parameters: `default` (PX4's), `tuned` (for this vehicle, docs/PX4_TUNING.md), a
+    /// QGroundControl `.params` file or a TOML table of PX4's names [default: default].
+    #[arg(long)]
+    #[serde(default)]
+    pub px4_gains: Option<String>,
     /// Scale single disturbances, e.g. `d2=0.3,d3=0.3` (1 = Section VI).
     #[arg(long)]
     pub dist_scale: Option<String>,
@@ -189,12 +232,20 @@ pub struct RunArgs {
     /// Shared flight options.
     #[command(flatten)]
     pub flight: FlightArgs,
-    /// Which controller flies.
-    #[arg(long, value_enum, default_value = "bcttc")]
-    pub controller: ControllerKind,
     /// Write the CSV log (one row per control tick) to this file.
     #[arg(long)]
     pub log: Option<PathBuf>,
+}
+
+/// Options of `compare`.
+#[derive(Args, Debug, Clone)]
+pub struct CompareArgs {
+    /// Shared flight options; `--controller` is the first side.
+    #[command(flatten)]
+    pub flight: FlightArgs,
+    /// The second side.
+    #[arg(long, value_enum, default_value = "pd")]
+    pub against: ControllerKind,
 }
 
 /// Options of `pil`.
@@ -320,6 +371,14 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
             ControllerSpec::Pd {
                 name: a.pd_gains.clone(),
                 gains: g,
+            }
+        }
+        ControllerKind::Px4 => {
+            let p = crate::px4_gains::resolve(a.px4_gains.as_deref(), &nominal)
+                .map_err(CliError::Input)?;
+            ControllerSpec::Px4 {
+                name: p.name,
+                params: Box::new(p.params),
             }
         }
     };
@@ -569,7 +628,7 @@ fn save_page(file: crate::atomic::AtomicFile, page: &str, path: &Path) -> Result
 }
 
 fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
-    let spec = flight_spec(&a.flight, a.controller)?;
+    let spec = flight_spec(&a.flight, a.flight.controller)?;
     run_spec(a, &spec, None, out)
 }
 
@@ -648,7 +707,7 @@ fn run_spec(
 
 /// `pil`: `run` against the firmware elsewhere.
 fn pil(a: &PilArgs, out: &mut dyn Write) -> Result<bool, CliError> {
-    let spec = flight_spec(&a.run.flight, a.run.controller)?;
+    let spec = flight_spec(&a.run.flight, a.run.flight.controller)?;
     let faults = match &a.wire_faults {
         Some(s) => crate::pil::WireFaults::parse(s).map_err(|m| flag_error("--wire-faults", m))?,
         None => crate::pil::WireFaults::default(),
@@ -656,7 +715,7 @@ fn pil(a: &PilArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let mut remote = if a.child {
         let args = ChildArgs {
             flight: a.run.flight.clone(),
-            controller: a.run.controller,
+            controller: a.run.flight.controller,
         };
         crate::pil::Remote::child(&args, &spec, faults, !a.compact)
     } else if let Some(path) = &a.serial {
@@ -668,9 +727,10 @@ fn pil(a: &PilArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     run_spec(&a.run, &spec, Some(&mut remote), out)
 }
 
-fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
-    let sb = flight_spec(a, ControllerKind::Bcttc)?;
-    let sp = flight_spec(a, ControllerKind::Pd)?;
+fn compare(a: &FlightArgs, against: ControllerKind, out: &mut dyn Write) -> Result<bool, CliError> {
+    let sb = flight_spec(a, a.controller)?;
+    let sp = flight_spec(a, against)?;
+    let (kb, kp) = (a.controller.name(), against.name());
     check_plot_dir(&a.plots)?;
     let report_file = open_report(&a.report)?;
     let ticks = (sb.duration_s * sb.rate_hz).round() as u64;
@@ -679,8 +739,8 @@ fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let mut tb = drawn.then(|| Trace::new(ticks, 5000));
     let mut tp = drawn.then(|| Trace::new(ticks, 5000));
     let (mut hb, mut hp) = (IaeHistory::new(dt), IaeHistory::new(dt));
-    let (rb, wb) = fly_observed(&sb, &mut hb, tb.as_mut(), "bcttc")?;
-    let (rp, wp) = fly_observed(&sp, &mut hp, tp.as_mut(), "pd")?;
+    let (rb, wb) = fly_observed(&sb, &mut hb, tb.as_mut(), kb)?;
+    let (rp, wp) = fly_observed(&sp, &mut hp, tp.as_mut(), kp)?;
     let side_b = report::Side {
         spec: &sb,
         result: &rb,
@@ -698,8 +758,8 @@ fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
         let _ = write!(out, "{table}");
     }
     if let (Some(tb), Some(tp)) = (&tb, &tp) {
-        let fb = figures_or_error(plots::flight_svgs("bcttc", &tb.rows, &sb.params))?;
-        let fp = figures_or_error(plots::flight_svgs("pd", &tp.rows, &sp.params))?;
+        let fb = figures_or_error(plots::flight_svgs(kb, &tb.rows, &sb.params))?;
+        let fp = figures_or_error(plots::flight_svgs(kp, &tp.rows, &sp.params))?;
         let fc = figures_or_error(plots::compare_svgs(&tb.rows, &tp.rows))?;
         if let Some(dir) = &a.plots {
             write_plots(dir, || {
@@ -721,7 +781,7 @@ fn compare(a: &FlightArgs, out: &mut dyn Write) -> Result<bool, CliError> {
             save_page(file, &review::compare_page(&b, &p, &table, &fc), path)?;
         }
     }
-    // The comparison passes when the BCTTC flight does; the PD is shown, not judged.
+    // The comparison passes when the first side's flight does; the second is shown, not judged.
     Ok(report::passed(&sb, &rb))
 }
 
@@ -818,7 +878,7 @@ fn matrix(a: &MatrixArgs, out: &mut dyn Write) -> Result<bool, CliError> {
             "at least one flight per subset".into(),
         ));
     }
-    let mut spec = flight_spec(f, ControllerKind::Bcttc)?;
+    let mut spec = flight_spec(f, f.controller)?;
     spec.nominal = nominal_from(&spec.params);
     let total = a.runs * u64::from(crate::matrix::SUBSETS);
     let bar = crate::batch::flights_bar("matrix", total);
@@ -834,20 +894,31 @@ fn matrix(a: &MatrixArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     Ok(m.panics_or_refused == 0 && m.completed_fraction == 1.0)
 }
 
+/// What `envelope` flies: the controller and its gains.
+pub struct EnvelopeArgs<'a> {
+    /// BCTTC gains.
+    pub gains: &'a str,
+    /// Which controller.
+    pub controller: ControllerKind,
+    /// PX4 parameters.
+    pub px4_gains: Option<&'a str>,
+}
+
 fn envelope(
-    gains: &str,
+    e: &EnvelopeArgs<'_>,
     plots: &Option<PathBuf>,
     json: bool,
     out: &mut dyn Write,
 ) -> Result<bool, CliError> {
     let args = FlightArgs {
         scenario: "hover".into(),
-        gains: Some(gains.into()),
+        gains: Some(e.gains.into()),
         pd_gains: "flying".into(),
+        px4_gains: e.px4_gains.map(str::to_owned),
         ..FlightArgs::default()
     };
     check_plot_dir(plots)?;
-    let base = flight_spec(&args, ControllerKind::Bcttc)?;
+    let base = flight_spec(&args, e.controller)?;
     let e = crate::envelope::envelope(&base).map_err(CliError::Sim)?;
     if json {
         let _ = writeln!(out, "{}", serde_json::to_value(&e).unwrap_or_default());
@@ -1000,7 +1071,7 @@ fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     }
     // The base flight carries the faults; the mismatch is drawn per flight, not once, from the
     // plant's own parameters.
-    let mut spec = flight_spec(&a.flight, ControllerKind::Bcttc)?;
+    let mut spec = flight_spec(&a.flight, a.flight.controller)?;
     spec.nominal = nominal_from(&spec.params);
     let names: Vec<String> = spec.fault_names.iter().map(|s| s.to_string()).collect();
     let mismatch = spec.mismatch;
@@ -1013,18 +1084,99 @@ fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     Ok(v.clean())
 }
 
+fn px4_tune(file: Option<&Path>, json: bool, out: &mut dyn Write) -> Result<bool, CliError> {
+    use crate::px4_tune as t;
+    let model = bctt_core::NominalModel::consistent();
+    let Some((params, [roll, yaw])) = t::tune(&model) else {
+        let _ = writeln!(out, "no candidate of the grid passed on some axis");
+        return Ok(false);
+    };
+    let changed: Vec<(&str, f32)> = bctt_core::Px4Params::names()
+        .filter_map(|n| {
+            let v = params.get(n)?;
+            (Some(v) != bctt_core::Px4Params::px4_default().get(n)).then_some((n, v))
+        })
+        .collect();
+    if let Some(path) = file {
+        let mut text = String::from(
+            "# PX4 peer tuned for the consistent vehicle by `firmware-sim px4-tune`\n\
+             # Vehicle-Id\tComponent-Id\tName\tValue\tType\n",
+        );
+        for (n, v) in &changed {
+            text.push_str(&format!("1\t1\t{n}\t{v}\t9\n"));
+        }
+        std::fs::write(path, text).map_err(|e| {
+            flag_error(
+                "--params-file",
+                format!("cannot write {}: {e}", path.display()),
+            )
+        })?;
+        eprintln!("wrote {}", path.display());
+    }
+    if json {
+        let v = serde_json::json!({
+            "changed": changed.iter().map(|(n, v)| (n.to_string(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>(),
+            "roll": roll, "yaw": yaw,
+            "max_overshoot": t::MAX_OVERSHOOT, "gain_margin": t::GAIN_MARGIN,
+        });
+        let _ = writeln!(out, "{v}");
+    } else {
+        let _ = writeln!(
+            out,
+            "attitude steps of {} rad from hover; accepted: overshoot <= {:.0} %, settled within {:.0} % with the rate gains and with them x{}",
+            t::STEP_RAD,
+            100.0 * t::MAX_OVERSHOOT,
+            100.0 * t::SETTLE_BAND,
+            t::GAIN_MARGIN
+        );
+        for (axis, r) in [("roll/pitch", roll), ("yaw", yaw)] {
+            let c = r.candidate;
+            let _ = writeln!(
+                out,
+                "  {axis:<10} rate P x K {:.2}, D/P {:.3} s, attitude P {:.1}: overshoot {:.1} %, settled after {:.3} s (x{}: {:.3} s)",
+                c.rate_p,
+                c.d_over_p,
+                c.attitude_p,
+                100.0 * r.nominal.overshoot,
+                r.nominal.settling_s.unwrap_or(f64::NAN),
+                t::GAIN_MARGIN,
+                r.raised.settling_s.unwrap_or(f64::NAN)
+            );
+        }
+        let _ = writeln!(out, "parameters that differ from PX4's defaults:");
+        for (n, v) in &changed {
+            let _ = writeln!(out, "  {n:<18} {v}");
+        }
+    }
+    Ok(true)
+}
+
 /// Run a parsed command line, printing to `out`; returns the exit status: 0 on a completed
 /// flight (or a feasible parameter set), 1 when the flight diverged or a constraint was
 /// violated (or the set is infeasible), 2 on bad arguments or a bad file.
 pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
     let result = match &cli.command {
         Command::Run(a) => run(a, out),
-        Command::Compare(a) => compare(a, out),
+        Command::Compare(a) => compare(&a.flight, a.against, out),
         Command::Pil(a) => pil(a, out),
         Command::Batch(a) => batch(a, out),
         Command::Margin { gains, json } => margin(gains, *json, out),
-        Command::Envelope { gains, plots, json } => envelope(gains, plots, *json, out),
+        Command::Envelope {
+            gains,
+            controller,
+            px4_gains,
+            plots,
+            json,
+        } => {
+            let e = EnvelopeArgs {
+                gains,
+                controller: *controller,
+                px4_gains: px4_gains.as_deref(),
+            };
+            envelope(&e, plots, *json, out)
+        }
         Command::Matrix(a) => matrix(a, out),
+        Command::Px4Tune { params_file, json } => px4_tune(params_file.as_deref(), *json, out),
         Command::Gains {
             gains,
             params,

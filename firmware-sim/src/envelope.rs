@@ -115,6 +115,7 @@ pub fn point(base: &FlightSpec, speed: f64) -> Result<Point, SimError> {
     let max_tilt = match &spec.controller {
         ControllerSpec::Bcttc { options, .. } => options.max_tilt,
         ControllerSpec::Pd { .. } => bctt_core::config::DEFAULT_MAX_TILT,
+        ControllerSpec::Px4 { params, .. } => params.mpc_tiltmax_air.to_radians(),
     };
     let mut t = Track {
         from_s: lap,
@@ -155,6 +156,7 @@ pub fn envelope(base: &FlightSpec) -> Result<Envelope, SimError> {
     let reserve = match &base.controller {
         ControllerSpec::Bcttc { options, .. } => f64::from(options.thrust_reserve),
         ControllerSpec::Pd { .. } => 1.0,
+        ControllerSpec::Px4 { params, .. } => f64::from(params.mpc_thr_max),
     };
     let a_cap = reserve * 4.0 * p.b * p.w_max * p.w_max / p.m;
     let a_h = (a_cap * a_cap - p.g * p.g).max(0.0).sqrt();

@@ -21,6 +21,8 @@ pub mod observe;
 pub mod params_file;
 pub mod pil;
 pub mod plots;
+pub mod px4_gains;
+pub mod px4_tune;
 pub mod report;
 pub mod review;
 pub mod rng;

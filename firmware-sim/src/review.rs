@@ -233,6 +233,20 @@ fn gains_html(s: &FlightSpec) -> String {
             row(&mut t, "gains", &format!("{gains:?}"));
             t.push_str("</table>\n");
         }
+        ControllerSpec::Px4 { name, params } => {
+            let _ = writeln!(
+                t,
+                "<p>PX4 cascade, parameters <code>{}</code> (PX4's names and units).</p>\n<table>",
+                escape(name)
+            );
+            for n in bctt_core::Px4Params::names() {
+                let v = params
+                    .get(n)
+                    .map_or_else(|| "the vehicle's own".to_owned(), |v| v.to_string());
+                row(&mut t, n, &v);
+            }
+            t.push_str("</table>\n");
+        }
     }
     t
 }

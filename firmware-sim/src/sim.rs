@@ -9,7 +9,7 @@ use crate::metrics::Metrics;
 use crate::observe::{Observer, Row};
 use crate::sensors::{Sensing, SensorModel, SensorProfile};
 use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
-use bctt_core::{Bctt, Config, Measurement, NominalModel, Pd, Reference, Trajectory};
+use bctt_core::{Bctt, Config, Measurement, NominalModel, Pd, Px4, Reference, Trajectory};
 use firmware::wire::{Answer, Inputs, Node, Samples, ToHost};
 use firmware::{ControlOutput, FlightController, FlightLoop};
 use nalgebra::Vector4;
@@ -50,6 +50,8 @@ pub enum AnyController {
     Bctt(Box<Bctt>),
     /// PD baseline.
     Pd(Pd),
+    /// PX4's cascade.
+    Px4(Box<Px4>),
 }
 
 impl FlightController for AnyController {
@@ -58,6 +60,7 @@ impl FlightController for AnyController {
         match self {
             Self::Bctt(c) => c.set_supply(volts),
             Self::Pd(c) => c.set_supply(volts),
+            Self::Px4(c) => FlightController::set_supply(&mut **c, volts),
         }
     }
 
@@ -66,6 +69,7 @@ impl FlightController for AnyController {
         match self {
             Self::Bctt(c) => FlightController::set_thrust_factor(&mut **c, factor),
             Self::Pd(c) => c.set_thrust_factor(factor),
+            Self::Px4(c) => FlightController::set_thrust_factor(&mut **c, factor),
         }
     }
 
@@ -74,6 +78,7 @@ impl FlightController for AnyController {
         match self {
             Self::Bctt(c) => FlightController::set_drag_factor(&mut **c, factor),
             Self::Pd(c) => c.set_drag_factor(factor),
+            Self::Px4(c) => FlightController::set_drag_factor(&mut **c, factor),
         }
     }
 
@@ -88,7 +93,7 @@ impl FlightController for AnyController {
     fn identified_drag_factor(&self) -> Option<f32> {
         match self {
             Self::Bctt(c) => FlightController::identified_drag_factor(&**c),
-            Self::Pd(_) => None,
+            Self::Pd(_) | Self::Px4(_) => None,
         }
     }
 
@@ -96,7 +101,7 @@ impl FlightController for AnyController {
     fn identified_back_emf_factor(&self) -> Option<f32> {
         match self {
             Self::Bctt(c) => FlightController::identified_back_emf_factor(&**c),
-            Self::Pd(_) => None,
+            Self::Pd(_) | Self::Px4(_) => None,
         }
     }
 
@@ -109,6 +114,7 @@ impl FlightController for AnyController {
         match self {
             Self::Bctt(c) => c.control(meas, reference),
             Self::Pd(c) => c.control(meas, reference),
+            Self::Px4(c) => c.control(meas, reference),
         }
     }
 }
@@ -178,6 +184,9 @@ pub fn build_controller(spec: &FlightSpec, dt: f32) -> Result<AnyController, Sim
             AnyController::Bctt(Box::new(Bctt::new(cfg, &meas)))
         }
         ControllerSpec::Pd { gains, .. } => AnyController::Pd(Pd::new(model, *gains)),
+        ControllerSpec::Px4 { params, .. } => AnyController::Px4(Box::new(
+            Px4::new(model, **params, dt).map_err(|e| SimError::Spec(format!("px4: {e}")))?,
+        )),
     })
 }
 
@@ -509,8 +518,9 @@ fn fingerprint(spec: &FlightSpec, controller: &AnyController, source: &SimSource
         AnyController::Bctt(c) => Box::new(*c.config()),
         AnyController::Pd(_) => match &spec.controller {
             ControllerSpec::Pd { gains, .. } => Box::new((spec.nominal, *gains, dt)),
-            ControllerSpec::Bcttc { .. } => Box::new(()),
+            _ => Box::new(()),
         },
+        AnyController::Px4(c) => Box::new((spec.nominal, *c.params(), dt)),
     };
     let sensing: Box<dyn Debug> = match source {
         SimSource::Truth(_) => Box::new("ideal"),

@@ -4,7 +4,7 @@
 //! [`crate::sim::fly`] all use.
 
 use crate::faults::FaultSpec;
-use bctt_core::{Gains, NominalModel, Options, PdGains, Reference, Trajectory};
+use bctt_core::{Gains, NominalModel, Options, PdGains, Px4Params, Reference, Trajectory};
 use plant::{Params, State};
 
 /// Control rates a flight accepts, Hz.
@@ -110,21 +110,29 @@ pub enum ControllerSpec {
         /// Gains.
         gains: PdGains,
     },
+    /// PX4's multicopter cascade, the peer.
+    Px4 {
+        /// Preset or file name.
+        name: String,
+        /// PX4's parameters.
+        params: Box<Px4Params>,
+    },
 }
 
 impl ControllerSpec {
-    /// `bcttc` or `pd`.
+    /// `bcttc`, `pd` or `px4`.
     pub fn kind(&self) -> &'static str {
         match self {
             Self::Bcttc { .. } => "bcttc",
             Self::Pd { .. } => "pd",
+            Self::Px4 { .. } => "px4",
         }
     }
 
     /// The gains' name.
     pub fn gains_name(&self) -> &str {
         match self {
-            Self::Bcttc { name, .. } | Self::Pd { name, .. } => name,
+            Self::Bcttc { name, .. } | Self::Pd { name, .. } | Self::Px4 { name, .. } => name,
         }
     }
 }

@@ -23,9 +23,11 @@ mod rates;
 mod shaper;
 mod yaw;
 
-// Around the controller: the gain design, the Theorem 1 certificate, the PD baseline, references.
+// Around the controller: the gain design, the Theorem 1 certificate, the PD baseline, the PX4
+// peer, references.
 pub mod design;
 pub mod pd;
+pub mod px4;
 pub mod reference;
 pub mod theorem;
 
@@ -39,6 +41,7 @@ pub use io::{Measurement, Reference, Signal, StepError};
 pub use model::{Hover, NominalModel, RPM_3000};
 pub use nalgebra;
 pub use pd::{Pd, PdCommand, PdGains};
+pub use px4::{Px4, Px4Command, Px4Error, Px4Params};
 pub use reference::{
     Lissajous, PaperTrajectory, Step, Trajectory, TrajectoryError, Waypoint, Waypoints,
 };

@@ -35,7 +35,7 @@ pub mod replay;
 pub mod sensor;
 pub mod wire;
 
-use bctt_core::{Bctt, Measurement, Pd, Reference, Saturation, StepError, Trajectory};
+use bctt_core::{Bctt, Measurement, Pd, Px4, Reference, Saturation, StepError, Trajectory};
 use embedded_hal::delay::DelayNs;
 use embedded_hal::pwm::SetDutyCycle;
 use heapless::HistoryBuf;
@@ -189,6 +189,31 @@ impl FlightController for Pd {
             rotor_squares: c.rotor_squares,
             chi2d: c.chi2d,
             chi4d: c.propeller_speeds,
+            saturation: Saturation::default(),
+            yaw_yielded: false,
+        })
+    }
+}
+
+impl FlightController for Px4 {
+    #[inline]
+    fn set_supply(&mut self, volts: f32) -> Result<(), StepError> {
+        self.set_supply_voltage(volts)
+    }
+
+    #[inline]
+    fn control(
+        &mut self,
+        meas: &Measurement,
+        reference: &Reference,
+    ) -> Result<ControlOutput, StepError> {
+        let c = self.step(meas, reference)?;
+        Ok(ControlOutput {
+            voltages: c.voltages,
+            thrust: c.thrust,
+            rotor_squares: self.rotor_squares(&c),
+            chi2d: c.chi2d,
+            chi4d: self.propeller_speeds(&c),
             saturation: Saturation::default(),
             yaw_yielded: false,
         })

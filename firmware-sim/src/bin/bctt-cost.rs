@@ -179,6 +179,8 @@ fn main() {
 fn build(spec: &FlightSpec, dt: f64) -> Box<Bctt> {
     match sim::build_controller(spec, dt as f32).expect("controller") {
         sim::AnyController::Bctt(c) => c,
-        sim::AnyController::Pd(_) => unreachable!("the spec is a BCTTC flight"),
+        sim::AnyController::Pd(_) | sim::AnyController::Px4(_) => {
+            unreachable!("the spec is a BCTTC flight")
+        }
     }
 }
