@@ -9,10 +9,18 @@
 #   arm_flash_bytes, arm_ram_bytes                 of the image that is flashed: vector table,
 #                                                  code, constants and data; statics plus the
 #                                                  replay image's stack high-water mark
+# With a second argument `px4`, the replay runs PX4's cascade (the tuned set) on the same
+# records, and the image is built with the board's `px4` feature.
 # Exits 1 when the hashes differ. Needs the thumbv7em-none-eabihf target and qemu-system-arm.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ticks=${1:-10000}
+controller=${2:-bctt}
+case $controller in
+    bctt) features=qemu; hash_arg= ;;
+    px4) features=qemu,px4; hash_arg=px4 ;;
+    *) echo "arm-replay.sh: controller bctt or px4, not $controller" >&2; exit 2 ;;
+esac
 board=boards/stm32f405
 elf=$board/target/thumbv7em-none-eabihf/release/bctt-stm32f405
 
@@ -22,13 +30,13 @@ read -r flash_vt flash_text flash_ro flash_data static_bss < <(size -A "$elf" | 
   $1 == ".vector_table" { vt = $2 } $1 == ".text" { t = $2 } $1 == ".rodata" { r = $2 }
   $1 == ".data" { d = $2 } $1 == ".bss" || $1 == ".uninit" { b += $2 }
   END { print vt + 0, t + 0, r + 0, d + 0, b + 0 }')
-(cd $board && cargo build --release -q --features qemu)
+(cd $board && cargo build --release -q --features "$features")
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 target/release/bctt-replay record "$work/replay.bin" "$ticks" > "$work/record.txt"
 grep -q "^sil_match $ticks$" "$work/record.txt"
-target/release/bctt-replay hash "$work/replay.bin" > "$work/host.txt"
+target/release/bctt-replay hash "$work/replay.bin" $hash_arg > "$work/host.txt"
 (cd "$work" && timeout 900 qemu-system-arm -machine netduinoplus2 -nographic -monitor none \
     -serial none -semihosting-config enable=on,target=native -icount shift=0 \
     -kernel "$OLDPWD/$elf") > "$work/arm.txt"

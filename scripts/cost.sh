@@ -25,6 +25,7 @@ per_step() {
 
 echo "bctt_step_instructions $(per_step bctt measure_bctt)"
 echo "pd_step_instructions $(per_step pd measure_pd)"
+echo "px4_step_instructions $(per_step px4 measure_px4)"
 echo "plant_substep_instructions $(per_step plant measure_plant)"
 echo "estimator_step_instructions $(per_step estimator measure_estimator)"
 echo "estimator_identify_step_instructions $(per_step estimator-identify measure_estimator)"
@@ -36,3 +37,8 @@ echo "nostd_bss_bytes $bss"
 # On the MCU: the replay of a recorded SIL flight on the emulated STM32F405 (scripts/arm-replay.sh),
 # bit-identical to the host or nothing is printed and the script fails.
 bash scripts/arm-replay.sh | grep -E '^arm_(tick|bctt)_instructions(_max)? |^arm_(flash|ram|stack)_bytes |_hash '
+# PX4's cascade on the same records, its hash checked against the host's likewise.
+bash scripts/arm-replay.sh 10000 px4 | awk '
+  $1 == "arm_tick_instructions" { print "arm_px4_tick_instructions", $2 }
+  $1 == "arm_bctt_instructions" { print "arm_px4_step_instructions", $2 }
+  $1 == "arm_hash" { print "arm_px4_hash", $2 }'

@@ -84,6 +84,30 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Every study for every controller named, on the same seeds: one table, rows studies,
+    /// columns controllers, each row with the command that reproduces it.
+    Scoreboard {
+        /// The controllers, comma-separated.
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "bcttc,px4,pd"
+        )]
+        controllers: Vec<ControllerKind>,
+        /// Flights per batch study (the matrix flies a fifth of it per subset).
+        #[arg(long, default_value_t = 100)]
+        runs: u64,
+        /// Seed of every randomized study.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Write the table as Markdown to this file.
+        #[arg(long)]
+        markdown: Option<PathBuf>,
+    },
     /// Tune the PX4 peer for this vehicle as a PX4 user does (docs/PX4_TUNING.md): the
     /// thrust model from a static thrust test, then the rate and attitude gains from attitude
     /// steps; prints the chosen set and the evidence.
@@ -136,7 +160,8 @@ impl ControllerKind {
 /// Options shared by `run` and `compare`.
 #[derive(Args, Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct FlightArgs {
-    /// `paper` (Section VI), `paper-cold-start`, `hover`, or a scenario TOML file.
+    /// `paper` (Section VI), `paper-cold-start`, `hover`, `step` (examples/step.toml), or a
+    /// scenario TOML file.
     #[arg(long, default_value = "paper")]
     pub scenario: String,
     /// Plant parameters: `consistent`, `paper-literal`, or a TOML file [default: the
@@ -154,8 +179,9 @@ pub struct FlightArgs {
     #[arg(long, value_enum, default_value = "bcttc")]
     #[serde(default)]
     pub controller: ControllerKind,
-    /// PX4 parameters: `default` (PX4's), `tuned` (for this vehicle, docs/PX4_TUNING.md), a
-    /// QGroundControl `.params` file or a TOML table of PX4's names [default: default].
+    /// PX4 parameters: `tuned` (for this vehicle, docs/PX4_TUNING.md), `default` (PX4's, which
+    /// do not hold this vehicle), a QGroundControl `.params` file or a TOML table of PX4's
+    /// names, each file on top of PX4's defaults [default: tuned].
     #[arg(long)]
     #[serde(default)]
     pub px4_gains: Option<String>,
@@ -728,6 +754,12 @@ fn pil(a: &PilArgs, out: &mut dyn Write) -> Result<bool, CliError> {
 }
 
 fn compare(a: &FlightArgs, against: ControllerKind, out: &mut dyn Write) -> Result<bool, CliError> {
+    if against == a.controller {
+        return Err(flag_error(
+            "--against",
+            format!("the same controller as `--controller {}`", against.name()),
+        ));
+    }
     let sb = flight_spec(a, a.controller)?;
     let sp = flight_spec(a, against)?;
     let (kb, kp) = (a.controller.name(), against.name());
@@ -760,7 +792,12 @@ fn compare(a: &FlightArgs, against: ControllerKind, out: &mut dyn Write) -> Resu
     if let (Some(tb), Some(tp)) = (&tb, &tp) {
         let fb = figures_or_error(plots::flight_svgs(kb, &tb.rows, &sb.params))?;
         let fp = figures_or_error(plots::flight_svgs(kp, &tp.rows, &sp.params))?;
-        let fc = figures_or_error(plots::compare_svgs(&tb.rows, &tp.rows))?;
+        let names = [kb.to_uppercase(), kp.to_uppercase()];
+        let fc = figures_or_error(plots::compare_svgs(
+            &tb.rows,
+            &tp.rows,
+            [&names[0], &names[1]],
+        ))?;
         if let Some(dir) = &a.plots {
             write_plots(dir, || {
                 let all: Vec<_> = fb.iter().chain(&fp).chain(&fc).cloned().collect();
@@ -1084,10 +1121,110 @@ fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     Ok(v.clean())
 }
 
+fn scoreboard(
+    controllers: &[ControllerKind],
+    runs: u64,
+    seed: u64,
+    json: bool,
+    markdown: Option<&Path>,
+    out: &mut dyn Write,
+) -> Result<bool, CliError> {
+    let mut unique = controllers.to_vec();
+    unique.dedup();
+    if unique.is_empty() || unique.len() != controllers.len() {
+        return Err(flag_error(
+            "--controllers",
+            "name each controller once".into(),
+        ));
+    }
+    if runs == 0 {
+        return Err(flag_error("--runs", "at least one flight".into()));
+    }
+    let file = markdown
+        .map(|p| {
+            crate::atomic::AtomicFile::create(p)
+                .map_err(|e| flag_error("--markdown", format!("cannot write {}: {e}", p.display())))
+        })
+        .transpose()?;
+    let names: Vec<&str> = controllers.iter().map(|c| c.name()).collect();
+    let bar = indicatif::ProgressBar::new(1);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "scoreboard [{bar:30}] {pos}/{len} studies x controllers {elapsed_precise} (eta {eta}): {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let b = crate::scoreboard::board(&names, runs, seed, &scoreboard_flight, &mut |d, t, what| {
+        bar.set_length(t);
+        bar.set_position(d);
+        bar.set_message(what.to_owned());
+    })
+    .map_err(|e| CliError::Sim(SimError::Spec(e)))?;
+    bar.finish_and_clear();
+    if let (Some(mut f), Some(p)) = (file, markdown) {
+        let text = crate::scoreboard::markdown(&b, &names);
+        f.write_all(text.as_bytes())
+            .and_then(|()| f.commit())
+            .map_err(|e| flag_error("--markdown", format!("cannot write {}: {e}", p.display())))?;
+        eprintln!("wrote {}", p.display());
+    }
+    if json {
+        let _ = writeln!(out, "{}", serde_json::to_value(&b).unwrap_or_default());
+    } else {
+        let _ = write!(out, "{}", crate::scoreboard::table(&b, &names));
+    }
+    Ok(true)
+}
+
+/// What the command line `line` (without `firmware-sim`) flies, for the scoreboard: it parses
+/// the line as the CLI does and builds its flights as the command would.
+pub fn scoreboard_flight(line: &str) -> Result<crate::scoreboard::Flight, String> {
+    use crate::scoreboard::Flight;
+    let cli = Cli::try_parse_from(std::iter::once("firmware-sim").chain(line.split_whitespace()))
+        .map_err(|e| e.to_string())?;
+    let spec = |f: &FlightArgs| -> Result<FlightSpec, String> {
+        flight_spec(f, f.controller).map_err(|e| e.to_string())
+    };
+    let plant_nominal = |mut s: FlightSpec| {
+        s.nominal = nominal_from(&s.params);
+        s
+    };
+    Ok(match cli.command {
+        Command::Run(a) => Flight::Run(spec(&a.flight)?),
+        Command::Batch(a) => Flight::Batch {
+            spec: plant_nominal(spec(&a.flight)?),
+            runs: a.runs,
+            seed: a.seed,
+        },
+        Command::Matrix(a) => Flight::Matrix {
+            spec: plant_nominal(spec(&a.flight)?),
+            runs: a.runs,
+            seed: a.seed,
+        },
+        Command::Envelope {
+            gains,
+            controller,
+            px4_gains,
+            ..
+        } => {
+            let args = FlightArgs {
+                scenario: "hover".into(),
+                gains: Some(gains),
+                pd_gains: "flying".into(),
+                px4_gains,
+                ..FlightArgs::default()
+            };
+            Flight::Envelope(flight_spec(&args, controller).map_err(|e| e.to_string())?)
+        }
+        _ => return Err(format!("`{line}` is not a command the scoreboard flies")),
+    })
+}
+
 fn px4_tune(file: Option<&Path>, json: bool, out: &mut dyn Write) -> Result<bool, CliError> {
     use crate::px4_tune as t;
     let model = bctt_core::NominalModel::consistent();
-    let Some((params, [roll, yaw])) = t::tune(&model) else {
+    let Some((params, [roll, yaw, position])) = t::tune(&model) else {
         let _ = writeln!(out, "no candidate of the grid passed on some axis");
         return Ok(false);
     };
@@ -1116,27 +1253,32 @@ fn px4_tune(file: Option<&Path>, json: bool, out: &mut dyn Write) -> Result<bool
     if json {
         let v = serde_json::json!({
             "changed": changed.iter().map(|(n, v)| (n.to_string(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>(),
-            "roll": roll, "yaw": yaw,
+            "roll": roll, "yaw": yaw, "position": position,
             "max_overshoot": t::MAX_OVERSHOOT, "gain_margin": t::GAIN_MARGIN,
         });
         let _ = writeln!(out, "{v}");
     } else {
         let _ = writeln!(
             out,
-            "attitude steps of {} rad from hover; accepted: overshoot <= {:.0} %, settled within {:.0} % with the rate gains and with them x{}",
+            "attitude steps of {} rad and a {} m step in y from hover; accepted: overshoot <= {:.0} %, settled within {:.0} % with the gains and with the inner loop's x{}",
             t::STEP_RAD,
+            t::POSITION_STEP.0,
             100.0 * t::MAX_OVERSHOOT,
             100.0 * t::SETTLE_BAND,
             t::GAIN_MARGIN
         );
-        for (axis, r) in [("roll/pitch", roll), ("yaw", yaw)] {
+        for (stage, r, inner, outer) in [
+            ("roll/pitch", roll, "rate P x K", "attitude P"),
+            ("yaw", yaw, "rate P x K", "attitude P"),
+            ("velocity", position, "velocity P", "position P"),
+        ] {
             let c = r.candidate;
             let _ = writeln!(
                 out,
-                "  {axis:<10} rate P x K {:.2}, D/P {:.3} s, attitude P {:.1}: overshoot {:.1} %, settled after {:.3} s (x{}: {:.3} s)",
-                c.rate_p,
+                "  {stage:<10} {inner} {:.2}, D/P {:.3} s, {outer} {:.2}: overshoot {:.1} %, settled after {:.3} s (x{}: {:.3} s)",
+                c.inner_p,
                 c.d_over_p,
-                c.attitude_p,
+                c.outer_p,
                 100.0 * r.nominal.overshoot,
                 r.nominal.settling_s.unwrap_or(f64::NAN),
                 t::GAIN_MARGIN,
@@ -1177,6 +1319,13 @@ pub fn execute(cli: &Cli, out: &mut dyn Write) -> u8 {
         }
         Command::Matrix(a) => matrix(a, out),
         Command::Px4Tune { params_file, json } => px4_tune(params_file.as_deref(), *json, out),
+        Command::Scoreboard {
+            controllers,
+            runs,
+            seed,
+            json,
+            markdown,
+        } => scoreboard(controllers, *runs, *seed, *json, markdown.as_deref(), out),
         Command::Gains {
             gains,
             params,

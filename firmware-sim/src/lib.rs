@@ -27,6 +27,7 @@ pub mod report;
 pub mod review;
 pub mod rng;
 pub mod scenario;
+pub mod scoreboard;
 pub mod sensors;
 pub mod setpoints;
 pub mod sim;

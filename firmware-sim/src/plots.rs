@@ -611,45 +611,49 @@ where
     Ok(())
 }
 
-/// The comparison figures: tracking errors of both controllers, and the rotor squares the PD
-/// demanded (the paper's Fig. 15), negative ones below the zero line.
+/// The comparison figures of the BCTTC against the PD: tracking errors of both controllers, and
+/// the rotor squares the PD demanded (the paper's Fig. 15), negative ones below the zero line.
 pub fn compare_figures(
     dir: &Path,
     bcttc: &[Row],
     pd: &[Row],
 ) -> Result<Vec<PathBuf>, Box<dyn std::error::Error>> {
-    Ok(write_figures(dir, &compare_svgs(bcttc, pd)?)?)
+    Ok(write_figures(
+        dir,
+        &compare_svgs(bcttc, pd, ["BCTTC", "PD"])?,
+    )?)
 }
 
-/// The comparison figures, rendered.
-pub fn compare_svgs(bcttc: &[Row], pd: &[Row]) -> Result<Vec<Figure>, Box<dyn std::error::Error>> {
+/// The comparison figures, rendered: `names` of the first side and of the second, whose rotor
+/// squares are drawn.
+pub fn compare_svgs(
+    bcttc: &[Row],
+    pd: &[Row],
+    names: [&str; 2],
+) -> Result<Vec<Figure>, Box<dyn std::error::Error>> {
+    let [nb, np] = names;
     let names = ["x (m)", "y (m)", "z (m)", "psi (rad)"];
     let panels: Vec<Panel> = (0..4)
         .map(|i| Panel {
             title: format!("{} error", names[i]),
             y_label: names[i].into(),
             series: vec![
-                series(
-                    "BCTTC",
-                    COLORS[0],
-                    false,
-                    pts(bcttc, |r| Metrics::errors(r)[i]),
-                ),
-                series("PD", COLORS[1], false, pts(pd, |r| Metrics::errors(r)[i])),
+                series(nb, COLORS[0], false, pts(bcttc, |r| Metrics::errors(r)[i])),
+                series(np, COLORS[1], false, pts(pd, |r| Metrics::errors(r)[i])),
             ],
             limits: vec![("0".into(), 0.0)],
         })
         .collect();
     let f1 = draw_panels(
         "compare_errors".into(),
-        "Tracking errors: BCTTC against the PD baseline",
+        &format!("Tracking errors: {nb} against {np}"),
         &panels,
     )?;
     let f2 = draw_panels(
-        "compare_pd_rotor_squares".into(),
-        "Rotor squares the PD demanded (negative ones cannot be flown)",
+        format!("compare_{}_rotor_squares", np.to_lowercase()),
+        &format!("Rotor squares the {np} demanded (negative ones cannot be flown)"),
         &[Panel {
-            title: "w_i^2 demanded by the PD".into(),
+            title: format!("w_i^2 demanded by the {np}"),
             y_label: "rad^2/s^2".into(),
             series: (0..4)
                 .map(|i| {

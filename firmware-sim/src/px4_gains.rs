@@ -17,45 +17,54 @@ pub struct NamedPx4 {
 }
 
 /// PX4's defaults. `MPC_THR_HOVER` is left to the vehicle (what PX4's hover thrust estimator
-/// finds).
+/// finds). They do not hold this vehicle's attitude (its rotors are slow: `docs/PX4_TUNING.md`).
 pub const DEFAULT: &str = "default";
+
+/// What flies when no set is named: the set tuned for this vehicle.
+pub const TUNED_NAME: &str = "tuned";
 
 /// The set tuned for this vehicle by `firmware-sim px4-tune` ([`crate::px4_tune`],
 /// `docs/PX4_TUNING.md`): `THR_MDL_FAC` from a static thrust test of `model`, and the rate and
 /// attitude gains [`TUNED`] chose on attitude steps; the rest PX4's defaults. A test checks that
 /// the procedure still chooses these.
 pub fn tuned(model: &NominalModel) -> Px4Params {
-    use crate::px4_tune::{apply, Axis};
+    use crate::px4_tune::{apply, Stage};
     let mut p = Px4Params::px4_default();
     p.thr_mdl_fac = bctt_core::px4::fit_thrust_model(model);
-    let p = apply(&p, Axis::Roll, &TUNED[0], 1.0);
-    apply(&p, Axis::Yaw, &TUNED[1], 1.0)
+    let p = apply(&p, Stage::Roll, &TUNED[0], 1.0);
+    let p = apply(&p, Stage::Yaw, &TUNED[1], 1.0);
+    apply(&p, Stage::Position, &TUNED[2], 1.0)
 }
 
-/// What `px4-tune` chose on the consistent vehicle: roll and pitch, then yaw.
-pub const TUNED: [crate::px4_tune::Candidate; 2] = [
+/// What `px4-tune` chose on the consistent vehicle: roll and pitch, yaw, the velocity loop.
+pub const TUNED: [crate::px4_tune::Candidate; 3] = [
     crate::px4_tune::Candidate {
-        rate_p: 0.4,
+        inner_p: 0.4,
         d_over_p: 0.1,
-        attitude_p: 3.0,
+        outer_p: 3.0,
     },
     crate::px4_tune::Candidate {
-        rate_p: 1.0,
+        inner_p: 1.0,
         d_over_p: 0.05,
-        attitude_p: 1.5,
+        outer_p: 1.5,
+    },
+    crate::px4_tune::Candidate {
+        inner_p: 4.0,
+        d_over_p: 0.1,
+        outer_p: 1.2,
     },
 ];
 
 /// A preset name or a file (`.params` or `.toml`), on the nominal `model`.
 pub fn resolve(spec: Option<&str>, model: &NominalModel) -> Result<NamedPx4, FileError> {
-    let spec = spec.unwrap_or(DEFAULT);
+    let spec = spec.unwrap_or(TUNED_NAME);
     let named = |params| NamedPx4 {
         name: spec.to_owned(),
         params,
     };
     match spec {
         DEFAULT => return Ok(named(Px4Params::px4_default())),
-        "tuned" => return Ok(named(tuned(model))),
+        TUNED_NAME => return Ok(named(tuned(model))),
         _ => {}
     }
     let path = Path::new(spec);
@@ -190,6 +199,8 @@ mod tests {
         assert_eq!(p, t);
         let (found, _) = crate::px4_tune::tune(&model).expect("an acceptable set");
         assert_eq!(found, t);
+        // What the board flashes for this vehicle is the same set.
+        assert_eq!(Px4Params::tuned_consistent(), t);
     }
 
     /// A QGroundControl file sets what it names and keeps the rest; its errors name the line

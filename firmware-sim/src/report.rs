@@ -240,16 +240,22 @@ fn common_interval(b: &Side, p: &Side) -> Option<(u64, [f64; 4], [f64; 4])> {
 
 /// The `compare --json` object: each flight's metrics, and where the two flew different
 /// lengths, both IAE over the interval both flew (`common`).
+/// Keys are the two controllers' names (`bcttc` and `pd` unless told otherwise).
 pub fn compare_json(b: Side, p: Side, wall_b: f64, wall_p: f64) -> Value {
+    let (kb, kp) = (b.spec.controller.kind(), p.spec.controller.kind());
     let common = common_interval(&b, &p).map(|(n, ib, ip)| {
-        json!({"ticks": n, "t_s": n as f64 / b.spec.rate_hz,
-               "bcttc_iae": Metrics::axes(&ib), "pd_iae": Metrics::axes(&ip)})
+        let mut c = serde_json::Map::new();
+        c.insert("ticks".into(), json!(n));
+        c.insert("t_s".into(), json!(n as f64 / b.spec.rate_hz));
+        c.insert(format!("{kb}_iae"), Metrics::axes(&ib));
+        c.insert(format!("{kp}_iae"), Metrics::axes(&ip));
+        Value::Object(c)
     });
-    json!({
-        "bcttc": to_json(b.spec, b.result, wall_b),
-        "pd": to_json(p.spec, p.result, wall_p),
-        "common": common,
-    })
+    let mut o = serde_json::Map::new();
+    o.insert(kb.into(), to_json(b.spec, b.result, wall_b));
+    o.insert(kp.into(), to_json(p.spec, p.result, wall_p));
+    o.insert("common".into(), common.unwrap_or(Value::Null));
+    Value::Object(o)
 }
 
 /// The `compare` table: a Table II analog. The BCTTC/PD ratio per axis is given only for two
@@ -257,6 +263,16 @@ pub fn compare_json(b: Side, p: Side, wall_b: f64, wall_p: f64) -> Value {
 /// the interval both flew.
 pub fn compare_table(b: Side, p: Side) -> String {
     let (mb, mp) = (&b.result.metrics, &p.result.metrics);
+    let (nb, np) = (
+        b.spec.controller.kind().to_uppercase(),
+        p.spec.controller.kind().to_uppercase(),
+    );
+    let (ib_head, it_b, ip_head, it_p) = (
+        format!("{nb} IAE"),
+        format!("{nb} ITAE"),
+        format!("{np} IAE"),
+        format!("{np} ITAE"),
+    );
     let mut s = String::new();
     let _ = writeln!(s, "{}", headline(b.spec, b.result));
     let _ = writeln!(s, "{}", headline(p.spec, p.result));
@@ -269,7 +285,7 @@ pub fn compare_table(b: Side, p: Side) -> String {
     let _ = writeln!(
         s,
         "{:<5} | {:>10} {:>12} | {:>10} {:>12}{ratio_head}",
-        "", "BCTTC IAE", "BCTTC ITAE", "PD IAE", "PD ITAE"
+        "", ib_head, it_b, ip_head, it_p
     );
     for (i, a) in AXES.iter().enumerate() {
         let ratios = match common {
@@ -292,7 +308,7 @@ pub fn compare_table(b: Side, p: Side) -> String {
     }
     let _ = writeln!(
         s,
-        "negative rotor squares demanded (ticks): BCTTC {} of {}, PD {} of {} ticks",
+        "negative rotor squares demanded (ticks): {nb} {} of {}, {np} {} of {} ticks",
         mb.violations.negative_square_demand,
         b.result.ticks,
         mp.violations.negative_square_demand,
@@ -300,7 +316,7 @@ pub fn compare_table(b: Side, p: Side) -> String {
     );
     if let Some((n, ib, ip)) = common {
         let t = n as f64 / b.spec.rate_hz;
-        let lost: Vec<String> = [("BCTTC", &b), ("PD", &p)]
+        let lost: Vec<String> = [(nb.as_str(), &b), (np.as_str(), &p)]
             .iter()
             .filter_map(|(name, side)| side.lost_at().map(|t| format!("{name} lost at {t:.3} s")))
             .collect();
@@ -312,7 +328,7 @@ pub fn compare_table(b: Side, p: Side) -> String {
         let _ = writeln!(
             s,
             "{:<5} | {:>10} | {:>10} | {:>9}",
-            "", "BCTTC IAE", "PD IAE", "IAE ratio"
+            "", ib_head, ip_head, "IAE ratio"
         );
         for (i, a) in AXES.iter().enumerate() {
             let _ = writeln!(
@@ -325,6 +341,6 @@ pub fn compare_table(b: Side, p: Side) -> String {
             );
         }
     }
-    let _ = writeln!(s, "IAE in m s (psi: rad s), ITAE in m s^2 (rad s^2), SI units over each flight; ratio = BCTTC / PD");
+    let _ = writeln!(s, "IAE in m s (psi: rad s), ITAE in m s^2 (rad s^2), SI units over each flight; ratio = {nb} / {np}");
     s
 }

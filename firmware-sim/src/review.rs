@@ -357,12 +357,16 @@ pub fn flight_page(f: &Flown) -> String {
 /// The review page of a comparison: both flights, the comparison table (as `compare` prints
 /// it), and every figure of both plus the comparison figures.
 pub fn compare_page(b: &Flown, p: &Flown, table: &str, compare_figures: &[Figure]) -> String {
-    let title = format!("Flight review: BCTTC and PD on {}", b.spec.scenario);
+    let (nb, np) = (
+        b.spec.controller.kind().to_uppercase(),
+        p.spec.controller.kind().to_uppercase(),
+    );
+    let title = format!("Flight review: {nb} and {np} on {}", b.spec.scenario);
     let mut out = head(&title);
     let _ = writeln!(out, "<h1>{}</h1>", escape(&title));
     let both = |f: fn(&str, &FlightResult) -> String| {
-        let lb = format!("BCTTC ({})", b.spec.controller.gains_name());
-        let lp = format!("PD ({})", p.spec.controller.gains_name());
+        let lb = format!("{nb} ({})", b.spec.controller.gains_name());
+        let lp = format!("{np} ({})", p.spec.controller.gains_name());
         f(&lb, b.result) + &f(&lp, p.result)
     };
     section(&mut out, "outcome", "Outcome", &both(outcome_html));

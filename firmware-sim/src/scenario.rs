@@ -1,4 +1,4 @@
-//! Scenarios: named (`paper`, `paper-cold-start`, `hover`) or from a TOML file.
+//! Scenarios: named (`paper`, `paper-cold-start`, `hover`, `step`) or from a TOML file.
 //!
 //! ```toml
 //! trajectory = "paper"          # or "hover" (then hover_position, hover_yaw)
@@ -160,12 +160,19 @@ impl Scenario {
             "paper" => return Ok(Self::paper()),
             "paper-cold-start" => return Ok(Self::paper_cold_start()),
             "hover" => return Ok(Self::hover()),
+            // A 1 m step in x from hover at 1 s, the file `examples/step.toml` built in.
+            "step" => {
+                let mut s =
+                    Self::parse(Path::new("step"), include_str!("../../examples/step.toml"))?;
+                s.name = "step".into();
+                return Ok(s);
+            }
             _ => {}
         }
         let (path, src) = crate::fileerr::read_toml_spec(
             "--scenario",
             spec,
-            "`paper`, `paper-cold-start`, `hover`",
+            "`paper`, `paper-cold-start`, `hover`, `step`",
         )?;
         Self::parse(&path, &src)
     }

@@ -5,7 +5,7 @@ use bctt_core::NominalModel;
 use clap::Parser;
 use firmware_sim::cli::{execute, flight_spec, Cli, ControllerKind, FlightArgs};
 use firmware_sim::observe::{Observer, Row};
-use firmware_sim::px4_tune::{attitude_step, Axis};
+use firmware_sim::px4_tune::{attitude_step, Stage};
 use firmware_sim::sim;
 
 fn run_cli(args: &[&str]) -> (u8, String) {
@@ -37,7 +37,7 @@ fn write(name: &str, text: &str) -> std::path::PathBuf {
 fn the_attitude_step_settles_as_the_first_order_law_predicts() {
     let mut params = firmware_sim::px4_gains::tuned(&NominalModel::consistent());
     params.mc_roll_p = 1.0;
-    let roll = attitude_step(&params, Axis::Roll);
+    let roll = attitude_step(&params, Stage::Roll);
     let cross = |frac: f64| {
         roll.iter()
             .position(|r| *r >= frac * 0.2)
@@ -50,8 +50,8 @@ fn the_attitude_step_settles_as_the_first_order_law_predicts() {
     assert!((decay - 1.0).abs() < 0.1, "decay rate {decay}");
     assert!(lag > 0.0 && lag < 0.2, "lag {lag}");
     // PX4's default rate gains, which assume a far stiffer airframe, do not hold the step.
-    let default = attitude_step(&bctt_core::Px4Params::px4_default(), Axis::Roll);
-    let r = firmware_sim::px4_tune::response(&default, Axis::Roll);
+    let default = attitude_step(&bctt_core::Px4Params::px4_default(), Stage::Roll);
+    let r = firmware_sim::px4_tune::response(&default, Stage::Roll);
     assert!(r.settling_s.is_none(), "{r:?}");
 }
 
@@ -154,10 +154,14 @@ fn a_qgc_params_file_changes_the_flight_and_a_misspelt_name_is_refused() {
             header.push_str(&format!("1\t1\t{n}\t{v}\t9\n"));
         }
     }
-    let same = write("same.params", &format!("{header}1\t1\tMPC_XY_P\t0.95\t9\n"));
+    let own = tuned.mpc_xy_p;
+    let same = write(
+        "same.params",
+        &format!("{header}1\t1\tMPC_XY_P\t{own}\t9\n"),
+    );
     let changed = write(
         "changed.params",
-        &format!("{header}1\t1\tMPC_XY_P\t0.5\t9\n"),
+        &format!("{header}1\t1\tMPC_XY_P\t0.6\t9\n"),
     );
     let (a, b) = (iae(same.to_str().unwrap()), iae(changed.to_str().unwrap()));
     assert_eq!(a, iae("tuned"), "the tuned set's own value changes nothing");

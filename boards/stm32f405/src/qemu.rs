@@ -20,14 +20,34 @@
 //! `tick_instructions_max` (the longest tick of the replay), `stack_bytes` (the high-water
 //! mark).
 //!
+//! With `px4` the replay runs PX4's cascade on the same records (`bctt_instructions` is then its
+//! step's count).
+//!
 //! The ESC channels are the memory cells of `failsafe::ESC_DUTY`; a panic or a hard fault stops
 //! them and prints them (`failsafe.rs`).
 
 use crate::failsafe::MemEsc;
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_semihosting::{debug, hprintln, nr, syscall};
-use firmware::replay::{replay_controller, Record, Replay, RECORD_BYTES};
+use firmware::replay::{Record, Replay, RECORD_BYTES};
 use firmware::{ControlOutput, FlightController};
+
+/// The controller replayed: the BCTTC, or with `px4` PX4's cascade.
+#[cfg(not(feature = "px4"))]
+type Controller = bctt_core::Bctt;
+/// The controller replayed: the BCTTC, or with `px4` PX4's cascade.
+#[cfg(feature = "px4")]
+type Controller = bctt_core::Px4;
+
+#[cfg(not(feature = "px4"))]
+fn controller(first: &Record) -> Option<Controller> {
+    firmware::replay::replay_controller(first)
+}
+
+#[cfg(feature = "px4")]
+fn controller(_first: &Record) -> Option<Controller> {
+    firmware::replay::replay_px4()
+}
 
 /// Records read per semihosting call.
 const CHUNK: usize = 16;
@@ -165,10 +185,10 @@ pub fn run() -> ! {
         fail("replay.bin holds no record");
     }
     let first = Record::decode(buf[..RECORD_BYTES].try_into().unwrap_or(&[0; RECORD_BYTES]));
-    let Some(bctt) = replay_controller(&first) else {
+    let Some(bctt) = controller(&first) else {
         fail("controller configuration")
     };
-    let mut replay: Replay<Timed<bctt_core::Bctt>, 64, MemEsc> = Replay::with_escs(
+    let mut replay: Replay<Timed<Controller>, 64, MemEsc> = Replay::with_escs(
         Timed {
             inner: bctt,
             counts: 0,

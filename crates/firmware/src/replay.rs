@@ -104,6 +104,18 @@ pub fn replay_config() -> Option<Config> {
     Config::try_new(model, d.gains, d.options, REPLAY_DT_S).ok()
 }
 
+/// PX4's cascade of a replay: the consistent nominal model, the set tuned for it
+/// ([`bctt_core::Px4Params::tuned_consistent`]), 1 kHz. It replays the BCTTC flight's recorded
+/// inputs open loop: what its tick costs on those states, not how it would fly them.
+pub fn replay_px4() -> Option<bctt_core::Px4> {
+    bctt_core::Px4::new(
+        NominalModel::consistent(),
+        bctt_core::Px4Params::tuned_consistent(),
+        REPLAY_DT_S,
+    )
+    .ok()
+}
+
 /// The recorded measurement of the current tick.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ReplayedState(pub Measurement);

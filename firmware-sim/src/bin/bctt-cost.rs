@@ -1,6 +1,7 @@
 //! The workload `scripts/cost.sh` measures under callgrind: one of
 //! `bctt` (10 000 `Bctt::step`, each followed by the identifications of
 //! `FlightController::observe` the flight loop runs after it), `pd` (10 000 PD steps),
+//! `px4` (10 000 steps of PX4's cascade, the tuned set),
 //! `plant` (10 000 RK4 substeps) or
 //! `estimator` (10 000 estimator steps on the flight's ideal sensor readings, a pose fix every
 //! tenth tick), each
@@ -8,7 +9,7 @@
 //! and the inputs are those of real flight. The measured loops are the `#[inline(never)]`
 //! functions `measure_*`; callgrind collects only inside them.
 
-use bctt_core::{Bctt, Measurement, Pd, PdGains, Reference};
+use bctt_core::{Bctt, Measurement, Pd, PdGains, Px4, Reference};
 use firmware::FlightController;
 use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
 use firmware_sim::observe::{Observer, Row};
@@ -47,6 +48,17 @@ fn measure_bctt(c: &mut Bctt, inputs: &[(Measurement, Reference, State, [f64; 4]
 
 #[inline(never)]
 fn measure_pd(c: &mut Pd, inputs: &[(Measurement, Reference, State, [f64; 4], f64)]) -> f32 {
+    let mut acc = 0.0;
+    for (m, r, ..) in inputs {
+        if let Ok(cmd) = c.step(black_box(m), black_box(r)) {
+            acc += cmd.voltages[0];
+        }
+    }
+    acc
+}
+
+#[inline(never)]
+fn measure_px4(c: &mut Px4, inputs: &[(Measurement, Reference, State, [f64; 4], f64)]) -> f32 {
     let mut acc = 0.0;
     for (m, r, ..) in inputs {
         if let Ok(cmd) = c.step(black_box(m), black_box(r)) {
@@ -137,6 +149,14 @@ fn main() {
             let mut pd = Pd::new(spec.nominal, PdGains::flying());
             f64::from(measure_pd(&mut pd, &rows[WARMUP..WARMUP + N]))
         }
+        "px4" => {
+            let params = firmware_sim::px4_gains::tuned(&spec.nominal);
+            let mut c = Px4::new(spec.nominal, params, dt as f32).expect("px4");
+            for (m, r, ..) in &rows[..WARMUP] {
+                let _ = c.step(m, r);
+            }
+            f64::from(measure_px4(&mut c, &rows[WARMUP..WARMUP + N]))
+        }
         "plant" => {
             let p = Plant::new(spec.params, PaperDisturbances::scaled(spec.disturbances));
             measure_plant(&p, &rows[WARMUP..WARMUP + N], dt / f64::from(spec.substeps))
@@ -167,7 +187,7 @@ fn main() {
         }
         other => {
             eprintln!(
-                "unknown workload `{other}` (bctt, pd, plant, estimator, estimator-identify or estimator-identify-drag)"
+                "unknown workload `{other}` (bctt, pd, px4, plant, estimator, estimator-identify or estimator-identify-drag)"
             );
             std::process::exit(2);
         }

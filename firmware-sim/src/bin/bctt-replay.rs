@@ -5,13 +5,14 @@
 //!                                   full size, 1 kHz) for TICKS ticks (default 10 000), write
 //!                                   what the firmware read each tick, and check that replaying
 //!                                   it gives the SIL's own voltages tick for tick
-//! bctt-replay hash FILE             replay FILE on this machine: ticks and the output hash
+//! bctt-replay hash FILE [px4]       replay FILE on this machine: ticks and the output hash
+//!                                   (`px4`: through PX4's cascade, the tuned set, open loop)
 //! ```
 //!
 //! The STM32F405 image (`boards/stm32f405`, feature `qemu`) replays the same file through the
 //! same `firmware::replay` code and prints the same two lines; `scripts/arm-replay.sh` compares.
 
-use firmware::replay::{replay_controller, Record, Replay, RECORD_BYTES};
+use firmware::replay::{replay_controller, replay_px4, Record, Replay, RECORD_BYTES};
 use firmware_sim::cli::{flight_spec, ControllerKind, FlightArgs};
 use firmware_sim::hal::SimClock;
 use firmware_sim::observe::{Observer, Row};
@@ -85,7 +86,7 @@ fn record(path: &str, ticks: u64) -> Result<(), String> {
     Ok(())
 }
 
-fn hash(path: &str) -> Result<(), String> {
+fn hash(path: &str, px4: bool) -> Result<(), String> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
@@ -100,13 +101,23 @@ fn hash(path: &str) -> Result<(), String> {
         .chunks_exact(RECORD_BYTES)
         .map(|c| Record::decode(c.try_into().expect("chunks are whole records")))
         .collect();
-    let mut rp = replay(&records).ok_or("no replay controller")?;
-    for x in &records {
-        rp.step(x);
-    }
+    let (ticks, hash) = if px4 {
+        let c = replay_px4().ok_or("no replay controller")?;
+        let mut rp: Replay<bctt_core::Px4, 64> = Replay::new(c, &mut SimClock::default());
+        for x in &records {
+            rp.step(x);
+        }
+        (rp.ticks, rp.hash.value())
+    } else {
+        let mut rp = replay(&records).ok_or("no replay controller")?;
+        for x in &records {
+            rp.step(x);
+        }
+        (rp.ticks, rp.hash.value())
+    };
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "ticks {}", rp.ticks);
-    let _ = writeln!(out, "hash 0x{:016x}", rp.hash.value());
+    let _ = writeln!(out, "ticks {ticks}");
+    let _ = writeln!(out, "hash 0x{hash:016x}");
     Ok(())
 }
 
@@ -118,8 +129,9 @@ fn main() -> ExitCode {
             .parse()
             .map_err(|_| format!("TICKS: `{n}` is not a whole number"))
             .and_then(|n| record(path, n)),
-        ["hash", path] => hash(path),
-        _ => Err("usage: bctt-replay record FILE [TICKS] | bctt-replay hash FILE".into()),
+        ["hash", path] => hash(path, false),
+        ["hash", path, "px4"] => hash(path, true),
+        _ => Err("usage: bctt-replay record FILE [TICKS] | bctt-replay hash FILE [px4]".into()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

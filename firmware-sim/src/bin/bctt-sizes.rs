@@ -16,6 +16,7 @@ fn main() {
         core::mem::size_of::<bctt_core::Bctt>()
     );
     println!("firmware_size_bytes {}", core::mem::size_of::<Loop>());
+    println!("px4_size_bytes {}", core::mem::size_of::<bctt_core::Px4>());
     println!(
         "estimator_size_bytes {}",
         core::mem::size_of::<estimator::Estimator<ESTIMATOR_HORIZON>>()

@@ -126,6 +126,33 @@ impl Px4Params {
         }
     }
 
+    /// The set `firmware-sim px4-tune` finds for the consistent vehicle (`docs/PX4_TUNING.md`):
+    /// PX4's defaults but for the thrust model, the rate, attitude and horizontal velocity
+    /// gains. What a board flies the peer with; the harness checks it is still what the
+    /// procedure finds.
+    pub const fn tuned_consistent() -> Self {
+        let mut p = Self::px4_default();
+        p.mpc_xy_p = 1.2;
+        p.mpc_xy_vel_p_acc = 4.0;
+        p.mpc_xy_vel_i_acc = 0.888_888_96;
+        p.mpc_xy_vel_d_acc = 0.4;
+        p.mc_roll_p = 3.0;
+        p.mc_pitch_p = 3.0;
+        p.mc_yaw_p = 1.5;
+        p.mc_rollrate_p = 0.099_750_616;
+        p.mc_rollrate_i = 0.133_000_82;
+        p.mc_rollrate_d = 0.009_975_063;
+        p.mc_rollrate_k = 4.01;
+        p.mc_pitchrate_p = 0.099_750_616;
+        p.mc_pitchrate_i = 0.133_000_82;
+        p.mc_pitchrate_d = 0.009_975_063;
+        p.mc_pitchrate_k = 4.01;
+        p.mc_yawrate_d = 0.01;
+        p.mc_yawrate_k = 5.0;
+        p.thr_mdl_fac = 1.0;
+        p
+    }
+
     /// Set the parameter PX4 calls `name` (case as PX4 writes it, upper) to `value`, in PX4's
     /// units. Unknown names and values outside PX4's own range are refused and nothing changes.
     pub fn set(&mut self, name: &str, value: f32) -> Result<(), ParamError> {
