@@ -251,6 +251,9 @@ pub struct Summary {
     /// be read off (every flight within `b` when `max < b`). `None` (JSON `null`) when no
     /// completed flight flew past 20 s.
     pub error_after_20s: Option<Percentiles>,
+    /// Percentiles of each completed flight's RMS position error (its length) from 10 s on,
+    /// m: how a flight holds in turbulence. `None` when no completed flight flew past 10 s.
+    pub position_rms_after_10s: Option<Percentiles>,
     /// The worst constraint violation, if any.
     pub worst_violation: Option<WorstViolation>,
     /// The first 20 failures.
@@ -302,6 +305,7 @@ impl Summary {
             iae,
             lost_at,
             error,
+            rms10,
         } = lists;
         self.ticks += r.ticks;
         let v = &r.metrics.violations;
@@ -320,6 +324,9 @@ impl Summary {
             }
             if let Some(m) = r.metrics.after_20s() {
                 error.push(m[0].max(m[1]).max(m[2]));
+            }
+            if let Some(rms) = r.metrics.position_rms_after_10s() {
+                rms10.push(rms);
             }
             self.max_voltage_chatter_v = self
                 .max_voltage_chatter_v
@@ -366,6 +373,8 @@ struct Lists {
     lost_at: Vec<f64>,
     /// The completed flights' largest position error after 20 s, m.
     error: Vec<f64>,
+    /// The completed flights' RMS position error from 10 s on, m.
+    rms10: Vec<f64>,
 }
 
 /// The summary of a batch's outcomes.
@@ -394,6 +403,7 @@ pub fn summary(
         faults_latched: 0,
         iae_percentiles: IaePercentiles::default(),
         error_after_20s: None,
+        position_rms_after_10s: None,
         worst_violation: None,
         failures: Vec::new(),
         failure_modes: FailureModes::default(),
@@ -419,6 +429,7 @@ pub fn summary(
         mut iae,
         mut lost_at,
         mut error,
+        mut rms10,
     } = lists;
     let completed = iae[0].len();
     let pct = |list: &mut Vec<f64>| {
@@ -431,6 +442,7 @@ pub fn summary(
     };
     s.failure_modes.lost_at_s = pct(&mut lost_at);
     s.error_after_20s = pct(&mut error);
+    s.position_rms_after_10s = pct(&mut rms10);
     let [x, y, z, psi] = &mut iae;
     s.iae_percentiles = IaePercentiles {
         x: pct(x),

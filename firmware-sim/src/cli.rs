@@ -201,7 +201,8 @@ pub struct FlightArgs {
     /// Turn d1..d5 off.
     #[arg(long)]
     pub no_disturbances: bool,
-    /// Inject faults: a comma-separated list of motor, stale, jitter, battery, gust, or `all`.
+    /// Inject faults: a comma-separated list of motor, stale, jitter, battery, gust (`all`:
+    /// these five), wind, com, prop, payload (`physical`: these four).
     #[arg(long)]
     pub faults: Option<String>,
     /// Let the controller's nominal model differ from the plant: mass, inertia, thrust and drag
@@ -236,6 +237,13 @@ pub struct FlightArgs {
     /// [default: the scenario's, 1].
     #[arg(long = "fault-seed")]
     pub fault_seed: Option<u64>,
+    /// Fly in wind: `mean=U,dir=DEG,turbulence=none|light|moderate|severe,gust=V@T+D,step=V@T,seed=S`,
+    /// any of them (m/s, degrees toward which it blows from x toward y, MIL-F-8785C Dryden
+    /// turbulence, a 1 - cosine gust of peak V m/s from T s lasting D s, the mean wind to V
+    /// m/s from T s) [default: the scenario's `[wind]`, else the paper's still plant].
+    #[arg(long)]
+    #[serde(default)]
+    pub wind: Option<String>,
     /// Fly time-stamped setpoints from a CSV file (`t,x,y,z,yaw`, optionally `vx,vy,vz`)
     /// instead of the scenario's reference.
     #[arg(long)]
@@ -443,6 +451,10 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         ));
     }
     let nominal = crate::faults::mismatch(&nominal, mismatch, seed);
+    let wind = match &a.wind {
+        Some(w) => Some(crate::wind::WindSpec::parse(w).map_err(|m| flag_error("--wind", m))?),
+        None => sc.wind,
+    };
     let identify = a.identify || a.identify_drag;
     if identify && !estimated {
         return Err(flag_error(
@@ -487,6 +499,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         identify,
         identify_drag: a.identify_drag,
         sensors,
+        wind,
     })
 }
 

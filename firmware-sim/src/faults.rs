@@ -6,8 +6,21 @@ use crate::rng::Rng;
 use bctt_core::NominalModel;
 use plant::{Disturbance, DisturbanceValue, PaperDisturbances, State};
 
-/// Every fault name `--faults` accepts, in the order of the batch summary.
+/// The faults `--faults all` names: a weak motor, stale samples, skipped ticks, battery sag,
+/// gusts on d1.
 pub const ALL: [&str; 5] = ["motor", "stale", "jitter", "battery", "gust"];
+
+/// The faults `--faults physical` names, the physical counterparts of the paper's lumped
+/// disturbances, each drawn per flight from its seed ([`Physical`]): a wind (the air model
+/// with a mean wind, turbulence and perhaps a gust, [`crate::wind`]), an offset centre of mass
+/// (a constant torque), a damaged propeller (one rotor's lift lost), a payload (mass and
+/// inertia up).
+pub const PHYSICAL: [&str; 4] = ["wind", "com", "prop", "payload"];
+
+/// Every fault name `--faults` accepts.
+pub fn names() -> impl Iterator<Item = &'static str> {
+    ALL.into_iter().chain(PHYSICAL)
+}
 
 /// What `--faults noise` says: the fault of that name was white noise on the true state, and
 /// it is gone rather than silently redefined.
@@ -30,6 +43,15 @@ pub struct FaultSpec {
     /// Wind gusts: acceleration amplitude (m/s^2) and mean interval (s); each gust blows for
     /// 1 s in a random horizontal direction.
     pub gust: Option<(f64, f64)>,
+    /// The physical faults, drawn from the seed ([`FaultSpec::physical`]): a wind, an offset
+    /// centre of mass, a damaged propeller, a payload.
+    pub wind: bool,
+    /// See [`FaultSpec::wind`].
+    pub com: bool,
+    /// See [`FaultSpec::wind`].
+    pub prop: bool,
+    /// See [`FaultSpec::wind`].
+    pub payload: bool,
     /// Seed of the stale, jitter and gust draws, and of the sensor model.
     pub seed: u64,
 }
@@ -42,6 +64,10 @@ impl FaultSpec {
         jitter: None,
         battery: None,
         gust: None,
+        wind: false,
+        com: false,
+        prop: false,
+        payload: false,
         seed: 0,
     };
 
@@ -57,12 +83,11 @@ impl FaultSpec {
                 "jitter" => f.jitter = Some(0.02),
                 "battery" => f.battery = Some((14.8, 11.5)),
                 "gust" => f.gust = Some((2.0, 10.0)),
-                other => {
-                    return Err(format!(
-                        "unknown fault `{other}` (expected one of {}, or all)",
-                        ALL.join(", ")
-                    ))
-                }
+                "wind" => f.wind = true,
+                "com" => f.com = true,
+                "prop" => f.prop = true,
+                "payload" => f.payload = true,
+                other => return Err(unknown(other)),
             }
         }
         Ok(f)
@@ -77,27 +102,119 @@ impl FaultSpec {
     }
 }
 
-/// `--faults LIST`: a comma-separated list of [`ALL`]'s names, or `all`.
+fn unknown(name: &str) -> String {
+    format!(
+        "unknown fault `{name}` (expected one of {}, all or physical)",
+        names().collect::<Vec<_>>().join(", ")
+    )
+}
+
+/// `--faults LIST`: a comma-separated list of [`names`], `all` ([`ALL`]) or `physical`
+/// ([`PHYSICAL`]).
 pub fn parse_list(list: &str) -> Result<Vec<&'static str>, String> {
     let mut out = Vec::new();
     for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        if part == "all" {
-            out.extend(ALL);
-            continue;
-        }
-        match ALL.iter().find(|n| **n == part) {
-            Some(n) => out.push(*n),
-            None if part == "noise" => return Err(NOISE_GONE.into()),
-            None => {
-                return Err(format!(
-                    "unknown fault `{part}` (expected one of {}, or all)",
-                    ALL.join(", ")
-                ))
-            }
+        match part {
+            "all" => out.extend(ALL),
+            "physical" => out.extend(PHYSICAL),
+            "noise" => return Err(NOISE_GONE.into()),
+            _ => out.push(names().find(|n| *n == part).ok_or_else(|| unknown(part))?),
         }
     }
-    out.dedup();
+    let mut seen = Vec::new();
+    out.retain(|n| {
+        let new = !seen.contains(n);
+        seen.push(*n);
+        new
+    });
     Ok(out)
+}
+
+/// The physical faults of one flight, as drawn ([`FaultSpec::physical`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Physical {
+    /// The wind (`wind`): a mean of 0 to 6 m/s toward a uniform direction, light or moderate
+    /// turbulence, and on half the flights a 1 - cosine gust of 2 to 5 m/s lasting 1 to 3 s
+    /// somewhere in the flight.
+    pub wind: Option<crate::wind::WindSpec>,
+    /// The centre of mass's offset in body x, y (`com`), m: up to 2 cm in a uniform
+    /// direction; at hover a torque of up to 0.13 N m.
+    pub com_offset_m: [f64; 2],
+    /// A damaged propeller (`prop`): the rotor and the fraction of its lift kept, 0.75 to 0.9.
+    pub prop: Option<(usize, f64)>,
+    /// A payload (`payload`): mass and inertia up by this fraction, 0.1 to 0.3 (0 without).
+    pub payload: f64,
+}
+
+impl FaultSpec {
+    /// The physical faults drawn for a flight of `duration_s`: each from its own stream of the
+    /// seed, so that adding one leaves the others' draws as they were.
+    pub fn physical(&self, duration_s: f64) -> Physical {
+        let mut out = Physical::default();
+        if self.wind {
+            let mut rng = Rng::for_flight(self.seed, 0x3170);
+            let mean = rng.range(0.0, 6.0);
+            let dir = rng.range(0.0, 360.0);
+            let turbulence = if rng.unit() < 0.5 {
+                crate::wind::Turbulence::Light
+            } else {
+                crate::wind::Turbulence::Moderate
+            };
+            let gust = (rng.unit() < 0.5).then(|| crate::wind::Gust {
+                peak_mps: rng.range(2.0, 5.0),
+                at_s: rng.range(0.0, duration_s),
+                length_s: rng.range(1.0, 3.0),
+            });
+            out.wind = Some(crate::wind::WindSpec {
+                mean_mps: mean,
+                dir_deg: dir,
+                turbulence,
+                gust,
+                step: None,
+                seed: None,
+            });
+        }
+        if self.com {
+            let mut rng = Rng::for_flight(self.seed, 0xc03);
+            let r = rng.range(0.0, 0.02);
+            let a = rng.range(-core::f64::consts::PI, core::f64::consts::PI);
+            out.com_offset_m = [r * a.cos(), r * a.sin()];
+        }
+        if self.prop {
+            let mut rng = Rng::for_flight(self.seed, 0x960);
+            out.prop = Some((rng.index(4), rng.range(0.75, 0.9)));
+        }
+        if self.payload {
+            let mut rng = Rng::for_flight(self.seed, 0xba7);
+            out.payload = rng.range(0.1, 0.3);
+        }
+        out
+    }
+}
+
+impl Physical {
+    /// The plant's parameters with the payload on: mass and inertia scaled by `1 + payload`.
+    pub fn load(&self, p: &plant::Params) -> plant::Params {
+        let mut p = *p;
+        if self.payload > 0.0 {
+            let k = 1.0 + self.payload;
+            p.m *= k;
+            p.jx *= k;
+            p.jy *= k;
+            p.jz *= k;
+        }
+        p
+    }
+
+    /// Put the centre-of-mass offset and the damaged propeller on `plant`.
+    pub fn apply<D: Disturbance>(&self, plant: &mut plant::Plant<D>) {
+        if self.com_offset_m != [0.0; 2] {
+            plant.set_com_offset(self.com_offset_m);
+        }
+        if let Some((i, keep)) = self.prop {
+            plant.set_prop_factor(i, keep);
+        }
+    }
 }
 
 /// Stale samples and skipped ticks. `T` is what the sensors deliver in a tick: the state

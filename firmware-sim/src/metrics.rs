@@ -141,6 +141,14 @@ pub struct Metrics {
     /// Largest propeller speed seen, rad/s.
     pub max_prop: f64,
     quiet: Quiet,
+    /// The air: sum of |wind|^2 over the ticks, (m/s)^2.
+    wind_sq: f64,
+    /// Sum of |e_position|^2 over the ticks at or after 10 s, m^2, and their count.
+    pos_sq_after_10s: (f64, u64),
+    /// The largest position error, as a distance, m.
+    pub max_position_error_m: f64,
+    /// The last tick's time at which the position error was beyond 5 cm, s.
+    pub last_beyond_5cm_s: Option<f64>,
 }
 
 impl Metrics {
@@ -162,6 +170,10 @@ impl Metrics {
             max_motor: 0.0,
             max_prop: 0.0,
             quiet: Quiet::default(),
+            wind_sq: 0.0,
+            pos_sq_after_10s: (0.0, 0),
+            max_position_error_m: 0.0,
+            last_beyond_5cm_s: None,
         }
     }
 
@@ -224,6 +236,17 @@ impl Metrics {
         }
         self.ticks += 1;
         self.quiet.record(row);
+        self.wind_sq += row.wind.iter().map(|w| w * w).sum::<f64>();
+        let d2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+        if row.t >= 10.0 {
+            self.pos_sq_after_10s.0 += d2;
+            self.pos_sq_after_10s.1 += 1;
+        }
+        let d = d2.sqrt();
+        self.max_position_error_m = self.max_position_error_m.max(d);
+        if d > 0.05 {
+            self.last_beyond_5cm_s = Some(row.t);
+        }
         if row.t >= SETTLE_S {
             self.settled_ticks += 1;
         }
@@ -275,6 +298,22 @@ impl Metrics {
                 0.0
             };
         }
+    }
+
+    /// The RMS of the wind's speed at the vehicle over the flight, m/s.
+    pub fn wind_rms_mps(&self) -> f64 {
+        if self.ticks == 0 {
+            0.0
+        } else {
+            (self.wind_sq / self.ticks as f64).sqrt()
+        }
+    }
+
+    /// The RMS of the position error's length over the ticks from 10 s on, m (`None` for a
+    /// flight that never got there).
+    pub fn position_rms_after_10s(&self) -> Option<f64> {
+        let (sq, n) = self.pos_sq_after_10s;
+        (n > 0).then(|| (sq / n as f64).sqrt())
     }
 
     /// The largest |e| per axis after [`SETTLE_S`] (m; psi rad), or `None` when the flight

@@ -33,6 +33,9 @@ pub struct Row {
     /// The back-EMF constant `C_e` of (17) the BCTTC identified and flew with, V s/rad
     /// (`back_emf_identification`), when it ran.
     pub est_ce: Option<f64>,
+    /// The air's velocity at the vehicle over the tick, earth frame, m/s (zero without a
+    /// wind, [`crate::wind`]).
+    pub wind: [f64; 3],
 }
 
 /// What receives each row (the CSV log, the plot traces).
@@ -75,7 +78,9 @@ impl<O: Observer + ?Sized> Observer for &mut O {
 /// `yawyield` (1 while yaw has yielded), `sat` (saturation flags: 1 position, 2 thrust, 4/8/16
 /// roll/pitch/yaw torque, 32 propeller, 64 voltage); then the state the controller was fed,
 /// `est_x .. est_we4` in the order and units of the state columns (equal to the truth with
-/// `ideal` sensors; empty on a tick the firmware did not run).
+/// `ideal` sensors; empty on a tick the firmware did not run); `est_b, est_k, est_ce` (the
+/// identified factors, empty when not identified); `wind_x, wind_y, wind_z` (the air's
+/// velocity at the vehicle over the tick, earth frame, m/s; zeros without a wind).
 pub struct CsvLog<W: Write> {
     out: csv::Writer<W>,
     record: csv::ByteRecord,
@@ -83,7 +88,7 @@ pub struct CsvLog<W: Write> {
 }
 
 /// The CSV header.
-pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4,est_b,est_k,est_ce";
+pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4,est_b,est_k,est_ce,wind_x,wind_y,wind_z";
 
 impl<W: Write> CsvLog<W> {
     /// Write the header and return the log.
@@ -181,6 +186,9 @@ impl<W: Write> Observer for CsvLog<W> {
                 Some(v) => self.push(v),
                 None => self.record.push_field(b""),
             }
+        }
+        for v in r.wind {
+            self.push(v);
         }
         Ok(self.out.write_byte_record(&self.record)?)
     }

@@ -2,7 +2,9 @@
 //!
 //! A file lists every field of Table I under its Table I name (`g, m, b, l, c, n, k, r, Cm,
 //! Ce, Jm, Jr, Ra, Ir, Dx, Dy, Dz, Jx, Jy, Jz, eta`), the rated speeds `w_max, we_max`
-//! (rad/s), the ESC voltages `u5_dead, u5_max` (V) and `g5_includes_inertia`. With
+//! (rad/s), the ESC voltages `u5_dead, u5_max` (V) and `g5_includes_inertia`; and, optional in
+//! every file, the air model's rotor drag `k_d` (N per rad/s per m/s) and frame drag `c_Dx,
+//! c_Dy, c_Dz` (N/(m/s)^2), RotorPy's names, which may be zero. With
 //! `base = "consistent"` (or `"paper-literal"`) the fields it omits come from that set;
 //! without it every field is required. Unknown, mistyped, non-finite and non-positive values
 //! are refused with the file, the line and the field.
@@ -54,6 +56,10 @@ macro_rules! params_file {
         struct File {
             base: Option<Spanned<String>>,
             g5_includes_inertia: Option<Spanned<bool>>,
+            k_d: Option<Spanned<f64>>,
+            c_Dx: Option<Spanned<f64>>,
+            c_Dy: Option<Spanned<f64>>,
+            c_Dz: Option<Spanned<f64>>,
             $($name: Option<Spanned<f64>>,)*
         }
 
@@ -90,6 +96,24 @@ macro_rules! params_file {
                 }
                 None => {}
             }
+            // The air model's figures are optional in every file: [`plant::ROTOR_DRAG`] and
+            // [`plant::BODY_DRAG`] unless given, zero allowed.
+            let air = [
+                ("k_d", &file.k_d),
+                ("c_Dx", &file.c_Dx),
+                ("c_Dy", &file.c_Dy),
+                ("c_Dz", &file.c_Dz),
+            ];
+            for (i, (name, v)) in air.into_iter().enumerate() {
+                if let Some(v) = v {
+                    let x = *v.get_ref();
+                    check_value(path, src, name, v.span().start, x)?;
+                    match i {
+                        0 => p.rotor_drag = x,
+                        k => p.body_drag[k - 1] = x,
+                    }
+                }
+            }
             if p.u5_dead >= p.u5_max {
                 let off = file.u5_dead.as_ref().map(|s| s.span().start);
                 return Err(FileError::at(path, src, off, Some("u5_dead"),
@@ -108,11 +132,12 @@ params_file! {
 }
 
 fn check_value(path: &Path, src: &str, name: &str, offset: usize, x: f64) -> Result<(), FileError> {
+    let may_be_zero = matches!(name, "u5_dead" | "k_d" | "c_Dx" | "c_Dy" | "c_Dz");
     let msg = if !x.is_finite() {
         format!("{x} is not finite")
-    } else if name == "u5_dead" && x < 0.0 {
+    } else if may_be_zero && x < 0.0 {
         format!("{x} is negative")
-    } else if name != "u5_dead" && x <= 0.0 {
+    } else if !may_be_zero && x <= 0.0 {
         format!("{x} is not positive")
     } else {
         return Ok(());
@@ -126,7 +151,7 @@ pub fn to_json(np: &NamedParams) -> serde_json::Value {
     let p = &np.params;
     let d = p.derived();
     let f = p.feasibility([1.0; 5]);
-    serde_json::json!({
+    let mut v = serde_json::json!({
         "params_name": np.name,
         "g": p.g, "m": p.m, "b": p.b, "l": p.l, "c": p.c, "n": p.n, "k": p.k, "r": p.r,
         "Cm": p.cm, "Ce": p.ce, "Jm": p.jm, "Jr": p.jr, "Ra": p.ra, "Ir": p.ir,
@@ -144,9 +169,20 @@ pub fn to_json(np: &NamedParams) -> serde_json::Value {
         "hover_we": d.hover_we,
         "hover_voltage": d.hover_voltage,
         "hover_nominal_voltage": d.hover_nominal_voltage,
+        "wind_hold_max": d.wind_hold_max,
         "feasible": f.is_feasible(),
         "reasons": f.reasons().map(|r| r.to_string()).collect::<Vec<_>>(),
-    })
+    });
+    // The air model's figures, under RotorPy's names.
+    for (k, x) in [
+        ("k_d", p.rotor_drag),
+        ("c_Dx", p.body_drag[0]),
+        ("c_Dy", p.body_drag[1]),
+        ("c_Dz", p.body_drag[2]),
+    ] {
+        v[k] = serde_json::json!(x);
+    }
+    v
 }
 
 /// The `params` table for people.
@@ -157,7 +193,7 @@ pub fn to_table(np: &NamedParams) -> String {
     let f = p.feasibility([1.0; 5]);
     let mut s = String::new();
     let _ = writeln!(s, "parameter set: {}", np.name);
-    let rows: [(&str, f64, &str); 25] = [
+    let rows: [(&str, f64, &str); 29] = [
         ("g", p.g, "m/s^2"),
         ("m", p.m, "kg"),
         ("b", p.b, "N s^2"),
@@ -183,6 +219,10 @@ pub fn to_table(np: &NamedParams) -> String {
         ("we_max", p.we_max, "rad/s"),
         ("u5_dead", p.u5_dead, "V"),
         ("u5_max", p.u5_max, "V"),
+        ("k_d", p.rotor_drag, "N/(rad/s m/s)"),
+        ("c_Dx", p.body_drag[0], "N/(m/s)^2"),
+        ("c_Dy", p.body_drag[1], "N/(m/s)^2"),
+        ("c_Dz", p.body_drag[2], "N/(m/s)^2"),
     ];
     for (name, v, unit) in rows {
         let _ = writeln!(s, "  {name:<8} {v:>22}  {unit}");
@@ -233,6 +273,11 @@ pub fn to_table(np: &NamedParams) -> String {
         s,
         "  hover voltage applied / nominal  {:>10.3} / {:.3} V",
         d.hover_voltage, d.hover_nominal_voltage
+    );
+    let _ = writeln!(
+        s,
+        "  steadiest wind held (air model)  {:>10.2} m/s",
+        d.wind_hold_max
     );
     if f.is_feasible() {
         let _ = writeln!(

@@ -27,7 +27,8 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
         Outcome::Completed => (Value::Null, Value::Null),
         Outcome::Diverged { t_s, reason, .. } => (json!(t_s), json!(reason)),
     };
-    json!({
+    let physical = spec.faults.physical(spec.duration_s);
+    let mut v = json!({
         "controller": spec.controller.kind(),
         "gains": spec.controller.gains_name(),
         "scenario": spec.scenario,
@@ -59,7 +60,14 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
         "voltage_chatter_v": m.voltage_chatter_v(),
         "estimation_rms": m.estimation_rms(),
         "identified": r.identified,
-    })
+    });
+    v["wind"] = json!(spec.wind.or(physical.wind));
+    v["wind_rms_mps"] = json!(m.wind_rms_mps());
+    v["physical"] = json!(physical);
+    v["position_rms_after_10s_m"] = json!(m.position_rms_after_10s());
+    v["max_position_error_m"] = json!(m.max_position_error_m);
+    v["last_beyond_5cm_s"] = json!(m.last_beyond_5cm_s);
+    v
 }
 
 /// One sentence on the identified thrust and drag factors and back-EMF constant.

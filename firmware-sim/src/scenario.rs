@@ -92,6 +92,8 @@ pub struct Scenario {
     pub fault_seed: u64,
     /// Nominal-model mismatch fraction.
     pub mismatch: f64,
+    /// The `[wind]` table.
+    pub wind: Option<crate::wind::WindSpec>,
 }
 
 /// The longest RK4 substep by default, s. At 0.5 ms every tick of a disturbed flight stays
@@ -127,6 +129,7 @@ impl Scenario {
             faults: Vec::new(),
             fault_seed: 1,
             mismatch: 0.0,
+            wind: None,
         }
     }
 
@@ -243,6 +246,30 @@ impl Scenario {
                 ));
             }
             s.mismatch = v;
+        }
+        if let Some(w) = &f.wind {
+            let mut pairs = Vec::new();
+            for (k, v) in w.get_ref() {
+                let text = match v {
+                    toml::Value::String(t) => t.clone(),
+                    toml::Value::Integer(i) => i.to_string(),
+                    toml::Value::Float(x) => x.to_string(),
+                    other => {
+                        return Err(err(
+                            &w.span(),
+                            "wind",
+                            format!("`{k}` is {}, not a number or a string", other.type_str()),
+                        ))
+                    }
+                };
+                pairs.push((k.clone(), text));
+            }
+            s.wind = Some(
+                crate::wind::WindSpec::from_pairs(
+                    pairs.iter().map(|(k, v)| (k.as_str(), v.as_str())),
+                )
+                .map_err(|m| err(&w.span(), "wind", m))?,
+            );
         }
         s.gains = f.gains.map(|g| g.into_inner());
         s.params = f.params.map(|p| p.into_inner());
@@ -367,6 +394,7 @@ struct File {
     faults: Option<Spanned<Vec<String>>>,
     fault_seed: Option<Spanned<i64>>,
     mismatch: Option<Spanned<f64>>,
+    wind: Option<Spanned<toml::Table>>,
 }
 
 #[derive(Deserialize)]

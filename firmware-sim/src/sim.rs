@@ -559,13 +559,19 @@ pub fn fly_with(
         scale: spec.disturbances,
         phase: spec.disturbance_phase,
     };
+    let physical = f.physical(spec.duration_s);
     let mut plant = Plant::new(
-        spec.params,
+        physical.load(&spec.params),
         WithGusts::new(paper, f.gust, spec.duration_s, f.seed),
     );
     if let Some((i, factor)) = f.motor {
         plant.set_motor_factor(i, factor);
     }
+    physical.apply(&mut plant);
+    let mut wind = spec
+        .wind
+        .or(physical.wind)
+        .map(|w| crate::wind::WindField::new(w, f.seed));
     let mut feed = Feed::new(spec, dt);
     let timeout_ticks = (firmware::wire::LINK_TIMEOUT_S / dt as f32).ceil() as u16;
 
@@ -584,6 +590,10 @@ pub fn fly_with(
     for k in 0..n {
         let t = k as f64 * dt;
         let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
+        let air = wind.as_mut().map(|w| w.at(t, dt, &x.position, &x.velocity));
+        if air.is_some() {
+            plant.set_wind(air);
+        }
         let samples = feed.samples(spec, t, &x, &plant);
         let inputs = Inputs {
             tick: k as u32,
@@ -630,6 +640,7 @@ pub fn fly_with(
             est_b: factor.0.map(|f| f64::from(f) * f64::from(spec.nominal.b)),
             est_k: factor.1.map(|f| f64::from(f) * f64::from(spec.nominal.k)),
             est_ce: factor.2.map(|f| f64::from(f) * f64::from(spec.nominal.ce)),
+            wind: air.map_or([0.0; 3], |w| [w[0], w[1], w[2]]),
         };
         obs.row(&row).map_err(SimError::Io)?;
         let factors = (row.est_b, row.est_k, row.est_ce);

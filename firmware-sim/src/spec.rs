@@ -183,6 +183,9 @@ pub struct FlightSpec {
     pub identify: bool,
     /// Whether the identification takes in the drag factor `k` as well (`estimator::thrust`).
     pub identify_drag: bool,
+    /// The air the vehicle flies in (`--wind`, `[wind]`): `None` flies the paper's (5); a
+    /// `wind` fault draws one when this is `None`.
+    pub wind: Option<crate::wind::WindSpec>,
 }
 
 impl FlightSpec {

@@ -70,10 +70,11 @@ fn flight(tag: &str, args: &[&str]) -> (serde_json::Value, String, std::path::Pa
 /// the last row (`None` for an empty field).
 fn last_factors(log: &str) -> [Option<f64>; 3] {
     let mut lines = log.lines();
-    assert!(lines.next().unwrap().ends_with(",est_b,est_k,est_ce"));
-    let row: Vec<&str> = lines.last().unwrap().rsplit(',').take(3).collect();
-    core::array::from_fn(|i| {
-        let v = row[2 - i];
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.last().unwrap().split(',').collect();
+    ["est_b", "est_k", "est_ce"].map(|name| {
+        let i = header.iter().position(|h| *h == name).unwrap();
+        let v = row[i];
         (!v.is_empty()).then(|| v.parse().unwrap())
     })
 }

@@ -12,5 +12,8 @@ mod state;
 pub use disturbance::{Disturbance, DisturbanceValue, NoDisturbance, PaperDisturbances};
 pub use model::Plant;
 pub use nalgebra;
-pub use params::{Derived, Feasibility, Infeasible, Params, D4_SHAPE_MAX, MAX_REASONS, RPM_3000};
+pub use params::{
+    Derived, Feasibility, Infeasible, Params, BODY_DRAG, D4_SHAPE_MAX, HUMMINGBIRD_DRAG_PER_MASS,
+    MAX_REASONS, ROTOR_DRAG, RPM_3000,
+};
 pub use state::State;

@@ -20,6 +20,13 @@ pub struct Plant<D> {
     /// Per-motor factor on the torque constant `C_m` (1 = as the parameters say): a motor that
     /// lost part of its magnetization has less torque per amp and less back-EMF.
     cm_factor: [f64; 4],
+    /// Per-rotor factor on the thrust factor `b` and the reaction torque `k` of (7) and (13)
+    /// (1 = as the parameters say): a chipped or bent propeller.
+    prop_factor: [f64; 4],
+    /// The centre of mass's offset from the rotors' centre in body x and y, m.
+    com_offset: [f64; 2],
+    /// The air's velocity at the vehicle, earth frame, m/s: `Some` flies the air model.
+    wind: Option<Vector3<f64>>,
 }
 
 impl<D: Disturbance> Plant<D> {
@@ -29,6 +36,9 @@ impl<D: Disturbance> Plant<D> {
             g5: params.g5(),
             inv_jeq: 1.0 / params.motor_inertia(),
             cm_factor: [1.0; 4],
+            prop_factor: [1.0; 4],
+            com_offset: [0.0; 2],
+            wind: None,
             params,
             disturbance,
         }
@@ -42,23 +52,101 @@ impl<D: Disturbance> Plant<D> {
         }
     }
 
+    /// Scale rotor `i`'s thrust factor `b` and reaction torque `k` by `factor` (0.8: a
+    /// propeller that lost a fifth of its lift). Its own drag in (15) is kept, so it turns at
+    /// the speed it did: the ESC telemetry does not show the damage, the accelerometer and
+    /// the attitude do.
+    pub fn set_prop_factor(&mut self, i: usize, factor: f64) {
+        if let Some(f) = self.prop_factor.get_mut(i) {
+            *f = factor;
+        }
+    }
+
+    /// Offset the centre of mass from the rotors' centre by `(x, y)` m in body axes: the
+    /// thrust then has a lever about it, a torque of `(y T, -x T, 0)` N m.
+    pub fn set_com_offset(&mut self, offset: [f64; 2]) {
+        self.com_offset = offset;
+    }
+
+    /// Fly the air model with the air moving at `wind` m/s (earth frame) at the vehicle, or
+    /// the paper's (5) with `None`. The air model adds rotor drag and the frame's drag on the
+    /// air-relative velocity `v_a = v - wind` ([`Plant::air_force`]); a calm air model is
+    /// `Some(0)`: the drag of still air, which (5) leaves out.
+    pub fn set_wind(&mut self, wind: Option<Vector3<f64>>) {
+        self.wind = wind;
+    }
+
+    /// The air's velocity the plant flies in, earth frame, m/s (`None`: (5) as printed).
+    pub fn wind(&self) -> Option<Vector3<f64>> {
+        self.wind
+    }
+
+    /// The rotor squares `w |w|` each with its propeller factor.
+    #[inline]
+    fn squares(&self, prop: &Vector4<f64>) -> Vector4<f64> {
+        Vector4::from_fn(|i, _| self.prop_factor[i] * (prop[i] * prop[i].abs()))
+    }
+
     /// Total thrust `T = b sum w_i^2`, eq. (7), N. Written `w |w|` so that a propeller turning
     /// backwards pushes down; identical to (7) for the nonnegative speeds of Assumption 4.
     #[inline]
     pub fn thrust(&self, prop: &Vector4<f64>) -> f64 {
-        self.params.b * prop.iter().map(|w| w * w.abs()).sum::<f64>()
+        self.params.b * self.squares(prop).iter().sum::<f64>()
     }
 
-    /// Body torques `u_3` of (13), N m.
+    /// Body torques `u_3` of (13), plus the thrust's lever about an offset centre of mass,
+    /// N m.
     #[inline]
     pub fn torques(&self, prop: &Vector4<f64>) -> Vector3<f64> {
         let p = &self.params;
-        let sq = prop.map(|w| w * w.abs());
-        Vector3::new(
+        let sq = self.squares(prop);
+        let mut tau = Vector3::new(
             p.l * p.b * (-sq[1] + sq[3]),
             p.l * p.b * (-sq[0] + sq[2]),
             p.k * (-sq[0] + sq[1] - sq[2] + sq[3]),
-        )
+        );
+        if self.com_offset != [0.0; 2] {
+            let t = p.b * sq.iter().sum::<f64>();
+            tau[0] += self.com_offset[1] * t;
+            tau[1] -= self.com_offset[0] * t;
+        }
+        tau
+    }
+
+    /// The air model's force per unit mass on the vehicle in state `x`, earth frame, m/s^2
+    /// (zero without a wind): with `v_a = R^T (v - wind)` the air-relative velocity in body
+    /// axes,
+    ///
+    /// - rotor drag `-k_d sum|w_i| (v_a - (v_a . e_3) e_3)`, in the rotor plane;
+    /// - the frame's drag `-|v_a| c_D v_a`, elementwise;
+    ///
+    /// turned to earth axes by `R` and divided by `m`. The paper's `D_x, D_y, D_z` of (5)
+    /// stay, on `v_a` ([`Plant::derivative`]).
+    pub fn air_force(&self, x: &State) -> Vector3<f64> {
+        let Some(wind) = self.wind else {
+            return Vector3::zeros();
+        };
+        let p = &self.params;
+        let r = crate::frame::rotation(&x.euler);
+        let va = r.transpose() * (x.velocity - wind);
+        let speed = va.norm();
+        let spin: f64 = x.prop.iter().map(|w| w.abs()).sum();
+        let kd = p.rotor_drag * spin;
+        let body = Vector3::new(
+            -(kd + p.body_drag[0] * speed) * va[0],
+            -(kd + p.body_drag[1] * speed) * va[1],
+            -p.body_drag[2] * speed * va[2],
+        );
+        r * body / p.m
+    }
+
+    /// The velocity the paper's drag of (5) acts on: the air-relative one in the air model.
+    #[inline]
+    fn drag_velocity(&self, x: &State) -> Vector3<f64> {
+        match self.wind {
+            Some(w) => x.velocity - w,
+            None => x.velocity,
+        }
     }
 
     /// What an accelerometer at the centre of mass reads at `t_s` (s) in state `x`, body axes,
@@ -68,13 +156,17 @@ impl<D: Disturbance> Plant<D> {
     pub fn specific_force(&self, t_s: f64, x: &State) -> Vector3<f64> {
         let p = &self.params;
         let d1 = self.disturbance.d1(t_s, x);
-        let v = &x.velocity;
+        let v = self.drag_velocity(x);
         let drag = Vector3::new(
             -p.dx * v[0] * v[0].abs(),
             -p.dy * v[1] * v[1].abs(),
             -p.dz * v[2] * v[2].abs(),
         ) / p.m;
-        let body = crate::frame::rotation(&x.euler).transpose() * (drag + d1);
+        let outside = match self.wind {
+            Some(_) => drag + self.air_force(x) + d1,
+            None => drag + d1,
+        };
+        let body = crate::frame::rotation(&x.euler).transpose() * outside;
         body + Vector3::new(0.0, 0.0, self.thrust(&x.prop) / p.m)
     }
 
@@ -95,13 +187,16 @@ impl<D: Disturbance> Plant<D> {
         let (sth, cth) = libm::sincos(x.euler[1]);
         let (spsi, cpsi) = libm::sincos(x.euler[2]);
         let t_over_m = self.thrust(&x.prop) / p.m;
-        let v = &x.velocity;
+        let v = self.drag_velocity(x);
         let inv_m = 1.0 / p.m;
-        let f1 = Vector3::new(
+        let mut f1 = Vector3::new(
             -inv_m * p.dx * v[0] * v[0].abs(),
             -inv_m * p.dy * v[1] * v[1].abs(),
             -inv_m * p.dz * v[2] * v[2].abs() - p.g,
         );
+        if self.wind.is_some() {
+            f1 += self.air_force(x);
+        }
         let u1 = Vector3::new(
             cphi * sth * cpsi + sphi * spsi,
             cphi * sth * spsi - sphi * cpsi,

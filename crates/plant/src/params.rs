@@ -64,7 +64,30 @@ pub struct Params {
     /// Whether `G_5` of (17) divides by the motor-side inertia `J_r r^2 + J_m eta` (the errata
     /// correction) or is `C_m / R_a` as printed.
     pub g5_includes_inertia: bool,
+    /// Rotor drag (the H-force) `k_d`, N per (rad/s . m/s): each rotor pushes back on the
+    /// air-relative velocity in the rotor plane with `-|w_i| k_d v_a,perp` (RotorPy
+    /// `vehicles/multirotor.py`, Gazebo `gazebo_motor_model.cpp`). Flown only in the air
+    /// model (a `--wind`); see [`ROTOR_DRAG`].
+    pub rotor_drag: f64,
+    /// The frame's parasitic drag `c_D` in body x, y, z, N/(m/s)^2: `-|v_a| c_D v_a` in body
+    /// axes (RotorPy). Flown only in the air model; see [`BODY_DRAG`].
+    pub body_drag: [f64; 3],
 }
+
+/// RotorPy's AscTec Hummingbird (`vehicles/hummingbird_params.py`): mass 0.5 kg, rotor drag
+/// `k_d` 1.19e-4 N/(rad/s . m/s), thrust factor 5.57e-6 N s^2, so that it hovers at 469 rad/s
+/// and its four rotors drag `4 . 469 . 1.19e-4 / 0.5` = 0.447 (m/s^2) per m/s of airspeed.
+pub const HUMMINGBIRD_DRAG_PER_MASS: f64 = 4.0 * 469.2 * 1.19e-4 / 0.5;
+
+/// `k_d` of this vehicle: the Hummingbird's rotor drag per unit mass at hover (0.447 1/s)
+/// kept, at this vehicle's mass (0.65 kg) and hover speed (225.6 rad/s of the consistent set):
+/// `0.447 . 0.65 / (4 . 225.6)` = 3.22e-4 N/(rad/s . m/s). A 5 m/s wind then pushes the hovering
+/// vehicle with 2.2 m/s^2, in the range of the 4-6 m/s per 2 m/s^2 of rotor-drag vehicles.
+pub const ROTOR_DRAG: f64 = 3.22e-4;
+
+/// `c_D` of this vehicle: RotorPy's Hummingbird (0.5e-2, 0.5e-2, 1e-2 N/(m/s)^2) scaled by
+/// frontal area, as mass to the power 2/3: `(0.65 / 0.5)^(2/3)` = 1.191.
+pub const BODY_DRAG: [f64; 3] = [0.596e-2, 0.596e-2, 1.191e-2];
 
 impl Params {
     /// Table I exactly as printed. It cannot fly: maximum thrust is 0.296 N against a weight of
@@ -98,6 +121,8 @@ impl Params {
             u5_dead: 0.2,
             u5_max: 14.0,
             g5_includes_inertia: false,
+            rotor_drag: ROTOR_DRAG,
+            body_drag: BODY_DRAG,
         }
     }
 
@@ -192,6 +217,24 @@ impl Params {
         self.u5_max - self.u5_dead
     }
 
+    /// [`Derived::wind_hold_max`], m/s (0 when the vehicle cannot hover; infinite without
+    /// drag).
+    fn wind_hold_max(&self, weight: f64, thrust_max: f64, hover_w: f64) -> f64 {
+        if thrust_max <= weight {
+            return 0.0;
+        }
+        let side = libm::sqrt(thrust_max * thrust_max - weight * weight);
+        let lin = 4.0 * self.rotor_drag * hover_w;
+        let quad = self.body_drag[0];
+        if quad > 0.0 {
+            positive_root(quad, lin, -side)
+        } else if lin > 0.0 {
+            side / lin
+        } else {
+            f64::INFINITY
+        }
+    }
+
     /// The limits derived from the physics.
     pub fn derived(&self) -> Derived {
         let weight = self.m * self.g;
@@ -212,6 +255,7 @@ impl Params {
             hover_we,
             hover_voltage,
             hover_nominal_voltage: hover_voltage + self.u5_dead,
+            wind_hold_max: self.wind_hold_max(weight, thrust_max, hover_w),
         }
     }
 
@@ -332,6 +376,11 @@ pub struct Derived {
     pub hover_voltage: f64,
     /// Nominal (ESC input) voltage at hover: applied plus the dead zone, V.
     pub hover_nominal_voltage: f64,
+    /// The steadiest horizontal wind the vehicle can hold in the air model, m/s: where the
+    /// drag at hover, `4 k_d w_h U + c_Dx U^2`, equals the horizontal thrust that is left,
+    /// `sqrt(thrust_max^2 - weight^2)`. An estimate: it takes the hover rotor speeds and no
+    /// tilt; a faster wind is flown and lost.
+    pub wind_hold_max: f64,
 }
 
 /// One reason a parameter set cannot fly.

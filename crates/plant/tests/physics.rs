@@ -310,3 +310,96 @@ fn state_round_trips_through_its_array() {
     );
     assert_eq!(core::mem::size_of::<State>(), 20 * 8);
 }
+
+#[test]
+fn rotor_drag_is_the_hummingbirds_per_unit_mass_at_this_vehicles_hover() {
+    let p = Params::consistent();
+    let d = p.derived();
+    let per_mass = 4.0 * p.rotor_drag * d.hover_w / p.m;
+    // ROTOR_DRAG is rounded to three figures: 0.2 % of the Hummingbird's 0.447 1/s.
+    assert!(
+        (per_mass / plant::HUMMINGBIRD_DRAG_PER_MASS - 1.0).abs() < 2e-3,
+        "{per_mass} against {}",
+        plant::HUMMINGBIRD_DRAG_PER_MASS
+    );
+}
+
+#[test]
+fn a_wind_pushes_a_level_hover_by_rotor_and_frame_drag() {
+    let p = Params::consistent();
+    let mut plant = Plant::new(p, NoDisturbance);
+    let x = hover_state(&p);
+    let d = p.derived();
+    let u = Vector4::repeat(d.hover_voltage);
+    let still = plant.derivative(0.0, &x, &u);
+    // No wind, and a calm air model on a vehicle at rest: the same derivative.
+    plant.set_wind(Some(Vector3::zeros()));
+    assert_eq!(plant.derivative(0.0, &x, &u), still);
+    // 5 m/s along y: rotor drag 4 k_d w_h 5 / m, frame drag c_Dy 25 / m, the paper's D_y 25
+    // / m, all along +y; nothing vertical on a level vehicle.
+    plant.set_wind(Some(Vector3::new(0.0, 5.0, 0.0)));
+    let windy = plant.derivative(0.0, &x, &u);
+    let expect = (4.0 * p.rotor_drag * d.hover_w * 5.0 + (p.body_drag[1] + p.dy) * 25.0) / p.m;
+    let a = windy.velocity - still.velocity;
+    assert!((a[1] - expect).abs() < 1e-12, "{} against {expect}", a[1]);
+    assert!(a[0].abs() < 1e-12 && a[2].abs() < 1e-12, "{a:?}");
+    // 2.23 m/s^2 of rotor drag and 0.23 of the frame's.
+    assert!((expect - 2.465).abs() < 0.001, "{expect}");
+    // The accelerometer feels it: the specific force's y is the same push.
+    let f = plant.specific_force(0.0, &x);
+    assert!((f[1] - expect).abs() < 1e-12, "{f:?}");
+    // Moving with the air is still air.
+    let mut drift = x;
+    drift.velocity = Vector3::new(0.0, 5.0, 0.0);
+    let with_air = plant.derivative(0.0, &drift, &u);
+    assert!((with_air.velocity - still.velocity).norm() < 1e-12);
+}
+
+#[test]
+fn rotor_drag_acts_in_the_rotor_plane_only() {
+    let p = Params::consistent();
+    let mut plant = Plant::new(p, NoDisturbance);
+    let x = hover_state(&p);
+    // A downdraft on a level vehicle: frame drag along body z only, downwards, no rotor drag.
+    plant.set_wind(Some(Vector3::new(0.0, 0.0, -3.0)));
+    let f = plant.air_force(&x);
+    let expect = -p.body_drag[2] * 9.0 / p.m;
+    assert!(
+        (f[2] - expect).abs() < 1e-12 && f[0] == 0.0 && f[1] == 0.0,
+        "{f:?}"
+    );
+}
+
+#[test]
+fn a_damaged_propeller_and_an_offset_centre_of_mass_push_as_their_formulas() {
+    let p = Params::consistent();
+    let mut plant = Plant::new(p, NoDisturbance);
+    let w = Vector4::repeat(p.derived().hover_w);
+    let t = plant.thrust(&w);
+    plant.set_prop_factor(0, 0.8);
+    assert!((plant.thrust(&w) - 0.95 * t).abs() < 1e-12);
+    // Rotor 0 (front, +x) is weaker: pitch torque -l b (0.8 - 1) w^2 > 0 ... (13): tau_y =
+    // l b (-sq0 + sq2).
+    let tau = plant.torques(&w);
+    let sq = w[0] * w[0];
+    assert!((tau[1] - p.l * p.b * 0.2 * sq).abs() < 1e-12, "{tau:?}");
+    assert!((tau[2] - p.k * 0.2 * sq).abs() < 1e-12, "{tau:?}");
+    plant.set_prop_factor(0, 1.0);
+    plant.set_com_offset([0.01, -0.02]);
+    let tau = plant.torques(&w);
+    assert!(
+        (tau[0] + 0.02 * t).abs() < 1e-12 && (tau[1] + 0.01 * t).abs() < 1e-12,
+        "{tau:?}"
+    );
+}
+
+#[test]
+fn the_steadiest_wind_held_uses_the_thrust_left_over() {
+    let p = Params::consistent();
+    let d = p.derived();
+    let side = (d.thrust_max * d.thrust_max - d.weight * d.weight).sqrt();
+    let u = d.wind_hold_max;
+    let drag = 4.0 * p.rotor_drag * d.hover_w * u + p.body_drag[0] * u * u;
+    assert!((drag - side).abs() < 1e-9, "{drag} {side}");
+    assert!(u > 10.0 && u < 40.0, "{u}");
+}
