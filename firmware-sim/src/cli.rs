@@ -160,8 +160,8 @@ impl ControllerKind {
 /// Options shared by `run` and `compare`.
 #[derive(Args, Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct FlightArgs {
-    /// `paper` (Section VI), `paper-cold-start`, `hover`, `step` (examples/step.toml), or a
-    /// scenario TOML file.
+    /// `paper` (Section VI), `paper-cold-start`, `hover`, `step` (examples/step.toml),
+    /// `figure-eight` (examples/figure-eight.toml), or a scenario TOML file.
     #[arg(long, default_value = "paper")]
     pub scenario: String,
     /// Plant parameters: `consistent`, `paper-literal`, or a TOML file [default: the
@@ -880,17 +880,21 @@ fn margin(gains: &str, json: bool, out: &mut dyn Write) -> Result<bool, CliError
                 "track",
                 "position error < 0.5 m and yaw error < 0.5 rad after 20 s",
             ),
+            (
+                "track_position",
+                "position error < 0.5 m after 20 s, yaw aside, as the matrix counts",
+            ),
         ] {
             let _ = writeln!(
                 out,
-                "  {name:<8} s = {:.4}  ({what})",
+                "  {name:<14} s = {:.4}  ({what})",
                 v[name].as_f64().unwrap_or(0.0)
             );
             let iae = &v[format!("{name}_iae")];
             if iae.is_object() {
                 let _ = writeln!(
                     out,
-                    "           IAE at that s: x {:.3}, y {:.3}, z {:.3} m s, psi {:.3} rad s",
+                    "                 IAE at that s: x {:.3}, y {:.3}, z {:.3} m s, psi {:.3} rad s",
                     iae["x"].as_f64().unwrap_or(0.0),
                     iae["y"].as_f64().unwrap_or(0.0),
                     iae["z"].as_f64().unwrap_or(0.0),
@@ -899,7 +903,7 @@ fn margin(gains: &str, json: bool, out: &mut dyn Write) -> Result<bool, CliError
             }
             let _ = writeln!(
                 out,
-                "           scales flown [s, passed]: {}",
+                "                 scales flown [s, passed]: {}",
                 v[format!("{name}_flown")]
             );
         }

@@ -3,7 +3,8 @@
 //!
 //! `survive`: the flight completes with zero constraint violations and every position error
 //! below 1 m after 20 s. `track`: every position error below 0.5 m and the yaw error below
-//! 0.5 rad after 20 s (and it survives). A margin is the largest `s` such that every scale flown
+//! 0.5 rad after 20 s (and it survives). `track_position`: the same without the yaw, as the
+//! survival matrix counts tracking. A margin is the largest `s` such that every scale flown
 //! at or below it passes: the flight is flown on a grid of `s` in steps of 1/20 (a controller
 //! may survive at 0.25 and 0.5 and be lost in between, which a bisection over [0, 1] would not
 //! see), then bisected between the last grid point that passes and the first that fails. Every
@@ -33,6 +34,13 @@ pub fn tracks(r: &FlightResult) -> bool {
     survives(r)
         && r.metrics.position_within_after_20s(0.5)
         && r.metrics.after_20s().is_some_and(|m| m[3] < 0.5)
+}
+
+/// Track the position: survives, and position errors after 20 s below 0.5 m, yaw aside (as
+/// the survival matrix counts tracking). Yaw under d2 is the paper's test signal, not a
+/// requirement of the vehicle.
+pub fn tracks_position(r: &FlightResult) -> bool {
+    survives(r) && r.metrics.position_within_after_20s(0.5)
 }
 
 fn fly_at(base: &FlightSpec, s: f64) -> Result<FlightResult, SimError> {
@@ -122,6 +130,11 @@ pub fn report(base: &FlightSpec) -> Result<Value, SimError> {
         flight: r2,
         flown: f2,
     } = margin(base, &flights, tracks)?;
+    let Margin {
+        scale: s3,
+        flown: f3,
+        ..
+    } = margin(base, &flights, tracks_position)?;
     let iae = |r: &Option<FlightResult>| {
         r.as_ref()
             .map_or(Value::Null, |r| Metrics::axes(&r.metrics.iae))
@@ -134,5 +147,7 @@ pub fn report(base: &FlightSpec) -> Result<Value, SimError> {
         "track_iae": iae(&r2),
         "survive_flown": f1.iter().map(|(s, p)| json!([s, p])).collect::<Vec<_>>(),
         "track_flown": f2.iter().map(|(s, p)| json!([s, p])).collect::<Vec<_>>(),
+        "track_position": s3,
+        "track_position_flown": f3.iter().map(|(s, p)| json!([s, p])).collect::<Vec<_>>(),
     }))
 }

@@ -170,12 +170,19 @@ impl Scenario {
                 s.name = "step".into();
                 return Ok(s);
             }
+            // The figure-eight 1 m across at 1 m/s, `examples/figure-eight.toml` built in.
+            "figure-eight" => {
+                let src = include_str!("../../examples/figure-eight.toml");
+                let mut s = Self::parse(Path::new("figure-eight"), src)?;
+                s.name = "figure-eight".into();
+                return Ok(s);
+            }
             _ => {}
         }
         let (path, src) = crate::fileerr::read_toml_spec(
             "--scenario",
             spec,
-            "`paper`, `paper-cold-start`, `hover`, `step`",
+            "`paper`, `paper-cold-start`, `hover`, `step`, `figure-eight`",
         )?;
         Self::parse(&path, &src)
     }

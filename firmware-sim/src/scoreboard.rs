@@ -99,6 +99,9 @@ enum RunFigure {
     Iae,
     Rms,
     Step,
+    /// A step of the wind at [`WIND_STEP_AT_S`]: the largest deviation, and how long after the
+    /// step the error was last beyond 5 cm.
+    WindStep,
 }
 
 #[derive(Clone, Copy)]
@@ -106,7 +109,15 @@ enum BatchFigure {
     ErrorAfter20s,
     Shares,
     ErrorAndWall,
+    /// Percentiles of the RMS position error from 10 s on.
+    Rms10,
 }
+
+/// When the scoreboard's step of the wind comes, s.
+pub const WIND_STEP_AT_S: f64 = 20.0;
+
+/// The scoreboard's turbulent air: a 5 m/s mean wind with moderate Dryden turbulence.
+pub const TURBULENT_AIR: &str = "mean=5,turbulence=moderate";
 
 /// A command, what it measures, and the rows it fills: `(name, metric, unit, lower is better)`.
 struct Group {
@@ -208,6 +219,64 @@ fn groups(runs: u64, seed: u64) -> Vec<Group> {
             ],
         },
         Group {
+            args: b(&format!(
+                "--scenario hover --duration 40 --wind {TURBULENT_AIR} --sensors mocap"
+            )),
+            kind: Kind::Batch(BatchFigure::Rms10),
+            rows: vec![
+                (
+                    "hover in a 5 m/s wind, moderate turbulence, mocap",
+                    "p50 of the RMS error after 10 s",
+                    "m",
+                    true,
+                ),
+                (
+                    "hover in a 5 m/s wind, moderate turbulence, mocap",
+                    "max of the RMS error after 10 s",
+                    "m",
+                    true,
+                ),
+            ],
+        },
+        Group {
+            args: b(&format!(
+                "--scenario figure-eight --duration 40 --wind {TURBULENT_AIR} --sensors mocap"
+            )),
+            kind: Kind::Batch(BatchFigure::Rms10),
+            rows: vec![
+                (
+                    "figure-eight at 1 m/s in the same air",
+                    "p50 of the RMS error after 10 s",
+                    "m",
+                    true,
+                ),
+                (
+                    "figure-eight at 1 m/s in the same air",
+                    "max of the RMS error after 10 s",
+                    "m",
+                    true,
+                ),
+            ],
+        },
+        Group {
+            args: format!("run --scenario hover --duration 40 --wind step=8@{WIND_STEP_AT_S}"),
+            kind: Kind::Run(RunFigure::WindStep),
+            rows: vec![
+                (
+                    "an 8 m/s step of wind in hover",
+                    "largest deviation",
+                    "m",
+                    true,
+                ),
+                (
+                    "an 8 m/s step of wind in hover",
+                    "last beyond 5 cm, after the step (20 = to the end)",
+                    "s",
+                    true,
+                ),
+            ],
+        },
+        Group {
             args: b("--mismatch 0.2 --no-disturbances --sensors mocap"),
             kind: Kind::Batch(BatchFigure::ErrorAfter20s),
             rows: vec![
@@ -273,6 +342,17 @@ fn run_cells(spec: &FlightSpec, figure: RunFigure) -> Result<Vec<Cell>, SimError
             let rms = (m.rms[0].powi(2) + m.rms[1].powi(2) + m.rms[2].powi(2)).sqrt();
             vec![cell(flown.map(|_| rms), done)]
         }
+        RunFigure::WindStep => vec![
+            cell(flown.map(|_| m.max_position_error_m), done),
+            cell(
+                flown.map(|_| {
+                    m.last_beyond_5cm_s.map_or(0.0, |t| {
+                        (t + spec.rate_hz.recip() - WIND_STEP_AT_S).max(0.0)
+                    })
+                }),
+                done,
+            ),
+        ],
         RunFigure::Step => {
             let s = watch.map(|w| w.response());
             vec![
@@ -294,6 +374,12 @@ fn batch_cells(spec: &FlightSpec, runs: u64, seed: u64, figure: BatchFigure) -> 
     let err = |f: fn(&batch::Percentiles) -> f64| cell(v.error_after_20s.as_ref().map(f), c);
     match figure {
         BatchFigure::ErrorAfter20s => vec![err(|p| p.p50), err(|p| p.max)],
+        BatchFigure::Rms10 => {
+            let rms = |f: fn(&batch::Percentiles) -> f64| {
+                cell(v.position_rms_after_10s.as_ref().map(f), c)
+            };
+            vec![rms(|p| p.p50), rms(|p| p.max)]
+        }
         BatchFigure::Shares => vec![
             cell(Some(100.0 * c), c),
             cell(Some(100.0 * v.tracked_fraction), c),

@@ -17,7 +17,9 @@
 //!   `H_v,w = sigma sqrt(L / (pi V)) (1 + sqrt(3) (L/V) s) / (1 + (L/V) s)^2`, discretized
 //!   exactly over the tick (the first-order one as a Gauss-Markov step, the second-order one
 //!   by its matrix exponential and the exact integral of its noise), so that each component's
-//!   variance is `sigma^2` at any tick.
+//!   variance is `sigma^2` at any tick. Their states are kept in time measured in `L/V` and
+//!   in units of `sigma`, so that the vehicle's own speed, which sets `V`, changes how fast
+//!   the turbulence goes by and never how strong it is.
 //!
 //! MIL-F-8785C's low-altitude figures, with the altitude `h` in feet clamped to [10, 1000] as
 //! the specification (and MATLAB's Dryden block) do: `L_w = h`, `L_u = L_v = h / (0.177 +
@@ -197,11 +199,13 @@ impl WindSpec {
                     }
                     w.dir_deg = d;
                 }
-                "turbulence" => w.turbulence = Turbulence::parse(v).ok_or_else(|| {
-                    format!(
+                "turbulence" => {
+                    w.turbulence = Turbulence::parse(v).ok_or_else(|| {
+                        format!(
                         "wind: `turbulence` is `{v}` (expected none, light, moderate or severe)"
                     )
-                })?,
+                    })?
+                }
                 "gust" => {
                     let bad = || {
                         format!(
@@ -293,9 +297,12 @@ pub fn dryden_figures(h_m: f64, w20: f64) -> (f64, f64, f64, f64) {
     (l_u, l_w, sigma_w / k.powf(0.4), sigma_w)
 }
 
-/// The second-order Dryden filter `(1 + sqrt(3) tau s) / (1 + tau s)^2`, scaled to variance
-/// `sigma^2`: state `x` of `x1' = x2, x2' = -a^2 x1 - 2 a x2 + n` (`a = 1/tau`, `n` white of
-/// intensity `sigma^2 tau`), output `a^2 x1 + sqrt(3) a x2`.
+/// The second-order Dryden filter `(1 + sqrt(3) tau s) / (1 + tau s)^2` in time measured in
+/// `tau`: state `x` of `x1' = x2, x2' = -x1 - 2 x2 + n` (`'` per `tau`, `n` white of unit
+/// intensity per `tau`), output `sigma (x1 + sqrt(3) x2)`, whose variance is `sigma^2`. In
+/// these units the state's statistics do not depend on `tau` or `sigma`, so a change of the
+/// airspeed or the altitude changes the time scale and the size of what comes out, never
+/// makes it jump or feed back through the vehicle's speed.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SecondOrder {
     x: [f64; 2],
@@ -305,35 +312,34 @@ impl SecondOrder {
     /// Advance `h` s with time constant `tau` s and intensity `sigma` m/s on two standard
     /// normal draws; the output after the step, m/s.
     pub fn step(&mut self, h: f64, tau: f64, sigma: f64, n: [f64; 2]) -> f64 {
-        let a = 1.0 / tau;
-        let e = (-a * h).exp();
+        let h = h / tau;
+        let e = (-h).exp();
         let [x1, x2] = self.x;
-        // e^{A h} for the double eigenvalue -a.
-        let y1 = e * ((1.0 + a * h) * x1 + h * x2);
-        let y2 = e * (-a * a * h * x1 + (1.0 - a * h) * x2);
-        // Q = q int_0^h e^{-2as} [s, 1 - as]^T [s, 1 - as] ds, q = sigma^2 tau.
-        let c = 2.0 * a;
-        let ech = (-c * h).exp();
-        let i0 = (1.0 - ech) / c;
-        let i1 = (i0 - h * ech) / c;
-        let i2 = (2.0 * i1 - h * h * ech) / c;
-        let q = sigma * sigma * tau;
-        let q11 = q * i2;
-        let q12 = q * (i1 - a * i2);
-        let q22 = q * (i0 - 2.0 * a * i1 + a * a * i2);
+        // e^{A h} for the double eigenvalue -1.
+        let y1 = e * ((1.0 + h) * x1 + h * x2);
+        let y2 = e * (-h * x1 + (1.0 - h) * x2);
+        // Q = int_0^h e^{-2s} [s, 1 - s]^T [s, 1 - s] ds.
+        let ech = (-2.0 * h).exp();
+        let i0 = (1.0 - ech) / 2.0;
+        let i1 = (i0 - h * ech) / 2.0;
+        let i2 = (2.0 * i1 - h * h * ech) / 2.0;
+        let q11 = i2;
+        let q12 = i1 - i2;
+        let q22 = i0 - 2.0 * i1 + i2;
         let l11 = q11.max(0.0).sqrt();
         let l21 = if l11 > 0.0 { q12 / l11 } else { 0.0 };
         let l22 = (q22 - l21 * l21).max(0.0).sqrt();
         self.x = [y1 + l11 * n[0], y2 + l21 * n[0] + l22 * n[1]];
-        a * a * self.x[0] + 3f64.sqrt() * a * self.x[1]
+        sigma * (self.x[0] + 3f64.sqrt() * self.x[1])
     }
 }
 
-/// The first-order Dryden filter `1 / (1 + tau s)` scaled to variance `sigma^2`: a
-/// Gauss-Markov step.
-pub fn first_order(u: f64, h: f64, tau: f64, sigma: f64, n: f64) -> f64 {
+/// The first-order Dryden filter `1 / (1 + tau s)` as a Gauss-Markov step of a state of unit
+/// variance `xi`, over `h` s with time constant `tau` s on a standard normal draw `n`: the
+/// next state (the output is `sigma xi`).
+pub fn first_order(xi: f64, h: f64, tau: f64, n: f64) -> f64 {
     let e = (-h / tau).exp();
-    e * u + sigma * (1.0 - e * e).max(0.0).sqrt() * n
+    e * xi + (1.0 - e * e).max(0.0).sqrt() * n
 }
 
 /// A wind field over one flight.
@@ -376,10 +382,10 @@ impl WindField {
         let va = airspeed.max(MIN_AIRSPEED_MPS);
         let (l_u, l_w, s_u, s_w) = dryden_figures(h_m, w20);
         let n: [f64; 5] = core::array::from_fn(|_| self.rng.gauss());
-        self.u = first_order(self.u, h, l_u / va, s_u, n[0]);
+        self.u = first_order(self.u, h, l_u / va, n[0]);
         let v = self.v.step(h, l_u / va, s_u, [n[1], n[2]]);
         let w = self.w.step(h, l_w / va, s_w, [n[3], n[4]]);
-        [self.u, v, w]
+        [s_u * self.u, v, w]
     }
 
     /// The wind at the vehicle at `t_s` (s), for the tick of `h` s that starts there, with the
@@ -580,6 +586,32 @@ mod tests {
                     "component {i} at bin {centre}: {got} against {want}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn the_turbulence_keeps_its_strength_when_the_airspeed_changes() {
+        // The airspeed jumps between 1 and 12 m/s every tick: every step keeps the state's
+        // stationary distribution whatever its time constant, so the variance stays sigma^2.
+        // 1 000 000 ticks of 10 ms with correlation times of 0.25 to 23 s: the variance of u is
+        // within about 4 % (two standard deviations) of the truth, 8 % is the tolerance.
+        let spec = WindSpec::parse("turbulence=light,seed=3").unwrap();
+        let mut f = WindField::new(spec, 0);
+        let n = 1_000_000;
+        let mut sq = [0.0; 3];
+        for k in 0..n {
+            let c = f.turbulence_step(0.01, 2.0, if k % 2 == 0 { 1.0 } else { 12.0 });
+            for i in 0..3 {
+                sq[i] += c[i] * c[i];
+            }
+        }
+        let (_, _, s_u, s_w) = dryden_figures(2.0, Turbulence::Light.w20_mps());
+        for (i, sigma) in [s_u, s_u, s_w].into_iter().enumerate() {
+            let var = sq[i] / n as f64;
+            assert!(
+                (var / (sigma * sigma) - 1.0).abs() < 0.08,
+                "component {i}: {var}"
+            );
         }
     }
 

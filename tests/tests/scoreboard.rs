@@ -31,7 +31,7 @@ fn values(b: &Board) -> Vec<(String, String, serde_json::Value)> {
 fn the_board_is_deterministic_and_each_row_is_its_command() {
     let (a, b) = (small(), small());
     assert_eq!(values(&a), values(&b));
-    assert!(a.studies.len() >= 18, "{}", a.studies.len());
+    assert!(a.studies.len() >= 24, "{}", a.studies.len());
     for s in &a.studies {
         assert!(s.command.starts_with("firmware-sim "), "{}", s.command);
         for c in ["bcttc", "px4", "pd"] {
@@ -52,6 +52,26 @@ fn the_board_is_deterministic_and_each_row_is_its_command() {
     let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
     assert_eq!(
         v["error_after_20s"]["p50"].as_f64(),
+        row.results["bcttc"]["value"].as_f64()
+    );
+    // A run row of the wind is its command's: the step of wind's largest deviation.
+    let row = a
+        .studies
+        .iter()
+        .find(|s| s.name.contains("step of wind") && s.metric == "largest deviation")
+        .unwrap();
+    let mut args: Vec<&str> = row.command.split_whitespace().collect();
+    args.push("--json");
+    let mut out = Vec::new();
+    execute(&Cli::try_parse_from(args).unwrap(), &mut out);
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert!(
+        v["wind"]["step"]["speed_mps"].as_f64() == Some(8.0),
+        "{}",
+        v["wind"]
+    );
+    assert_eq!(
+        v["max_position_error_m"].as_f64(),
         row.results["bcttc"]["value"].as_f64()
     );
 }

@@ -521,6 +521,11 @@ fn margin_flies_a_grid_and_bisects_below_the_first_failure() {
     // Yaw-last takes yaw only at a capture after 20 s, so it never tracks by the criterion.
     assert_eq!(v["track"], 0.0, "{v}");
     assert!(v["track_iae"].is_null());
+    // Tracking the position alone asks less than tracking with the yaw and more than
+    // surviving: track <= track_position <= survive.
+    let tp = v["track_position"].as_f64().unwrap();
+    assert!(tp <= s, "{v}");
+    assert_eq!(v["track_position_flown"].as_array().unwrap()[0][0], 0.0);
 }
 
 /// Text output of a command line.
