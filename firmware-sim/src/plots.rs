@@ -378,6 +378,21 @@ pub fn flight_svgs(
     if let Some(f) = identified_figure(file("identified"), rows, p)? {
         files.push(f);
     }
+    if rows.iter().any(|r| r.wind != [0.0; 3]) {
+        let axes = ["wind_x", "wind_y", "wind_z"];
+        files.push(draw_panels(
+            file("wind"),
+            "The air's velocity at the vehicle (earth frame)",
+            &[Panel {
+                title: "wind".into(),
+                y_label: "m/s".into(),
+                series: (0..3)
+                    .map(|i| series(axes[i], COLORS[i], false, pts(rows, |r| r.wind[i])))
+                    .collect(),
+                limits: vec![],
+            }],
+        )?);
+    }
 
     let names = ["x (m)", "y (m)", "z (m)", "psi (rad)"];
     let refs: [fn(&Row) -> f64; 4] = [

@@ -134,6 +134,11 @@ fn headline(spec: &FlightSpec, r: &FlightResult) -> String {
             d[0], d[1], d[2], d[3], d[4]
         )
     };
+    let wind = spec.wind.or(spec.faults.physical(spec.duration_s).wind);
+    let dist = match wind {
+        Some(w) => format!("{dist}, wind {}", w.describe()),
+        None => dist,
+    };
     let outcome = match &r.outcome {
         Outcome::Completed => "completed".to_owned(),
         Outcome::Diverged { t_s, reason, .. } => format!("DIVERGED at t = {t_s:.3} s ({reason})"),

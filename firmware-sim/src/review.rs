@@ -127,6 +127,12 @@ fn settings_html(s: &FlightSpec) -> String {
         ("fault details", format!("{f:?}")),
         ("fault and mismatch seed", f.seed.to_string()),
         ("model mismatch (fraction)", s.mismatch.to_string()),
+        (
+            "wind (--wind)",
+            s.wind
+                .or(f.physical(s.duration_s).wind)
+                .map_or("none: the paper's plant, no air".into(), |w| w.describe()),
+        ),
         ("sensors", sensors_text(&s.sensors)),
         (
             "position/velocity low-pass (s)",
