@@ -18,7 +18,7 @@
 //! "paper74"`, `max_tilt`, `speed_guard`, `dead_zone_inverse`, `yaw_from_measurement`, `anti_windup`, `vertical_priority`,
 //! `yaw_yield = { after_s, retry_s, capture_rad, lost_rad, rate_lost, drift_lost, with_thrust, thrust_hold_s, reacquire_rate, from_start }` or
 //! `true`/`false`, `max_yaw_rate`,
-//! `yaw_reference_direct`, `yaw_robust`, `prop_observer`, `force_observer` and `attitude_observer` in 1/s, `reference_feedforward` in rad/s,
+//! `yaw_reference_direct`, `yaw_robust`, `prop_observer`, `force_observer` and `attitude_observer` in 1/s, `rate_lead` in s, `reference_feedforward` in rad/s,
 //! `reference_shaping` in 1/s or `false`, `back_emf_identification` and `drag_identification` in s or `false`, `yaw_desaturation` a share in (0, 1) or `false`). The result is validated by `Config::try_new`; a refused value is
 //! reported with the file, line and field.
 
@@ -171,6 +171,7 @@ struct OptionsFile {
     yaw_robust: Option<bool>,
     prop_observer: Option<f32>,
     force_observer: Option<f32>,
+    rate_lead: Option<f32>,
     attitude_observer: Option<f32>,
     reference_feedforward: Option<f32>,
     /// Poles of the setpoint shaper, 1/s, or `false`.
@@ -384,6 +385,9 @@ fn parse_full(
         }
         if let Some(l) = o.prop_observer {
             options.prop_observer = Some(l);
+        }
+        if let Some(t) = o.rate_lead {
+            options.rate_lead = Some(t);
         }
         if let Some(l) = o.force_observer {
             options.force_observer = Some(l);

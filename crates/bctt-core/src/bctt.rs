@@ -503,7 +503,7 @@ impl Bctt {
         };
         let (b, euler) = euler::step(&k.euler, g, &s.euler, &euler_in);
         let rates_in = rates::Input {
-            rates: meas.rates.into(),
+            rates: led_rates(meas, self.config.model(), opt.rate_lead),
             chi3d: b.chi3d,
             coupling: b.coupling,
             t_d: att.t_d,
@@ -606,6 +606,25 @@ impl Outputs {
     }
 }
 
+/// The body rates the rate stage is fed ([`crate::Options::rate_lead`]): the measured ones, or with
+/// roll and pitch taken `lead` s ahead on the angular acceleration of the torque (13) of the
+/// measured propeller speeds.
+#[inline(always)]
+fn led_rates(meas: &Measurement, m: &NominalModel, lead: Option<f32>) -> V3 {
+    let rates = V3::from(meas.rates);
+    let Some(t) = lead else {
+        return rates;
+    };
+    let sq: [f32; 4] = core::array::from_fn(|i| meas.prop[i] * meas.prop[i].abs());
+    let lb = m.l * m.b;
+    rates
+        + V3::new(
+            t * lb * (sq[3] - sq[1]) / m.inertia[0],
+            t * lb * (sq[2] - sq[0]) / m.inertia[1],
+            0.0,
+        )
+}
+
 #[cfg(test)]
 mod tests {
     //! The cascade as a whole: hover with every error zero, refused input, the wiring of the
@@ -618,6 +637,38 @@ mod tests {
 
     fn model() -> NominalModel {
         NominalModel::consistent()
+    }
+
+    /// [`Options::rate_lead`]: equal propeller speeds give no lead; a front-back split of
+    /// 20 rad/s about 225 rad/s gives the pitch acceleration of (13), `l b (w_3^2 - w_1^2) /
+    /// J_y`, times the lead, and nothing on roll or yaw. Without the option, the measured rates.
+    #[test]
+    fn the_rate_lead_adds_the_measured_propellers_angular_acceleration() {
+        let m = model();
+        let mut meas = hover_meas();
+        meas.rates = [0.1, -0.2, 0.3];
+        let led = led_rates(&meas, &m, Some(0.1));
+        assert_eq!(led, V3::new(0.1, -0.2, 0.3));
+        meas.prop = [215.0, 225.0, 235.0, 225.0];
+        let led = led_rates(&meas, &m, Some(0.1));
+        let want = 0.1 * m.l * m.b * (235.0f32 * 235.0 - 215.0 * 215.0) / m.inertia[1];
+        // 0.1 s x 0.232 m x 3.13e-5 N s^2 x 9000 rad^2/s^2 / 0.015 kg m^2 = 0.436 rad/s.
+        assert!((want - 0.4357).abs() < 1e-3, "{want}");
+        assert!(close(led[1], -0.2 + want, 1e-6), "{led:?}");
+        assert_eq!((led[0], led[2]), (0.1, 0.3));
+        assert_eq!(led_rates(&meas, &m, None), V3::new(0.1, -0.2, 0.3));
+    }
+
+    #[test]
+    fn a_rate_lead_outside_0_1_s_is_refused() {
+        for bad in [0.0, -0.1, 1.5, f32::NAN] {
+            let mut o = Options::baseline();
+            o.rate_lead = Some(bad);
+            assert!(
+                Config::try_new(model(), Gains::baseline(), o, DT).is_err(),
+                "{bad}"
+            );
+        }
     }
 
     fn ctrl_at(meas: &Measurement) -> Bctt {

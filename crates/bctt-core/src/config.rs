@@ -255,6 +255,15 @@ pub struct Options {
     /// the voltages the motor stage commands and the supply the levels follow, nothing else.
     /// `None`: the levels of (34)-(36) as they are.
     pub yaw_desaturation: Option<f32>,
+    /// Lead the propellers' lag in the rate loop: the roll and pitch rates of (88)-(93) are
+    /// taken `T` s ahead, `chi_3 + T J^-1 u_3(chi_4)`, with `u_3` the torque (13) of the
+    /// measured propeller speeds `chi_4` (the angular acceleration they give). The propellers
+    /// follow the motors through (14)-(16) with a lag (172 ms at hover on the consistent
+    /// vehicle) that the rate loop's authority figure does not see, and a rate loop stiff
+    /// enough for gusts otherwise overshoots its demand until the motors swing between their
+    /// limits (the project's errata, "What holds the air, and what does not yet"). In (0, 1] s.
+    /// `None`: the measured rates.
+    pub rate_lead: Option<f32>,
 }
 
 /// [`Options::yaw_desaturation`]: the time, s, in which the whole yaw torque level would be
@@ -355,6 +364,7 @@ impl Options {
             back_emf_identification: None,
             drag_identification: None,
             yaw_desaturation: None,
+            rate_lead: None,
         }
     }
 
@@ -596,6 +606,12 @@ fn check_options(options: &Options) -> Result<(), ConfigError> {
     }
     if let Some(l) = options.prop_observer {
         positive("options.prop_observer", None, l)?;
+    }
+    if let Some(t) = options.rate_lead {
+        positive("options.rate_lead", None, t)?;
+        if t > 1.0 {
+            return Err(out_of_range("options.rate_lead"));
+        }
     }
     if let Some(l) = options.force_observer {
         positive("options.force_observer", None, l)?;
