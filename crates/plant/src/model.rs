@@ -123,11 +123,18 @@ impl<D: Disturbance> Plant<D> {
     /// turned to earth axes by `R` and divided by `m`. The paper's `D_x, D_y, D_z` of (5)
     /// stay, on `v_a` ([`Plant::derivative`]).
     pub fn air_force(&self, x: &State) -> Vector3<f64> {
+        match self.wind {
+            Some(_) => self.air_force_in(x, &crate::frame::rotation(&x.euler)),
+            None => Vector3::zeros(),
+        }
+    }
+
+    /// [`Plant::air_force`] with the body-to-earth rotation `r` of `x` already at hand.
+    fn air_force_in(&self, x: &State, r: &nalgebra::Matrix3<f64>) -> Vector3<f64> {
         let Some(wind) = self.wind else {
             return Vector3::zeros();
         };
         let p = &self.params;
-        let r = crate::frame::rotation(&x.euler);
         let va = r.transpose() * (x.velocity - wind);
         let speed = va.norm();
         let spin: f64 = x.prop.iter().map(|w| w.abs()).sum();
@@ -162,11 +169,12 @@ impl<D: Disturbance> Plant<D> {
             -p.dy * v[1] * v[1].abs(),
             -p.dz * v[2] * v[2].abs(),
         ) / p.m;
+        let r = crate::frame::rotation(&x.euler);
         let outside = match self.wind {
-            Some(_) => drag + self.air_force(x) + d1,
+            Some(_) => drag + self.air_force_in(x, &r) + d1,
             None => drag + d1,
         };
-        let body = crate::frame::rotation(&x.euler).transpose() * outside;
+        let body = r.transpose() * outside;
         body + Vector3::new(0.0, 0.0, self.thrust(&x.prop) / p.m)
     }
 
