@@ -10,16 +10,20 @@
 #                                                  code, constants and data; statics plus the
 #                                                  replay image's stack high-water mark
 # With a second argument `px4`, the replay runs PX4's cascade (the tuned set) on the same
-# records, and the image is built with the board's `px4` feature.
+# records, and the image is built with the board's `px4` feature. With `sensors`, the recording
+# is a mocap flight's sensor samples (`bctt-replay record-sensors`) and the image (feature
+# `sensors`) runs the estimator and the BCTTC on them: the tick a flight on sensors runs.
 # Exits 1 when the hashes differ. Needs the thumbv7em-none-eabihf target and qemu-system-arm.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ticks=${1:-10000}
 controller=${2:-bctt}
+record=record
 case $controller in
     bctt) features=qemu; hash_arg= ;;
     px4) features=qemu,px4; hash_arg=px4 ;;
-    *) echo "arm-replay.sh: controller bctt or px4, not $controller" >&2; exit 2 ;;
+    sensors) features=qemu,sensors; hash_arg=sensors; record=record-sensors ;;
+    *) echo "arm-replay.sh: controller bctt, px4 or sensors, not $controller" >&2; exit 2 ;;
 esac
 board=boards/stm32f405
 elf=$board/target/thumbv7em-none-eabihf/release/bctt-stm32f405
@@ -34,7 +38,7 @@ read -r flash_vt flash_text flash_ro flash_data static_bss < <(size -A "$elf" | 
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-target/release/bctt-replay record "$work/replay.bin" "$ticks" > "$work/record.txt"
+target/release/bctt-replay $record "$work/replay.bin" "$ticks" > "$work/record.txt"
 grep -q "^sil_match $ticks$" "$work/record.txt"
 target/release/bctt-replay hash "$work/replay.bin" $hash_arg > "$work/host.txt"
 (cd "$work" && timeout 900 qemu-system-arm -machine netduinoplus2 -nographic -monitor none \

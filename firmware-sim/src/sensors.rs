@@ -15,14 +15,7 @@ use plant::State;
 
 /// The rotor constants of (14)-(16) an estimator needs, from the controller's nominal model.
 pub fn rotor_model(m: &NominalModel) -> RotorModel {
-    RotorModel {
-        n: m.n,
-        r: m.r,
-        eta: m.eta,
-        k: m.k,
-        c: m.c,
-        ir: m.ir,
-    }
+    firmware::estimated::rotor_model(m)
 }
 
 /// A motor speed `w` (rad/s) as the board decodes it from the ESC's bidirectional DShot reply

@@ -15,13 +15,16 @@
 //!
 //! Printed, one `name value` a line: `ticks`, `hash` (the same FNV-1a as `bctt-replay hash`),
 //! `systick_per_kinsn` (SysTick counts per 1000 instructions), `tick_instructions` and
-//! `bctt_instructions` (mean per tick: the whole flight-loop tick, and the controller's step
+//! `bctt_instructions` (mean per tick: the whole flight-loop tick, `FlightLoop::tick`, without
+//! the replay's loading of the record and hashing of the outputs; and the controller's step
 //! with the identifications that follow it, `FlightController::observe`),
 //! `tick_instructions_max` (the longest tick of the replay), `stack_bytes` (the high-water
 //! mark).
 //!
 //! With `px4` the replay runs PX4's cascade on the same records (`bctt_instructions` is then its
-//! step's count).
+//! step's count). With `sensors` it replays a sensor recording (`bctt-replay record-sensors`):
+//! the IMU samples, pose fixes and ESC telemetry of a `mocap` flight, through the estimator
+//! into the controller, the tick a real flight runs.
 //!
 //! The ESC channels are the memory cells of `failsafe::ESC_DUTY`; a panic or a hard fault stops
 //! them and prints them (`failsafe.rs`).
@@ -29,7 +32,7 @@
 use crate::failsafe::MemEsc;
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_semihosting::{debug, hprintln, nr, syscall};
-use firmware::replay::{Record, Replay, RECORD_BYTES};
+use firmware::replay::{Record, Replay, Tick, RECORD_BYTES};
 use firmware::{ControlOutput, FlightController};
 
 /// The controller replayed: the BCTTC, or with `px4` PX4's cascade.
@@ -39,10 +42,40 @@ type Controller = bctt_core::Bctt;
 #[cfg(feature = "px4")]
 type Controller = bctt_core::Px4;
 
-#[cfg(not(feature = "px4"))]
+#[cfg(not(any(feature = "px4", feature = "sensors")))]
 fn controller(first: &Record) -> Option<Controller> {
     firmware::replay::replay_controller(first)
 }
+
+#[cfg(all(feature = "sensors", not(feature = "px4")))]
+fn controller(first: &Record) -> Option<Controller> {
+    firmware::replay::replay_sensor_controller(first)
+}
+
+#[cfg(all(feature = "sensors", feature = "px4"))]
+compile_error!("the sensor replay flies the BCTTC: `sensors` and `px4` do not go together");
+
+/// One tick's record: the state, or with `sensors` what the sensors read.
+#[cfg(not(feature = "sensors"))]
+type Rec = Record;
+/// One tick's record: the state, or with `sensors` what the sensors read.
+#[cfg(feature = "sensors")]
+type Rec = firmware::replay::SensorRecord;
+
+/// Where the records go: the recorded state, or the sensors through the estimator started at
+/// the recording's first record.
+#[cfg(not(feature = "sensors"))]
+fn source(_start: &Record) -> Option<<Rec as Tick>::Source> {
+    Some(firmware::replay::ReplayedState::default())
+}
+
+#[cfg(feature = "sensors")]
+fn source(start: &Record) -> Option<<Rec as Tick>::Source> {
+    firmware::replay::replay_sensors(&start.measurement)
+}
+
+/// Whether the first record is the start only (a sensor recording) or also the first tick.
+const START_ONLY: bool = cfg!(feature = "sensors");
 
 #[cfg(feature = "px4")]
 fn controller(_first: &Record) -> Option<Controller> {
@@ -179,31 +212,43 @@ pub fn run() -> ! {
     if fd == usize::MAX {
         fail("cannot open replay.bin");
     }
-    let mut buf = [0u8; CHUNK * RECORD_BYTES];
-    let mut got = read(fd, &mut buf);
-    if got < RECORD_BYTES {
+    let mut head = [0u8; RECORD_BYTES];
+    if read(fd, &mut head) < RECORD_BYTES {
         fail("replay.bin holds no record");
     }
-    let first = Record::decode(buf[..RECORD_BYTES].try_into().unwrap_or(&[0; RECORD_BYTES]));
+    let first = Record::decode(&head);
     let Some(bctt) = controller(&first) else {
         fail("controller configuration")
     };
-    let mut replay: Replay<Timed<Controller>, 64, MemEsc> = Replay::with_escs(
-        Timed {
-            inner: bctt,
-            counts: 0,
-        },
-        core::array::from_fn(MemEsc),
-        &mut NoDelay,
-    );
+    let Some(src) = source(&first) else {
+        fail("estimator configuration")
+    };
+    let mut replay: Replay<Timed<Controller>, 64, MemEsc, <Rec as Tick>::Source> =
+        Replay::with_source(
+            Timed {
+                inner: bctt,
+                counts: 0,
+            },
+            core::array::from_fn(MemEsc),
+            src,
+            &mut NoDelay,
+        );
     let mut tick_counts = 0u64;
     let mut tick_max = 0u32;
-    while got >= RECORD_BYTES {
-        for chunk in buf[..got - got % RECORD_BYTES].chunks_exact(RECORD_BYTES) {
-            let Ok(bytes) = chunk.try_into() else {
+    let mut buf = [0u8; CHUNK * <Rec as Tick>::BYTES];
+    let mut got = if START_ONLY {
+        read(fd, &mut buf)
+    } else {
+        // The first record is also the first tick.
+        buf[..RECORD_BYTES].copy_from_slice(&head);
+        RECORD_BYTES + read(fd, &mut buf[RECORD_BYTES..])
+    };
+    let size = <Rec as Tick>::BYTES;
+    while got >= size {
+        for chunk in buf[..got - got % size].chunks_exact(size) {
+            let Some(r) = Rec::decode_bytes(chunk) else {
                 fail("record size")
             };
-            let r = Record::decode(bytes);
             #[cfg(feature = "panic-test")]
             if replay.ticks == FAIL_AT_TICK {
                 panic!("forced at tick {} (panic-test)", FAIL_AT_TICK);
@@ -214,9 +259,13 @@ pub fn run() -> ! {
                 // configurable faults are off).
                 cortex_m::asm::udf();
             }
+            // The tick alone: loading the record and hashing the outputs are the replay's own
+            // work, which a flight does not do.
+            replay.load(&r);
             let t0 = SYST::get_current();
-            replay.step(&r);
+            let rep = replay.flight.tick();
             let counts = elapsed(t0, SYST::get_current());
+            replay.record(&rep);
             tick_counts += u64::from(counts);
             tick_max = tick_max.max(counts);
         }

@@ -21,6 +21,7 @@ use crate::limits::Limits;
 use crate::model::NominalModel;
 use crate::yaw::{self, YawMode, THRUST_AT_CAP};
 use crate::{drag, emf, euler, motor, position, propeller, rates, shaper};
+use bctt_math::MinMax;
 
 /// Which stages hit their saturation this step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -149,24 +150,29 @@ impl State {
         }
     }
 
+    /// Every value finite: one sum of them all, one comparison (`io::finite`).
     fn is_finite(&self) -> bool {
-        self.shaper.is_finite()
-            && self.position.is_finite()
-            && self.euler.is_finite()
-            && self.rates.is_finite()
-            && self.propeller.is_finite()
-            && self.motor.is_finite()
+        finite(&[self.shaper.sum()
+            + self.position.sum()
+            + self.euler.sum()
+            + self.rates.sum()
+            + self.propeller.sum()
+            + self.motor.sum()])
     }
 }
 
 /// The BCTTC controller: a validated [`Config`], its stages' constants, the supply-dependent
 /// limits, and the state.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Bctt {
     config: Config,
     k: Consts,
     lim: Limits,
-    s: State,
+    /// The state, `states[cur]`, and the slot the next step writes, the other: a step that is
+    /// refused leaves the state where it was without a copy of it being kept or made (on the
+    /// Cortex-M4F the copy cost a tenth of the step).
+    states: [State; 2],
+    cur: usize,
     /// The thrust factor `b` of (7) the configuration was given, N s^2, and the factor by
     /// which [`Bctt::set_thrust_factor`] scales it now.
     b_nominal: f32,
@@ -184,6 +190,25 @@ pub struct Bctt {
     drag: Option<drag::Identifier>,
 }
 
+impl PartialEq for Bctt {
+    /// Two controllers are equal when they would command the same: the spare state slot,
+    /// which holds whatever the step before last left in it, does not count.
+    fn eq(&self, other: &Self) -> bool {
+        self.config == other.config
+            && self.k == other.k
+            && self.lim == other.lim
+            && self.state() == other.state()
+            && self.b_nominal == other.b_nominal
+            && self.thrust_factor == other.thrust_factor
+            && self.k_nominal == other.k_nominal
+            && self.drag_factor == other.drag_factor
+            && self.ce_nominal == other.ce_nominal
+            && self.back_emf_factor == other.back_emf_factor
+            && self.emf == other.emf
+            && self.drag == other.drag
+    }
+}
+
 /// The least change of the thrust factor that rebuilds the constants, relative: finer steps
 /// than the identification's own noise would only cost instructions.
 pub const THRUST_FACTOR_STEP: f32 = 2e-3;
@@ -196,7 +221,8 @@ impl Bctt {
         let lim = Limits::new(config.model(), config.options().thrust_reserve, None);
         Self {
             k: Consts::new(&config),
-            s: Self::start(&config, initial),
+            states: [Self::start(&config, initial); 2],
+            cur: 0,
             lim,
             b_nominal: config.model().b,
             thrust_factor: 1.0,
@@ -239,9 +265,15 @@ impl Bctt {
     /// Restart from `initial` as [`Bctt::new`] does. An identified `C_e` or `k` is kept; its
     /// identification restarts from it.
     pub fn reset(&mut self, initial: &Measurement) {
-        self.s = Self::start(&self.config, initial);
+        self.states[self.cur & 1] = Self::start(&self.config, initial);
         self.emf = Self::identifier(&self.config, initial);
         self.drag = Self::drag_identifier(&self.config, initial);
+    }
+
+    /// The state the next step starts from.
+    #[inline(always)]
+    fn state(&self) -> &State {
+        &self.states[self.cur & 1]
     }
 
     /// The configuration.
@@ -262,7 +294,7 @@ impl Bctt {
         if volts <= m.u_dead {
             return Err(StepError::OutOfDomain(Signal::Supply));
         }
-        if volts.min(m.u_max) != self.lim.u_top {
+        if volts.fmin(m.u_max) != self.lim.u_top {
             self.lim = Limits::new(m, self.config.options().thrust_reserve, Some(volts));
         }
         Ok(())
@@ -390,7 +422,19 @@ impl Bctt {
         reference: &Reference,
     ) -> Result<Command, StepError> {
         check(meas, reference)?;
-        let (cmd, next) = self.compute(meas, reference);
+        let [first, second] = &mut self.states;
+        let (s, next) = if self.cur & 1 == 0 {
+            (&*first, second)
+        } else {
+            (&*second, first)
+        };
+        let stages = Stages {
+            config: &self.config,
+            k: &self.k,
+            lim: &self.lim,
+            s,
+        };
+        let cmd = stages.compute(next, meas, reference);
         let ok = finite(&cmd.voltages)
             && finite(&cmd.rotor_squares)
             && finite(&cmd.chi5d)
@@ -398,7 +442,7 @@ impl Bctt {
         if !ok {
             return Err(StepError::NonFinite(Signal::Internal));
         }
-        self.s = next;
+        self.cur ^= 1;
         Ok(cmd)
     }
 
@@ -451,7 +495,7 @@ impl Bctt {
         let Some(id) = self.emf.as_mut() else {
             return;
         };
-        let applied = voltages.iter().map(|v| (v - dead).max(0.0)).sum();
+        let applied = voltages.iter().map(|v| (v - dead).fmax(0.0)).sum();
         if let Some(est) = id.step(motor, applied) {
             let (lo, hi) = emf::FACTOR_RANGE;
             // Within the range the factor is positive and finite, so it is never refused for
@@ -459,14 +503,24 @@ impl Bctt {
             let _ = self.set_back_emf_factor((est / ce_eta).clamp(lo, hi));
         }
     }
+}
 
+/// What one step reads: the configuration, the constants, the limits and the state.
+struct Stages<'a> {
+    config: &'a Config,
+    k: &'a Consts,
+    lim: &'a Limits,
+    s: &'a State,
+}
+
+impl Stages<'_> {
     /// The reference the stages track when it differs from `raw` (`None`: `raw` itself), and the
     /// setpoint shaper's next state. The shaper, when on, comes ahead of the cascade; while a
     /// thrust yield is being taken back at a rate, the reference yaw is turned back from where
     /// yaw was ([`crate::YawYield::reacquire_rate`]).
     #[inline(always)]
     fn shape(&self, raw: &Reference) -> (Option<Reference>, shaper::State) {
-        let s = &self.s;
+        let s = self.s;
         let (mut shaped, shaper) = match &self.k.shaper {
             Some(ks) => shaper::step(ks, &s.shaper, raw),
             None => (None, s.shaper),
@@ -477,9 +531,11 @@ impl Bctt {
         (shaped, shaper)
     }
 
-    /// The cascade; pure: reads `self`, returns the command and the next state.
-    fn compute(&self, meas: &Measurement, raw: &Reference) -> (Command, State) {
-        let (k, lim, s) = (&self.k, &self.lim, &self.s);
+    /// The cascade; pure but for `next`: reads the stages, writes the next state into `next`
+    /// and returns the command.
+    #[inline(always)]
+    fn compute(&self, next: &mut State, meas: &Measurement, raw: &Reference) -> Command {
+        let (k, lim, s) = (self.k, self.lim, self.s);
         let (shaped, shaper) = self.shape(raw);
         let (g, opt) = (self.config.gains(), self.config.options());
         let reference = shaped.as_ref().unwrap_or(raw);
@@ -488,7 +544,14 @@ impl Bctt {
         let tilt_sc = euler::tilt_sc(&chi2);
         let pos_in = position::Input::of(meas, reference, opt, self.config.model(), &tilt_sc);
         let psi_sc = pos_in.psi_sc;
-        let (a, position) = position::step(&k.position, g, lim, &s.position, &pos_in);
+        let a = position::step_into(
+            &k.position,
+            g,
+            lim,
+            &s.position,
+            &pos_in,
+            &mut next.position,
+        );
         let att = a.attitude;
         let euler_in = euler::Input {
             euler: chi2,
@@ -501,7 +564,7 @@ impl Bctt {
                 reference_tilt_rate(reference, self.config.model().g, psi_sc, yielded, max)
             }),
         };
-        let (b, euler) = euler::step(&k.euler, g, &s.euler, &euler_in);
+        let b = euler::step_into(&k.euler, g, &s.euler, &euler_in, &mut next.euler);
         let rates_in = rates::Input {
             rates: led_rates(meas, self.config.model(), opt.rate_lead),
             chi3d: b.chi3d,
@@ -509,11 +572,13 @@ impl Bctt {
             t_d: att.t_d,
             yielded,
         };
-        let (c, rates) = rates::step(&k.rates, g, lim, &s.rates, &rates_in);
+        let c = rates::step_into(&k.rates, g, lim, &s.rates, &rates_in, &mut next.rates);
         let prop_in = propeller::Input::of(meas, att.t_d, c.u3d);
         let with = (g, self.config.model(), opt.prop_observer);
-        let (d, propeller) = propeller::step(&k.propeller, with, lim, &s.propeller, &prop_in);
-        let (e, motor) = motor::step(&k.motor, g, lim, &s.motor, &prop_in.chi5, &d.u4d);
+        let p4 = &mut next.propeller;
+        let d = propeller::step_into(&k.propeller, with, lim, &s.propeller, &prop_in, p4);
+        let m5 = &mut next.motor;
+        let e = motor::step_into(&k.motor, g, lim, &s.motor, &prop_in.chi5, &d.u4d, m5);
         let saturation = Saturation {
             position: a.saturated,
             thrust: att.saturated,
@@ -521,26 +586,9 @@ impl Bctt {
             propeller: d.saturated,
             voltage: e.saturated,
         };
-        let mut next = State {
-            shaper,
-            position,
-            euler,
-            rates,
-            propeller,
-            motor,
-            yaw: s.yaw,
-        };
-        if opt.anti_windup {
-            next.hold(s, &saturation);
-        }
-        if let Some(most) = opt.yaw_desaturation {
-            let top = e.voltages.iter().any(|v| *v >= lim.u_top);
-            next.rates.desaturate_yaw(top, most, self.config.dt());
-        }
-        if yielded {
-            // The yaw integral holds at zero while yaw is not tracked.
-            next.euler.clear_yaw_integral();
-        }
+        next.shaper = shaper;
+        next.yaw = s.yaw;
+        self.hold(next, &saturation, &e, yielded);
         if let Some(y) = &opt.yaw_yield {
             let yaw_error = wrap_pi(chi2[2] - reference.yaw);
             let signals = yaw_signals(&b, &c, (att.t_d, lim.t_cap), &tilt_sc, yaw_error);
@@ -553,7 +601,27 @@ impl Bctt {
             propeller: d,
             motor: e,
         };
-        (outputs.command(saturation, next.yaw.mode()), next)
+        outputs.command(saturation, next.yaw.mode())
+    }
+}
+
+impl Stages<'_> {
+    /// The next state's conditional integration of saturated stages (anti-windup), the share
+    /// of yaw the desaturation gives up, and the yaw integral held at zero while yaw is not
+    /// tracked.
+    #[inline(always)]
+    fn hold(&self, next: &mut State, saturation: &Saturation, e: &motor::Output, yielded: bool) {
+        let opt = self.config.options();
+        if opt.anti_windup {
+            next.hold(self.s, saturation);
+        }
+        if let Some(most) = opt.yaw_desaturation {
+            let top = e.voltages.iter().any(|v| *v >= self.lim.u_top);
+            next.rates.desaturate_yaw(top, most, self.config.dt());
+        }
+        if yielded {
+            next.euler.clear_yaw_integral();
+        }
     }
 }
 
@@ -805,7 +873,7 @@ mod tests {
         assert_eq!(c.config().model().ce, 0.9 * model().ce);
         let rated = 4.0 * model().b * model().w_max * model().w_max;
         // (1/0.9)^2 = 1.235 unless the rated speed binds first.
-        let want = (low / (0.9 * 0.9)).min(rated);
+        let want = (low / (0.9 * 0.9)).fmin(rated);
         assert!(
             c.thrust_cap() > 1.05 * low,
             "{} against {low}",
@@ -853,7 +921,7 @@ mod tests {
                 let cmd = c.step(&fed, &r).unwrap();
                 c.identify_back_emf(&fed.motor, &cmd.voltages);
                 for (w, v) in fed.motor.iter_mut().zip(cmd.voltages) {
-                    *w = (v - m.u_dead).max(0.0) / (truth * m.ce * m.eta);
+                    *w = (v - m.u_dead).fmax(0.0) / (truth * m.ce * m.eta);
                 }
             }
             let f = c.back_emf_factor();
@@ -885,7 +953,7 @@ mod tests {
             let mut fed = hover_meas();
             let k = truth * m.k;
             let load = m.n * m.r / m.eta * fed.motor[0] * fed.motor[0];
-            let w = (-m.c + libm::sqrtf(m.c * m.c + 4.0 * k * load)) / (2.0 * k);
+            let w = (-m.c + bctt_math::sqrt(m.c * m.c + 4.0 * k * load)) / (2.0 * k);
             fed.prop = [w; 4];
             let mut c = Bctt::new(on(o), &fed);
             for _ in 0..5000 {
@@ -936,7 +1004,7 @@ mod tests {
         assert_eq!(shaped.step(&meas, &there).unwrap(), held);
         let jumped = plain.step(&meas, &there).unwrap();
         assert!(
-            close(jumped.chi2d[1], libm::atan2f(2.02, model().g), 1e-3),
+            close(jumped.chi2d[1], bctt_math::atan2(2.02, model().g), 1e-3),
             "{jumped:?}"
         );
         // Then the shaped reference leaves `here` smoothly: after 0.1 s (w t = 0.2) it has
@@ -1179,14 +1247,14 @@ mod tests {
         let cmd = c.step(&meas, &far).unwrap();
         assert!(cmd.saturation.position || cmd.saturation.thrust);
         assert_eq!(
-            c.s.position.int11,
+            c.state().position.int11,
             V3::zeros(),
             "the position integral holds"
         );
         let mut free = ctrl_at(&meas);
         free.step(&meas, &far).unwrap();
         assert!(
-            free.s.position.int11[2] < 0.0,
+            free.state().position.int11[2] < 0.0,
             "without the option it integrates"
         );
     }

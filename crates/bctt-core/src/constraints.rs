@@ -4,6 +4,7 @@
 use crate::config::{Extraction, Priority};
 use crate::io::Reference;
 use crate::sat::sat;
+use bctt_math::MinMax;
 use nalgebra::{Vector3, Vector4};
 
 /// Saturation levels of `u_3`, eqs. (34)-(36): each `u_3i` is confined to `[-u_3i^m, u_3i^m]`
@@ -33,20 +34,20 @@ pub fn torque_levels(
     priority: Priority,
     v3d: &Vector3<f32>,
 ) -> Vector3<f32> {
-    let margin = t_d.min(t_max - t_d).max(0.0);
+    let margin = t_d.fmin(t_max - t_d).fmax(0.0);
     match priority {
         Priority::YawFirst => {
             let u33m = margin / b_over_k;
             let yaw = b_over_k * sat(v3d[2], 0.0, u33m);
-            let u32m = half_l * (t_d - yaw).min(t_max - t_d + yaw).max(0.0);
-            let u31m = half_l * (t_d + yaw).min(t_max - t_d - yaw).max(0.0);
+            let u32m = half_l * (t_d - yaw).fmin(t_max - t_d + yaw).fmax(0.0);
+            let u31m = half_l * (t_d + yaw).fmin(t_max - t_d - yaw).fmax(0.0);
             Vector3::new(u31m, u32m, u33m)
         }
         Priority::RollPitchFirst => {
             let rp = half_l * margin;
-            let a = v3d[0].abs().min(rp).max(v3d[1].abs().min(rp));
+            let a = v3d[0].abs().fmin(rp).fmax(v3d[1].abs().fmin(rp));
             let used = a / half_l;
-            let u33m = (t_d - used).min(t_max - t_d - used).max(0.0) / b_over_k;
+            let u33m = (t_d - used).fmin(t_max - t_d - used).fmax(0.0) / b_over_k;
             Vector3::new(rp, rp, u33m)
         }
     }
@@ -107,7 +108,7 @@ pub fn extract(
     extraction: Extraction,
     max_tilt: f32,
 ) -> Attitude {
-    let yaw = (psi_d, libm::sincosf(psi_d));
+    let yaw = (psi_d, bctt_math::sincos(psi_d));
     extract_at(u1d, yaw, m, t_cap, extraction, max_tilt)
 }
 
@@ -122,7 +123,7 @@ pub(crate) fn extract_at(
     extraction: Extraction,
     max_tilt: f32,
 ) -> Attitude {
-    let norm = u1d.norm();
+    let norm = bctt_math::norm3(u1d[0], u1d[1], u1d[2]);
     let t_raw = m * norm;
     let t_d = sat(t_raw, 0.5 * t_cap, 0.5 * t_cap);
     let (phi, theta) = if norm <= f32::MIN_POSITIVE * 1e6 {
@@ -131,8 +132,8 @@ pub(crate) fn extract_at(
         match extraction {
             Extraction::Nonsingular => {
                 let sphi = ((u1d[0] * spsi - u1d[1] * cpsi) / norm).clamp(-1.0, 1.0);
-                let phi = libm::asinf(sphi);
-                let theta = libm::atan2f(u1d[0] * cpsi + u1d[1] * spsi, u1d[2]);
+                let phi = bctt_math::asin(sphi);
+                let theta = bctt_math::atan2(u1d[0] * cpsi + u1d[1] * spsi, u1d[2]);
                 (phi, theta)
             }
             Extraction::Paper74 => {
@@ -194,7 +195,7 @@ fn tilt_rate(r: &Reference, g: f32, (spsi, cpsi): (f32, f32), psi_rate: f32) -> 
     if n2 <= 1e-6 * g * g {
         return [0.0; 2];
     }
-    let n = libm::sqrtf(n2);
+    let n = bctt_math::sqrt(n2);
     // phi = asin(p / n), theta = atan2(q, u_3).
     let p = u[0] * spsi - u[1] * cpsi;
     let q = u[0] * cpsi + u[1] * spsi;
@@ -202,8 +203,8 @@ fn tilt_rate(r: &Reference, g: f32, (spsi, cpsi): (f32, f32), psi_rate: f32) -> 
     let dq = du[0] * cpsi + du[1] * spsi - psi_rate * p;
     let dn = u.dot(&du) / n;
     let sphi = (p / n).clamp(-1.0, 1.0);
-    let cphi = libm::sqrtf((1.0 - sphi * sphi).max(1e-6));
-    let den = (q * q + u[2] * u[2]).max(1e-6 * g * g);
+    let cphi = bctt_math::sqrt((1.0 - sphi * sphi).fmax(1e-6));
+    let den = (q * q + u[2] * u[2]).fmax(1e-6 * g * g);
     [(dp / n - p * dn / n2) / cphi, (dq * u[2] - q * du[2]) / den]
 }
 
@@ -236,17 +237,17 @@ mod tests {
         let at = |t: f32| {
             let r = Reference {
                 acceleration: [
-                    3.0 * libm::sinf(2.0 * t),
-                    -2.0 * libm::cosf(3.0 * t),
-                    libm::sinf(t),
+                    3.0 * bctt_math::sin(2.0 * t),
+                    -2.0 * bctt_math::cos(3.0 * t),
+                    bctt_math::sin(t),
                 ],
                 jerk: [
-                    6.0 * libm::cosf(2.0 * t),
-                    6.0 * libm::sinf(3.0 * t),
-                    libm::cosf(t),
+                    6.0 * bctt_math::cos(2.0 * t),
+                    6.0 * bctt_math::sin(3.0 * t),
+                    bctt_math::cos(t),
                 ],
-                yaw: 0.7 * libm::sinf(t),
-                yaw_rate: 0.7 * libm::cosf(t),
+                yaw: 0.7 * bctt_math::sin(t),
+                yaw_rate: 0.7 * bctt_math::cos(t),
                 ..Reference::default()
             };
             let u = Vector3::new(r.acceleration[0], r.acceleration[1], r.acceleration[2] + g);
@@ -257,7 +258,7 @@ mod tests {
         for k in 0..50 {
             let t = 0.13 * k as f32;
             let (r, _) = at(t);
-            let sc = libm::sincosf(r.yaw);
+            let sc = bctt_math::sincos(r.yaw);
             let rate = tilt_rate(&r, g, sc, r.yaw_rate);
             let (lo, hi) = (at(t - h).1, at(t + h).1);
             for i in 0..2 {

@@ -73,6 +73,7 @@
 
 use crate::config::{Gains, Options, Priority, YawYield};
 use crate::model::NominalModel;
+use bctt_math::MinMax;
 
 /// The choices of the design procedure, each a ratio or a physical scale (units given).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -446,8 +447,8 @@ pub fn design(model: &NominalModel, spec: &DesignSpec) -> Result<Design, DesignE
     let p5 = spec.motor_headroom * motor_slew / motor_range;
     let p4 = p5 / spec.propeller_ratio;
     // Rates: torque authority over the rate error absorbed linearly.
-    let rp_authority = 0.5 * m.l * (t_max - t_cap) / m.inertia[0].max(m.inertia[1]);
-    let yaw_authority = (m.k / m.b) * t_hover.min(t_max - t_hover) / m.inertia[2];
+    let rp_authority = 0.5 * m.l * (t_max - t_cap) / m.inertia[0].fmax(m.inertia[1]);
+    let yaw_authority = (m.k / m.b) * t_hover.fmin(t_max - t_hover) / m.inertia[2];
     let p3_rp = rp_authority / spec.rate_error[0];
     let p3_y = yaw_authority / spec.rate_error[1];
     // Angles, then the attitude command filter, then position.

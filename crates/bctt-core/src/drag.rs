@@ -78,7 +78,7 @@ mod tests {
     /// The motor speed that holds propeller speed `w` against drag `k`: (16) equal to (15).
     fn motor_for(k: f32, w: f32) -> f32 {
         let m = NominalModel::consistent();
-        libm::sqrtf((k * w * w + m.c * w) * m.eta / (m.n * m.r))
+        bctt_math::sqrt((k * w * w + m.c * w) * m.eta / (m.n * m.r))
     }
 
     /// Propellers in steady state on a `k` 15 % below the nominal: the identifier finds it,
@@ -120,7 +120,7 @@ mod tests {
     fn the_floor_is_a_quarter_of_the_configured_vehicles_hover_speed() {
         let light = NominalModel::consistent();
         let heavy = crate::testutil::heavy();
-        let quarter = |m: &NominalModel| libm::sqrtf(min_squares(m) / 4.0);
+        let quarter = |m: &NominalModel| bctt_math::sqrt(min_squares(m) / 4.0);
         assert!((quarter(&light) - 0.25 * light.hover().w).abs() < 1e-3);
         assert!((quarter(&heavy) / quarter(&light) - core::f32::consts::SQRT_2).abs() < 1e-3);
         let w = [70.0; 4];

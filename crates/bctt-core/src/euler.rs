@@ -10,7 +10,7 @@
 //! body yaw rate is held at zero.
 
 use crate::config::{Gains, Options};
-use crate::io::{finite, Reference};
+use crate::io::Reference;
 use crate::law::{
     decay_only, feed_forward, smooth_sign, wrap_pi, zoh3, Adaptive, CommandFilter, V3,
 };
@@ -102,14 +102,14 @@ impl State {
         self.int2[2] = 0.0;
     }
 
-    /// Every value finite.
-    pub fn is_finite(&self) -> bool {
-        finite(self.xbar2.as_slice())
-            && finite(self.int2.as_slice())
-            && self.l2.is_finite()
-            && finite(self.d2.as_slice())
-            && finite(self.last.0.as_slice())
-            && finite(self.last.1.as_slice())
+    /// The sum of every value (see `position::State::sum`).
+    pub fn sum(&self) -> f32 {
+        self.xbar2.sum()
+            + self.int2.sum()
+            + self.l2
+            + self.d2.sum()
+            + self.last.0.sum()
+            + self.last.1.sum()
     }
 }
 
@@ -150,7 +150,7 @@ pub(crate) struct Input<'a> {
 
 /// One period of (75)-(80): the output and the next state.
 #[inline(always)]
-pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, State) {
+pub(crate) fn step_into(k: &Consts, g: &Gains, s: &State, x: &Input, next: &mut State) -> Output {
     let (p2, k2) = (V3::from(g.p2), V3::from(g.k2));
     let (chi2, r, yielded) = (&x.euler, x.reference, x.yielded);
     let direct = k.yaw_reference_direct && !yielded;
@@ -203,7 +203,7 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
         // Body yaw rate held at zero.
         chi3d[2] = 0.0;
     }
-    let mut next = State {
+    *next = State {
         l2: k.l.next(s.l2, s2.dot(&th2)), // (80)
         xbar2,
         int2: s.int2 + e2 * k.dt,
@@ -216,13 +216,20 @@ pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, Stat
     } else if k.yaw_reference_direct {
         next.xbar2[2] = r.yaw;
     }
-    let out = Output {
+    Output {
         chi2d,
         chi3d,
         yaw_rate_demand,
         yaw_drift: g2_inv.row(2).transpose().dot(&d2),
         coupling: g2.transpose() * s2,
-    };
+    }
+}
+
+/// [`step_into`], returning the next state: the stage's tests call it.
+#[cfg(test)]
+pub(crate) fn step(k: &Consts, g: &Gains, s: &State, x: &Input) -> (Output, State) {
+    let mut next = *s;
+    let out = step_into(k, g, s, x, &mut next);
     (out, next)
 }
 
@@ -257,7 +264,7 @@ fn observe(k: &Consts, s: &State, chi2: &V3) -> V3 {
 /// `(sin, cos)` of the roll and pitch of `chi2`.
 #[inline(always)]
 pub(crate) fn tilt_sc(chi2: &V3) -> [(f32, f32); 2] {
-    [libm::sincosf(chi2[0]), libm::sincosf(chi2[1])]
+    [bctt_math::sincos(chi2[0]), bctt_math::sincos(chi2[1])]
 }
 
 /// `G_2` of (9) at the attitude whose roll and pitch have the sines and cosines `sc`, and its

@@ -125,17 +125,43 @@ impl fmt::Display for StepError {
 
 impl core::error::Error for StepError {}
 
-/// True when every value is finite: `x * 0` is 0 for finite `x` and NaN otherwise, and the sum
-/// of zeros cannot overflow.
+/// True when every value is finite and their sum is: an infinity or a NaN anywhere makes the
+/// sum an infinity or a NaN, and `s - s` is then NaN, where it is 0 for a finite sum. One
+/// addition a value (on the Cortex-M4F a third fewer instructions than `x * 0` summed). A sum
+/// beyond f32's range (3.4e38) counts as not finite too: no signal or state of the controller
+/// comes within thirty orders of magnitude of it but one that has already diverged.
 #[inline]
 pub(crate) fn finite(v: &[f32]) -> bool {
-    v.iter().fold(0.0f32, |a, x| a + x * 0.0) == 0.0
+    let sum = v.iter().fold(0.0f32, |a, x| a + x);
+    #[allow(clippy::eq_op)] // The point: NaN for an infinite or NaN sum, 0 otherwise.
+    let zero = sum - sum;
+    zero == 0.0
 }
 
 /// Refuse a non-finite measurement or reference, or roll or pitch at or beyond pi/2
 /// (Assumption 1).
 pub(crate) fn check(m: &Measurement, r: &Reference) -> Result<(), StepError> {
     use Signal::*;
+    let half_pi = core::f32::consts::FRAC_PI_2;
+    // One sum over everything on the way every step takes; the signal is named only when it
+    // fails.
+    let sum = |v: &[f32]| v.iter().fold(0.0f32, |a, x| a + x);
+    let all = sum(&m.position)
+        + sum(&m.velocity)
+        + sum(&m.euler)
+        + sum(&m.rates)
+        + sum(&m.prop)
+        + sum(&m.motor)
+        + sum(&r.position)
+        + sum(&r.velocity)
+        + sum(&r.acceleration)
+        + sum(&r.jerk)
+        + r.yaw
+        + r.yaw_rate;
+    let tilt_ok = m.euler[0].abs() < half_pi && m.euler[1].abs() < half_pi;
+    if finite(&[all]) && tilt_ok {
+        return Ok(());
+    }
     for (sig, v) in [
         (Position, &m.position[..]),
         (Velocity, &m.velocity[..]),
@@ -157,7 +183,6 @@ pub(crate) fn check(m: &Measurement, r: &Reference) -> Result<(), StepError> {
     {
         return Err(StepError::NonFinite(Reference));
     }
-    let half_pi = core::f32::consts::FRAC_PI_2;
     if m.euler[0].abs() >= half_pi || m.euler[1].abs() >= half_pi {
         return Err(StepError::OutOfDomain(Euler));
     }

@@ -7,6 +7,7 @@
 //! configuration. Forward Euler would sit on the edge of stability for `mu_4`, whose rate
 //! `1 / I_r` is 16 667 1/s on the consistent plant.
 
+use bctt_math::MinMax;
 use nalgebra::{Vector3, Vector4};
 
 /// Three-axis vectors of the position, Euler-angle and body-rate stages.
@@ -89,7 +90,7 @@ impl LowPassRatio {
         } else {
             // At least one period; a time constant of many periods fits u32 for any tau_s a
             // configuration accepts (both are validated positive and finite).
-            libm::ceilf(tau_s / dt).max(1.0) as u32
+            libm::ceilf(tau_s / dt).fmax(1.0) as u32
         };
         Self {
             gain: 1.0 - libm::expf(-dt / tau_s),
@@ -171,7 +172,7 @@ impl Adaptive {
 /// Conditional integration of a saturated stage: an adaptive estimate may decay, never grow.
 #[inline(always)]
 pub(crate) fn decay_only(new: f32, old: f32) -> f32 {
-    new.min(old)
+    new.fmin(old)
 }
 
 /// `tanh(x / epsilon)` of (69), (79), (92), (105), (112), with `inv_width = 1 / epsilon`.

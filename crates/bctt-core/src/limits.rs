@@ -4,6 +4,7 @@
 //! the motors: no stage asks for more than the one below can deliver.
 
 use crate::model::NominalModel;
+use bctt_math::MinMax;
 
 /// The limits of Proposition 1 for the voltage the battery can deliver: recomputed when the
 /// measured supply changes ([`crate::Bctt::set_supply_voltage`]), so that no level asks for more than
@@ -31,17 +32,17 @@ pub(crate) struct Limits {
 impl Limits {
     /// The limits for a supply of `supply_v` volts (`None`: the rated ESC range).
     pub fn new(m: &NominalModel, reserve: f32, supply_v: Option<f32>) -> Self {
-        let u_top = supply_v.map_or(m.u_max, |v| v.min(m.u_max));
-        let applied = (u_top - m.u_dead).max(0.0);
+        let u_top = supply_v.map_or(m.u_max, |v| v.fmin(m.u_max));
+        let applied = (u_top - m.u_dead).fmax(0.0);
         // Steady motor speed at `applied`: C_e eta w + (R_a n r / C_m) w^2 = applied.
         let a = m.ra * m.n * m.r / m.cm;
         let b = m.ce * m.eta;
-        let we_ss = 2.0 * applied / (b + libm::sqrtf(b * b + 4.0 * a * applied));
-        let we_max = m.we_max.min(we_ss);
+        let we_ss = 2.0 * applied / (b + bctt_math::sqrt(b * b + 4.0 * a * applied));
+        let we_max = m.we_max.fmin(we_ss);
         // Propeller speed that motor speed holds: k w^2 + c w = (n r / eta) w_e^2.
         let load = m.n * m.r / m.eta * we_max * we_max;
-        let w_ss = 2.0 * load / (m.c + libm::sqrtf(m.c * m.c + 4.0 * m.k * load));
-        let w_max = m.w_max.min(w_ss);
+        let w_ss = 2.0 * load / (m.c + bctt_math::sqrt(m.c * m.c + 4.0 * m.k * load));
+        let w_max = m.w_max.fmin(w_ss);
         let t_max = 4.0 * m.b * w_max * w_max;
         Self {
             u_top,

@@ -1,5 +1,7 @@
 //! The controller's nominal model: its own belief about the vehicle, in `f32`.
 
+use bctt_math::MinMax;
+
 /// 3000 rpm in rad/s.
 pub const RPM_3000: f32 = 314.159_27;
 
@@ -125,8 +127,8 @@ impl NominalModel {
 
     /// The steady hover operating point.
     pub fn hover(&self) -> Hover {
-        let w = libm::sqrtf(self.m * self.g / (4.0 * self.b));
-        let we = libm::sqrtf((self.k * w * w + self.c * w) * self.eta / (self.n * self.r));
+        let w = bctt_math::sqrt(self.m * self.g / (4.0 * self.b));
+        let we = bctt_math::sqrt((self.k * w * w + self.c * w) * self.eta / (self.n * self.r));
         let voltage = self.ce * self.eta * we + self.ra * self.n * self.r * we * we / self.cm;
         Hover {
             w,
@@ -146,7 +148,7 @@ impl NominalModel {
     /// The motor speed that holds a propeller steady at `w`: `u_4(w_e) = k w^2 + c w`, rad/s.
     #[inline]
     pub fn motor_speed_for_prop(&self, w: f32) -> f32 {
-        let load = (self.k * w * w + self.c * w).max(0.0);
-        libm::sqrtf(load * self.eta / (self.n * self.r))
+        let load = (self.k * w * w + self.c * w).fmax(0.0);
+        bctt_math::sqrt(load * self.eta / (self.n * self.r))
     }
 }

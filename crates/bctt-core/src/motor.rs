@@ -8,11 +8,11 @@
 //! the motor past `w_e^m` (28).
 
 use crate::config::{Gains, Options};
-use crate::io::finite;
 use crate::law::{decay, decay_only, smooth_sign, zoh4, Adaptive, CommandFilter, V4};
 use crate::limits::Limits;
 use crate::model::NominalModel;
 use crate::sat::esc;
+use bctt_math::MinMax;
 
 /// The stage's constants, computed once from the configuration.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -119,12 +119,9 @@ impl State {
         self.l5 = decay_only(self.l5, prev.l5);
     }
 
-    /// Every value finite.
-    pub fn is_finite(&self) -> bool {
-        [self.xbar5, self.mu5, self.int5]
-            .iter()
-            .all(|v| finite(v.as_slice()))
-            && self.l5.is_finite()
+    /// The sum of every value (see `position::State::sum`).
+    pub fn sum(&self) -> f32 {
+        self.xbar5.sum() + self.mu5.sum() + self.int5.sum() + self.l5
     }
 }
 
@@ -142,17 +139,18 @@ pub(crate) struct Output {
 /// One period of (108)-(113) for the measured motor speeds `chi5` (rad/s) and the shaft
 /// torques `u4d` (N m): the output and the next state.
 #[inline(always)]
-pub(crate) fn step(
+pub(crate) fn step_into(
     k: &Consts,
     g: &Gains,
     lim: &Limits,
     s: &State,
     chi5: &V4,
     u4d: &V4,
-) -> (Output, State) {
+    next: &mut State,
+) -> Output {
     let (p5, k5) = (V4::from(g.p5), V4::from(g.k5));
     // chi_5d from (16): w_ed = sqrt(eta u_4d / (n r)), in [0, w_e^m].
-    let chi5d = u4d.map(|u| libm::sqrtf(u * k.eta_over_nr).min(lim.we_max));
+    let chi5d = u4d.map(|u| bctt_math::sqrt(u * k.eta_over_nr).fmin(lim.we_max));
     let e5 = chi5 - s.xbar5 - s.mu5; // (109)
     let y5 = s.xbar5 + s.mu5 - chi5d; // (110)
     let s5 = e5 + k5.component_mul(&s.int5); // (111)
@@ -170,7 +168,7 @@ pub(crate) fn step(
     // (113): mu_5' = G_5 (u_5(v_5) - v_5 - mu_5), with u_5 the ESC model (18)-(19) applied
     // to the command: with the dead zone inverted, u_5 - v_5 is what the saturation cuts.
     let u5 = command.map(|v| esc(v, k.u_dead, lim.u_top));
-    let next = State {
+    *next = State {
         mu5: zoh4(&s.mu5, k.mu_decay, &(u5 - v5)),
         l5: k.l.next(s.l5, s5.dot(&th5)),
         xbar5: zoh4(&s.xbar5, k.filter.decay, &chi5d),
@@ -182,15 +180,29 @@ pub(crate) fn step(
             // (28) enforced: the applied voltage that holds w_e^m, plus what closes the
             // remaining gap in one tick, plus the dead zone the ESC will subtract.
             let cap = k.u_dead + lim.v_hold_we_max + (lim.we_max - chi5[i]) * k.inv_g5_dt;
-            v = v.min(cap);
+            v = v.fmin(cap);
         }
         v.clamp(0.0, lim.u_top)
     });
-    let out = Output {
+    Output {
         chi5d,
         voltages,
         saturated: voltages != command,
-    };
+    }
+}
+
+/// [`step_into`], returning the next state: the stage's tests call it.
+#[cfg(test)]
+pub(crate) fn step(
+    k: &Consts,
+    g: &Gains,
+    lim: &Limits,
+    s: &State,
+    chi5: &V4,
+    u4d: &V4,
+) -> (Output, State) {
+    let mut next = *s;
+    let out = step_into(k, g, lim, s, chi5, u4d, &mut next);
     (out, next)
 }
 

@@ -18,6 +18,7 @@ use crate::config::Extraction;
 use crate::constraints::{extract, rotor_squares};
 use crate::io::{Measurement, Reference, StepError};
 use crate::model::NominalModel;
+use bctt_math::MinMax;
 use nalgebra::{Vector3, Vector4};
 
 /// PD gains of Section VI. Units: `kp1` 1/s^2, `kd1` 1/s (accelerations per metre and per m/s);
@@ -121,7 +122,7 @@ impl Pd {
     /// are ignored.
     pub fn set_supply_voltage(&mut self, volts: f32) {
         if volts.is_finite() && volts > 0.0 {
-            self.u_top = volts.min(self.model.u_max);
+            self.u_top = volts.fmin(self.model.u_max);
         }
     }
 
@@ -157,8 +158,8 @@ impl Pd {
         let thrust = att.t_d;
         let [phi, theta, psi] = meas.euler;
         let [p, q, r] = meas.rates;
-        let (sphi, cphi) = libm::sincosf(phi);
-        let (sth, cth) = libm::sincosf(theta);
+        let (sphi, cphi) = bctt_math::sincos(phi);
+        let (sth, cth) = bctt_math::sincos(theta);
         // Euler rates G_2(chi_2) chi_3, (8)-(9).
         let phi_dot = p + (sphi * q + cphi * r) * sth / cth;
         let theta_dot = cphi * q - sphi * r;
@@ -172,12 +173,12 @@ impl Pd {
         let squares = rotor_squares(thrust, &Vector3::new(u2, u3, u4), m.b, m.k, m.l);
         let negative = squares.iter().filter(|q| **q < 0.0).count() as u8;
         let w_max_sq = m.w_max * m.w_max;
-        let speeds: Vector4<f32> = squares.map(|sq| libm::sqrtf(sq.clamp(0.0, w_max_sq)));
+        let speeds: Vector4<f32> = squares.map(|sq| bctt_math::sqrt(sq.clamp(0.0, w_max_sq)));
         let volts: Vector4<f32> = speeds.map(|w| {
-            let we = m.motor_speed_for_prop(w).min(m.we_max);
+            let we = m.motor_speed_for_prop(w).fmin(m.we_max);
             let applied = m.steady_voltage(we);
             if applied > 0.0 {
-                (applied + m.u_dead).min(self.u_top)
+                (applied + m.u_dead).fmin(self.u_top)
             } else {
                 0.0
             }

@@ -9,11 +9,12 @@
 
 use crate::config::{Extraction, Gains, Options};
 use crate::constraints::{extract_at, Attitude};
-use crate::io::{finite, Measurement, Reference};
+use crate::io::{Measurement, Reference};
 use crate::law::{decay, decay_only, feed_forward, smooth_sign, zoh3, Adaptive, CommandFilter, V3};
 use crate::limits::Limits;
 use crate::model::NominalModel;
 use crate::sat::{sat, sat_a};
+use bctt_math::MinMax;
 
 /// The stage's constants, computed once from the configuration.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -102,19 +103,17 @@ impl State {
         self.rho1 = decay_only(self.rho1, prev.rho1);
     }
 
-    /// Every value finite.
-    pub fn is_finite(&self) -> bool {
-        [
-            self.xbar12,
-            self.mu1,
-            self.int11,
-            self.int12,
-            self.v_hat,
-            self.d1_hat,
-        ]
-        .iter()
-        .all(|v| finite(v.as_slice()))
-            && finite(&[self.l1, self.rho1])
+    /// The sum of every value: finite exactly when they all are and it does not overflow
+    /// (`io::finite`); the controller checks its whole state's in one comparison.
+    pub fn sum(&self) -> f32 {
+        self.xbar12.sum()
+            + self.mu1.sum()
+            + self.int11.sum()
+            + self.int12.sum()
+            + self.v_hat.sum()
+            + self.d1_hat.sum()
+            + self.l1
+            + self.rho1
     }
 }
 
@@ -165,12 +164,12 @@ impl<'a> Input<'a> {
         } else {
             r.yaw
         };
-        let psi_sc = libm::sincosf(psi);
+        let psi_sc = bctt_math::sincos(psi);
         let thrust_accel = if o.force_observer.is_some() {
             let yaw_sc = if o.yaw_from_measurement {
                 psi_sc
             } else {
-                libm::sincosf(meas.euler[2])
+                bctt_math::sincos(meas.euler[2])
             };
             let squares: f32 = meas.prop.iter().map(|w| w * w.abs()).sum();
             thrust_direction(tilt_sc, yaw_sc) * (model.b * squares / model.m)
@@ -192,7 +191,14 @@ impl<'a> Input<'a> {
 
 /// One period of (63)-(70) and (73)-(74): the output and the next state.
 #[inline(always)]
-pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) -> (Output, State) {
+pub(crate) fn step_into(
+    k: &Consts,
+    g: &Gains,
+    lim: &Limits,
+    s: &State,
+    x: &Input,
+    next: &mut State,
+) -> Output {
     let (p11, p12) = (V3::from(g.p11), V3::from(g.p12));
     let (k11, k12) = (V3::from(g.k11), V3::from(g.k12));
     let (chi11, chi12) = (&x.position, &x.velocity);
@@ -244,7 +250,7 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
         share_vertical_first(&mut u1d, tiers * x.model.g, lim.t_cap * k.inv_m);
     }
     let sigma1 = s12.dot(&th12);
-    let next = State {
+    *next = State {
         // (70), stepped exactly: mu_1' = -mu_1 + (g_1 - v_1d).
         mu1: zoh3(&s.mu1, k.mu_decay, &(g1 - v1d)),
         l1: k.l.next(s.l1, sigma1),
@@ -258,10 +264,17 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
     // (73)-(74).
     let yaw = (x.psi, x.psi_sc);
     let attitude = extract_at(&u1d, yaw, x.model.m, lim.t_cap, k.extraction, k.max_tilt);
-    let out = Output {
+    Output {
         attitude,
         saturated: u1d != v1d,
-    };
+    }
+}
+
+/// [`step_into`], returning the next state: the stage's tests call it.
+#[cfg(test)]
+pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) -> (Output, State) {
+    let mut next = *s;
+    let out = step_into(k, g, lim, s, x, &mut next);
     (out, next)
 }
 
@@ -307,16 +320,16 @@ const VERTICAL_TIER_MAX: f32 = 0.95;
 /// demand up to `first` (m/s^2), then the horizontal demand, then the rest of the vertical.
 /// A climb then never takes the authority to steer, and steering never drops the vehicle.
 fn share_vertical_first(u1d: &mut V3, first: f32, a_max: f32) {
-    let first = u1d[2].min(first).min(VERTICAL_TIER_MAX * a_max);
-    let lat_max = libm::sqrtf((a_max * a_max - first * first).max(0.0));
-    let lat = libm::sqrtf(u1d[0] * u1d[0] + u1d[1] * u1d[1]);
+    let first = u1d[2].fmin(first).fmin(VERTICAL_TIER_MAX * a_max);
+    let lat_max = bctt_math::sqrt((a_max * a_max - first * first).fmax(0.0));
+    let lat = bctt_math::sqrt(u1d[0] * u1d[0] + u1d[1] * u1d[1]);
     if lat > lat_max {
         let shrink = lat_max / lat;
         u1d[0] *= shrink;
         u1d[1] *= shrink;
     }
-    let lat = lat.min(lat_max);
-    u1d[2] = u1d[2].min(libm::sqrtf((a_max * a_max - lat * lat).max(0.0)));
+    let lat = lat.fmin(lat_max);
+    u1d[2] = u1d[2].fmin(bctt_math::sqrt((a_max * a_max - lat * lat).fmax(0.0)));
 }
 
 #[cfg(test)]
@@ -342,7 +355,7 @@ mod tests {
             velocity: V3::zeros(),
             reference: r,
             psi: r.yaw,
-            psi_sc: libm::sincosf(r.yaw),
+            psi_sc: bctt_math::sincos(r.yaw),
             thrust_accel: V3::zeros(),
             feedforward: false,
             model: m,
@@ -366,7 +379,7 @@ mod tests {
         assert_eq!(a.attitude.theta_d, 0.0);
         // v_1d = [2, 0, g]: theta_d = atan2(2, g).
         assert!(
-            close(b.attitude.theta_d, libm::atan2f(2.0, m.g), 1e-5),
+            close(b.attitude.theta_d, bctt_math::atan2(2.0, m.g), 1e-5),
             "{b:?}"
         );
         assert!(close(next_b.xbar12[0] - next_a.xbar12[0], 2.0 * DT, 1e-6));
@@ -406,7 +419,7 @@ mod tests {
         let on = step(&k, &g, &lim, &at, &input(&r, &m)).0;
         assert!(off.attitude.theta_d.abs() < 1e-6, "{off:?}");
         assert!(
-            close(on.attitude.theta_d, libm::atan2f(-1.0, m.g), 1e-4),
+            close(on.attitude.theta_d, bctt_math::atan2(-1.0, m.g), 1e-4),
             "{on:?}"
         );
     }
@@ -442,13 +455,13 @@ mod tests {
         // (63) e11 = [1, 0, 0]; (67) s11 = e11; (68) chi_12d = -(P11 + K11) e11 = -1.01;
         // (66) xbar'_12d = -1.01 / 0.5 = -2.02; (69) v_1d = [-2.02, 0, g].
         let v1 = [-2.02f32, 0.0, m.g];
-        let norm = libm::sqrtf(v1[0] * v1[0] + v1[2] * v1[2]);
+        let norm = bctt_math::sqrt(v1[0] * v1[0] + v1[2] * v1[2]);
         let a = out.attitude;
         assert!(close(a.t_d, m.m * norm, 1e-5), "{}", a.t_d); // 6.5077 N
         assert!(close(a.t_d, 6.5077, 1e-4));
         // Nonsingular (74) with psi_d = 0: phi_d = 0, theta_d = atan2(-2.02, g) = -0.20315.
         assert!(a.phi_d.abs() < 1e-7);
-        assert!(close(a.theta_d, libm::atan2f(-2.02, m.g), 1e-5));
+        assert!(close(a.theta_d, bctt_math::atan2(-2.02, m.g), 1e-5));
         assert!(close(a.theta_d, -0.203_15, 1e-4), "{}", a.theta_d);
         // The filter (66) moved by (1 - e^(-dt/0.5)) of the way to chi_12d, and the integral
         // of (67) by e11 dt.
@@ -468,8 +481,8 @@ mod tests {
         assert!(out.attitude.t_d <= cap * (1.0 + 1e-6), "{out:?}");
         assert!(out.saturated && !out.attitude.saturated);
         // The vertical tier gets 1.1 g, the rest goes sideways: a pitch toward +x.
-        let lateral = libm::sqrtf((cap / m.m).powi(2) - (1.1 * m.g).powi(2));
-        let theta = libm::atan2f(lateral, 1.1 * m.g);
+        let lateral = bctt_math::sqrt((cap / m.m).powi(2) - (1.1 * m.g).powi(2));
+        let theta = bctt_math::atan2(lateral, 1.1 * m.g);
         assert!((out.attitude.theta_d - theta).abs() < 1e-3, "{out:?}");
     }
 
@@ -482,7 +495,7 @@ mod tests {
         let mut u = V3::new(20.0, 0.0, 30.0);
         share_vertical_first(&mut u, 2.0 * g, a_max);
         assert!(close(u[2], 0.95 * a_max, 1e-5), "{u:?}");
-        let lateral = a_max * libm::sqrtf(1.0 - 0.95 * 0.95);
+        let lateral = a_max * bctt_math::sqrt(1.0 - 0.95 * 0.95);
         assert!(close(u[0], lateral, 1e-3), "{u:?}");
         assert!(close(u.norm(), a_max, 1e-5), "{u:?}");
     }
@@ -504,9 +517,9 @@ mod tests {
         next.hold(&prev);
         assert_eq!(next.int11, prev.int11);
         assert_eq!((next.l1, next.rho1), (0.5, 0.2));
-        assert!(next.is_finite());
+        assert!(next.sum().is_finite());
         next.mu1[1] = f32::NAN;
-        assert!(!next.is_finite());
+        assert!(!next.sum().is_finite());
     }
 
     #[test]

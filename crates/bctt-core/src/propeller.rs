@@ -8,7 +8,6 @@
 
 use crate::config::Gains;
 use crate::constraints::rotor_squares;
-use crate::io::finite;
 use crate::law::{decay, decay_only, smooth_sign, zoh4, Adaptive, CommandFilter, V3, V4};
 use crate::limits::Limits;
 use crate::model::NominalModel;
@@ -93,12 +92,9 @@ impl State {
         self.rho4 = decay_only(self.rho4, prev.rho4);
     }
 
-    /// Every value finite.
-    pub fn is_finite(&self) -> bool {
-        [self.xbar4, self.mu4, self.int4, self.z4]
-            .iter()
-            .all(|v| finite(v.as_slice()))
-            && finite(&[self.l4, self.rho4])
+    /// The sum of every value (see `position::State::sum`).
+    pub fn sum(&self) -> f32 {
+        self.xbar4.sum() + self.mu4.sum() + self.int4.sum() + self.z4.sum() + self.l4 + self.rho4
     }
 }
 
@@ -150,13 +146,14 @@ pub(crate) struct Output {
 /// `d4_hat' = lambda (d_4 - d4_hat)`: a first-order lag on `d_4` with no derivative of a
 /// measurement. (105) then subtracts `d4_hat`.
 #[inline(always)]
-pub(crate) fn step(
+pub(crate) fn step_into(
     k: &Consts,
     (g, m, observer): (&Gains, &NominalModel, Option<f32>),
     lim: &Limits,
     s: &State,
     inp: &Input,
-) -> (Output, State) {
+    next: &mut State,
+) -> Output {
     let Input {
         chi4,
         chi5,
@@ -166,7 +163,7 @@ pub(crate) fn step(
     let (chi4, t_d) = (*chi4, *t_d);
     let (p4, k4) = (V4::from(g.p4), V4::from(g.k4));
     let squares = rotor_squares(t_d, u3d, m.b, m.k, m.l);
-    let chi4d = squares.map(|q| libm::sqrtf(q.clamp(0.0, lim.w_max_sq)));
+    let chi4d = squares.map(|q| bctt_math::sqrt(q.clamp(0.0, lim.w_max_sq)));
     let e4 = chi4 - s.xbar4 - s.mu4; // (102)
     let y4 = s.xbar4 + s.mu4 - chi4d; // (103)
     let s4 = e4 + k4.component_mul(&s.int4); // (104)
@@ -194,7 +191,7 @@ pub(crate) fn step(
     let u4d = v4d.map(|v| sat(v, half4, half4)); // (49)
     let g4 = v4d.map(|v| sat_a(v, half4, half4)); // (95)
     let sigma4 = s4.dot(&th4);
-    let next = State {
+    *next = State {
         // (106): mu_4' = G_4 (g_4 - v_4d - mu_4), exact.
         mu4: zoh4(&s.mu4, k.mu_decay, &(g4 - v4d)),
         l4: k.l.next(s.l4, sigma4),
@@ -203,12 +200,25 @@ pub(crate) fn step(
         int4: s.int4 + e4 * k.dt,
         z4,
     };
-    let out = Output {
+    Output {
         squares,
         chi4d,
         u4d,
         saturated: u4d != v4d,
-    };
+    }
+}
+
+/// [`step_into`], returning the next state: the stage's tests call it.
+#[cfg(test)]
+pub(crate) fn step(
+    k: &Consts,
+    with: (&Gains, &NominalModel, Option<f32>),
+    lim: &Limits,
+    s: &State,
+    inp: &Input,
+) -> (Output, State) {
+    let mut next = *s;
+    let out = step_into(k, with, lim, s, inp, &mut next);
     (out, next)
 }
 

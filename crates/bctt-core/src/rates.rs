@@ -12,11 +12,11 @@ use crate::config::{
     Gains, Options, Priority, YAW_DESATURATION_ONSET_S, YAW_DESATURATION_RELEASE_S,
 };
 use crate::constraints::torque_levels;
-use crate::io::finite;
 use crate::law::{decay, decay_only, smooth_sign, zoh, zoh3, Adaptive, CommandFilter, V3};
 use crate::limits::Limits;
 use crate::model::NominalModel;
 use crate::sat::{sat, sat_a};
+use bctt_math::MinMax;
 
 /// The stage's constants, computed once from the configuration.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -109,11 +109,9 @@ impl State {
         self.rho3 = decay_only(self.rho3, prev.rho3);
     }
 
-    /// Every value finite.
-    pub fn is_finite(&self) -> bool {
-        finite(self.xbar3.as_slice())
-            && finite(self.mu3.as_slice())
-            && finite(&[self.l3, self.rho3, self.yaw_cut])
+    /// The sum of every value (see `position::State::sum`).
+    pub fn sum(&self) -> f32 {
+        self.xbar3.sum() + self.mu3.sum() + self.l3 + self.rho3 + self.yaw_cut
     }
 
     /// One period of [`crate::Options::yaw_desaturation`] `most` after the motor stage:
@@ -122,9 +120,9 @@ impl State {
     /// towards zero by `dt / YAW_DESATURATION_RELEASE_S`.
     pub fn desaturate_yaw(&mut self, top: bool, most: f32, dt: f32) {
         self.yaw_cut = if top {
-            (self.yaw_cut + dt / YAW_DESATURATION_ONSET_S).min(most)
+            (self.yaw_cut + dt / YAW_DESATURATION_ONSET_S).fmin(most)
         } else {
-            (self.yaw_cut - dt / YAW_DESATURATION_RELEASE_S).max(0.0)
+            (self.yaw_cut - dt / YAW_DESATURATION_RELEASE_S).fmax(0.0)
         };
     }
 }
@@ -154,7 +152,14 @@ pub(crate) struct Input {
 
 /// One period of (88)-(93) and (34)-(36): the output and the next state.
 #[inline(always)]
-pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) -> (Output, State) {
+pub(crate) fn step_into(
+    k: &Consts,
+    g: &Gains,
+    lim: &Limits,
+    s: &State,
+    x: &Input,
+    next: &mut State,
+) -> Output {
     let p3 = V3::from(g.p3);
     let (chi3, chi3d) = (&x.rates, &x.chi3d);
     let e3 = chi3 - s.xbar3 - s.mu3; // (89)
@@ -185,7 +190,7 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
     let u3d = V3::from_fn(|i, _| sat(v3d[i], 0.0, u3m[i]));
     let g3 = V3::from_fn(|i, _| sat_a(v3d[i], 0.0, u3m[i]));
     let sigma3 = s3.dot(&th3);
-    let next = State {
+    *next = State {
         // (93): mu_3' = G_3 (g_3 - v_3d - mu_3), exact per axis.
         mu3: V3::from_fn(|i, _| zoh(s.mu3[i], k.mu_decay[i], g3[i] - v3d[i])),
         l3: k.l.next(s.l3, sigma3),
@@ -193,10 +198,17 @@ pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) ->
         xbar3: zoh3(&s.xbar3, k.filter.decay, chi3d),
         yaw_cut: s.yaw_cut,
     };
-    let out = Output {
+    Output {
         u3d,
         saturated: core::array::from_fn(|i| u3d[i] != v3d[i]),
-    };
+    }
+}
+
+/// [`step_into`], returning the next state: the stage's tests call it.
+#[cfg(test)]
+pub(crate) fn step(k: &Consts, g: &Gains, lim: &Limits, s: &State, x: &Input) -> (Output, State) {
+    let mut next = *s;
+    let out = step_into(k, g, lim, s, x, &mut next);
     (out, next)
 }
 
@@ -240,7 +252,7 @@ mod tests {
         assert!(close(out.u3d[0], -0.015, 1e-4), "{out:?}");
         assert_eq!(out.saturated, [false; 3]);
         // (93): mu_3 = (1 - e^(-dt/Jx)) (g_3 - v_3d); g_3 = sat_a(v_3d; 0, u31m).
-        let u31m = 0.5 * m.l * (m.m * m.g).min(m.thrust_max() - m.m * m.g);
+        let u31m = 0.5 * m.l * (m.m * m.g).fmin(m.thrust_max() - m.m * m.g);
         let g3 = u31m * libm::tanhf(-0.015 / u31m);
         let expect = (1.0 - libm::expf(-DT / 0.015)) * (g3 + 0.015);
         assert!(
@@ -262,7 +274,7 @@ mod tests {
             &at_hover([100.0, 0.0, 0.0], &m),
         );
         let t_d = m.m * m.g;
-        let level = 0.5 * m.l * t_d.min(lim.t_max - t_d);
+        let level = 0.5 * m.l * t_d.fmin(lim.t_max - t_d);
         assert!(out.saturated[0], "{out:?}");
         assert!(close(out.u3d[0], -level, 1e-5), "{} vs {level}", out.u3d[0]);
     }
@@ -317,6 +329,6 @@ mod tests {
         assert!(close(cut, 0.3, 1e-3), "{cut}");
         periods(&mut s, release, false);
         assert_eq!(s.yaw_cut, 0.0, "all of it taken back");
-        assert!(s.is_finite());
+        assert!(s.sum().is_finite());
     }
 }

@@ -16,9 +16,9 @@ pub struct PaperTrajectory;
 
 impl Trajectory for PaperTrajectory {
     fn sample(&self, t: f32) -> Reference {
-        let (s1, c1) = libm::sincosf(0.1 * t);
-        let (s3, c3) = libm::sincosf(0.3 * t);
-        let (s2, c2) = libm::sincosf(0.2 * t);
+        let (s1, c1) = bctt_math::sincos(0.1 * t);
+        let (s3, c3) = bctt_math::sincos(0.3 * t);
+        let (s2, c2) = bctt_math::sincos(0.2 * t);
         let half_pi = core::f32::consts::FRAC_PI_2;
         Reference {
             position: [-2.0 * s1, c3, 2.0 * s2 + 3.0],
@@ -245,7 +245,7 @@ impl Trajectory for Lissajous {
         let mut r = Reference::hover(self.center, self.yaw);
         for i in 0..3 {
             let (a, w) = (self.amplitude[i], self.omega[i]);
-            let (s, c) = libm::sincosf(w * t + self.phase[i]);
+            let (s, c) = bctt_math::sincos(w * t + self.phase[i]);
             r.position[i] += a * s;
             r.velocity[i] = a * w * c;
             r.acceleration[i] = -a * w * w * s;

@@ -37,7 +37,7 @@
 //! close, as in the paper.
 
 use crate::config::Options;
-use crate::io::{finite, Reference};
+use crate::io::Reference;
 use crate::law::V3;
 
 /// The least unexplained motion of the reference in one period taken as a jump, m.
@@ -89,11 +89,9 @@ pub(crate) struct State {
 }
 
 impl State {
-    /// Every value finite.
-    pub fn is_finite(&self) -> bool {
-        finite(&core::array::from_fn::<f32, 12, _>(|i| {
-            self.z[i / 3][i % 3]
-        }))
+    /// The sum of every value (see `position::State::sum`).
+    pub fn sum(&self) -> f32 {
+        self.z.iter().flatten().fold(0.0, |a, x| a + x)
     }
 }
 
@@ -234,7 +232,7 @@ mod tests {
         let mut s = State::default();
         for n in 0..5000 {
             let t = n as f32 * DT;
-            let (sn, cs) = libm::sincosf(t);
+            let (sn, cs) = bctt_math::sincos(t);
             let r = Reference {
                 position: [cs, sn, 1.0],
                 velocity: [-sn, cs, 0.0],

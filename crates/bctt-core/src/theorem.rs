@@ -15,6 +15,7 @@
 //! accept them.
 
 use crate::config::Gains;
+use bctt_math::MinMax;
 
 /// Number of conditions checked.
 pub const CONDITIONS: usize = 23;
@@ -109,7 +110,7 @@ pub fn certificate(g: &Gains) -> Certificate {
         // or as the sign of the sliding dynamics).
         c(
             "K11, K12 > 0",
-            if min(&g.k11).min(min(&g.k12)) > 0.0 {
+            if min(&g.k11).fmin(min(&g.k12)) > 0.0 {
                 f32::INFINITY
             } else {
                 0.0
@@ -118,7 +119,7 @@ pub fn certificate(g: &Gains) -> Certificate {
         c("K2 > 0", if min(&g.k2) > 0.0 { f32::INFINITY } else { 0.0 }),
         c(
             "K4, K5 > 0",
-            if min(&g.k4).min(min(&g.k5)) > 0.0 {
+            if min(&g.k4).fmin(min(&g.k5)) > 0.0 {
                 f32::INFINITY
             } else {
                 0.0

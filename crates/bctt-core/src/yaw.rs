@@ -18,6 +18,7 @@
 
 use crate::config::YawYield;
 use crate::io::Reference;
+use bctt_math::MinMax;
 
 /// `T_d` at or above this fraction of the cap counts as the thrust at its cap for the yaw
 /// supervisor: the vertical-first sharing keeps `m |u_1d|` inside the cap, so the raw demand
@@ -149,7 +150,7 @@ impl Supervisor {
     fn offset_step(&self, y: &YawYield, dt: f32) -> f32 {
         self.offset
             .abs()
-            .min(y.reacquire_rate * dt)
+            .fmin(y.reacquire_rate * dt)
             .copysign(self.offset)
     }
 
@@ -233,7 +234,7 @@ impl Supervisor {
         } else if losing_s >= y.after_s {
             // A retry that is lost again before it has held waits twice as long.
             if retry.is_some() {
-                self.retry_s = (2.0 * self.retry_s).min(16.0 * y.retry_s);
+                self.retry_s = (2.0 * self.retry_s).fmin(16.0 * y.retry_s);
             }
             Phase::Yielded {
                 for_s: 0.0,

@@ -54,7 +54,7 @@ impl<const D: usize> Attitude<D> {
         // The rotation of one tick as the normalized quaternion `(1, w dt / 2)`: it differs
         // from the exact `(cos(a/2), sin(a/2) w/|w|)` by `a^3 / 48` rad for a turn of `a`, below
         // 1e-6 rad at the gyro's full scale over 1 ms (a = 0.035) and 3e-12 rad at 0.5 rad/s.
-        self.q *= Q::new_normalize(Quaternion::new(1.0, w[0], w[1], w[2]));
+        self.q *= crate::rot::normalize(Quaternion::new(1.0, w[0], w[1], w[2]));
         self.head = (self.head + 1) % D;
         self.past[self.head] = self.q;
         self.left = self.left.saturating_sub(1);
@@ -67,7 +67,7 @@ impl<const D: usize> Attitude<D> {
             return self.q;
         }
         let v = self.step * (-0.5 * f32::from(self.left) / f32::from(spread.max(1)));
-        self.q * Q::new_normalize(Quaternion::new(1.0, v[0], v[1], v[2]))
+        self.q * crate::rot::normalize(Quaternion::new(1.0, v[0], v[1], v[2]))
     }
 
     /// The attitude `ago` ticks back (`ago < D`).
@@ -88,10 +88,10 @@ impl<const D: usize> Attitude<D> {
     ) -> (V3, V3) {
         let (kp, ki) = gains;
         // The rotation, in body axes, that takes the estimate of that time to the measurement.
-        let e = (self.at(ago).inverse() * measured).scaled_axis();
+        let e = crate::rot::scaled_axis(&(self.at(ago).inverse() * measured));
         let fraction = 1.0 - libm::expf(-kp * interval_s);
         let turn = e * fraction;
-        let fix = Q::from_scaled_axis(turn);
+        let fix = crate::rot::from_scaled_axis(&turn);
         self.q *= fix;
         for q in &mut self.past {
             *q *= fix;

@@ -1,9 +1,16 @@
-//! Second-order Butterworth low-passes on vectors of samples: the coefficients from the
-//! `biquad` crate, computed once and shared by the channels of a bank, each channel a
+//! Second-order Butterworth low-passes on vectors of samples: the coefficients of the
+//! `biquad` crate's `Coefficients::from_params(Type::LowPass, ..)` (the audio-EQ cookbook's,
+//! operation for operation), computed once and shared by the channels of a bank, each channel a
 //! transposed direct form II (the crate's `DirectForm2Transposed::run`, step for step, with
 //! the five coefficients stored once per bank instead of once per channel).
+//!
+//! The coefficients are computed here rather than by the crate because the crate takes its
+//! sine and cosine from `num-traits`, which is the host's C library wherever some other crate
+//! turns on `num-traits/std` and `libm` on the MCU: the two gave different bits, and the
+//! estimator on the board then drifted from the SIL's. Here both are `bctt_math`'s.
 
-use biquad::{Coefficients, ToHertz, Type, Q_BUTTERWORTH_F32};
+/// The Butterworth quality factor, 1 / sqrt(2).
+const Q_BUTTERWORTH: f32 = core::f32::consts::FRAC_1_SQRT_2;
 
 /// Samples of the impulse response [`LowPass::noise_gain`] sums.
 const NOISE_GAIN_SAMPLES: usize = 2048;
@@ -21,15 +28,22 @@ impl<const N: usize> LowPass<N> {
     /// Cutoff `cutoff_hz` at a sample rate of `rate_hz`, each channel started at `start` (no
     /// transient at the first sample). `None` when the cutoff is not below the Nyquist rate.
     pub fn new(rate_hz: f32, cutoff_hz: f32, start: [f32; N]) -> Option<Self> {
-        let k = Coefficients::<f32>::from_params(
-            Type::LowPass,
-            rate_hz.hz(),
-            cutoff_hz.hz(),
-            Q_BUTTERWORTH_F32,
-        )
-        .ok()?;
+        let normalized = cutoff_hz / (rate_hz / 2.0);
+        if !(0.0..1.0).contains(&normalized) {
+            return None;
+        }
+        let (s, c) = bctt_math::sincos(core::f32::consts::PI * normalized);
+        let alpha = s / (2.0 * Q_BUTTERWORTH);
+        let div = 1.0 / (1.0 + alpha);
+        let b0 = (1.0 - c) / 2.0;
         let mut lp = Self {
-            c: [k.b0, k.b1, k.b2, k.a1, k.a2],
+            c: [
+                b0 * div,
+                (1.0 - c) * div,
+                b0 * div,
+                -2.0 * c * div,
+                (1.0 - alpha) * div,
+            ],
             s1: [0.0; N],
             s2: [0.0; N],
         };
@@ -53,7 +67,7 @@ impl<const N: usize> LowPass<N> {
             let h = h.unwrap_or(0.0);
             sum += h * h;
         }
-        libm::sqrtf(sum)
+        bctt_math::sqrt(sum)
     }
 
     /// Put every channel in the steady state of a constant input `x`.

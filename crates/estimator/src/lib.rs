@@ -4,9 +4,11 @@
 mod attitude;
 mod filter;
 mod position;
+mod rot;
 mod rotor;
 pub mod thrust;
 
+use bctt_math::MinMax;
 pub use rotor::RotorModel;
 
 use attitude::Attitude;
@@ -229,7 +231,7 @@ impl Config {
             LowPass::new(1.0 / self.dt_s, self.telemetry_cutoff_hz, [0.0]).ok_or(ConfigError {
                 field: "telemetry_cutoff_hz",
             })?;
-        let sigma = libm::sqrtf(noise * noise + step * step / 12.0);
+        let sigma = bctt_math::sqrt(noise * noise + step * step / 12.0);
         Ok(MOTOR_SPEED_MARGIN_SIGMAS * sigma * lp.noise_gain())
     }
 
@@ -252,7 +254,7 @@ impl Config {
             accel_noise: 0.5,
             accel_bias_walk: 0.01,
             accel_bias_initial: 0.1,
-            spread_ticks: libm::roundf(0.01 / dt_s).max(1.0) as u16,
+            spread_ticks: libm::roundf(0.01 / dt_s).fmax(1.0) as u16,
             position_noise: 0.01,
             attitude_noise: 0.005,
             gyro_noise: 0.01,
@@ -298,6 +300,11 @@ pub struct Estimator<const D: usize> {
 }
 
 fn check(v: &[f32], limit: f32, what: Input) -> Result<(), EstimateError> {
+    // One comparison a value on the way every tick takes (a NaN fails it too); which error it
+    // is only when one fails.
+    if v.iter().all(|x| x.abs() <= limit) {
+        return Ok(());
+    }
     if !v.iter().all(|x| x.is_finite()) {
         return Err(EstimateError::NonFinite(what));
     }
@@ -308,7 +315,7 @@ fn check(v: &[f32], limit: f32, what: Input) -> Result<(), EstimateError> {
 }
 
 fn quaternion(euler: &[f32; 3]) -> UnitQuaternion<f32> {
-    UnitQuaternion::from_euler_angles(euler[0], euler[1], euler[2])
+    rot::from_euler(euler)
 }
 
 impl<const D: usize> Estimator<D> {
@@ -435,10 +442,11 @@ impl<const D: usize> Estimator<D> {
         }
     }
 
+    #[inline(always)]
     fn estimate(&self, rates: &V3, motor: [f32; 4], specific_force: [f32; 3]) -> Estimate {
         let (p, v) = self.pos.output(&self.model);
         let q = self.att.output(self.cfg.spread_ticks);
-        let (roll, pitch, yaw) = (q * self.tilt_fix(&q, &specific_force)).euler_angles();
+        let [roll, pitch, yaw] = rot::euler_angles(&(q * self.tilt_fix(&q, &specific_force)));
         Estimate {
             position: p.into(),
             velocity: v.into(),
@@ -472,7 +480,7 @@ impl<const D: usize> Estimator<D> {
         // `2 atan(|v|/2)` instead of `|v|`, 0.3 % short at 0.2 rad and below f32's resolution
         // at the milliradians the tilt state holds.
         let half = f.cross(&c) * (-0.5 / f2);
-        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(1.0, half[0], half[1], half[2]))
+        rot::normalize(nalgebra::Quaternion::new(1.0, half[0], half[1], half[2]))
     }
 
     /// What the attitude filter's innovation `e` and turn (body axes, rad) at a fix, at the
@@ -484,7 +492,7 @@ impl<const D: usize> Estimator<D> {
         };
         position::Tilt {
             measured: c(&-e),
-            sigma: f.norm() * self.cfg.attitude_noise,
+            sigma: rot::norm(f) * self.cfg.attitude_noise,
             shift: c(turn),
         }
     }
@@ -504,7 +512,9 @@ impl<const D: usize> Estimator<D> {
             check(&p.position, POSE_FULL_SCALE, Input::Pose)?;
             check(&p.euler, 4.0 * core::f32::consts::PI, Input::Pose)?;
         }
-        let c = self.cfg;
+        // Borrowed, not copied: on the Cortex-M4F a copy of the configuration was a `memcpy` of
+        // a tenth of the tick.
+        let c = &self.cfg;
         let gyro = V3::from(imu.gyro);
         let rates = V3::from(self.gyro_lp.run(imu.gyro)) - self.att.bias;
         let specific_force = self.accel_lp.run(imu.accel);
@@ -512,8 +522,8 @@ impl<const D: usize> Estimator<D> {
         self.att.propagate(&gyro, c.dt_s);
         // The specific force of this tick's instant, rotated with this tick's attitude.
         let a = self.att.q * V3::from(imu.accel) - V3::new(0.0, 0.0, c.gravity);
-        let m = self.model;
-        self.pos.propagate(a, &m);
+        let m = &self.model;
+        self.pos.propagate(a, m);
         // Saturating: a source that never delivers a fix must not overflow the count (the
         // interval it gives then only grows, which the correction reads as a long gap).
         self.since_fix = self.since_fix.saturating_add(1);
@@ -528,7 +538,7 @@ impl<const D: usize> Estimator<D> {
                 .correct(&quaternion(&p.euler), ago, gains, interval, spread);
             let tilt = self.tilt_of(&then, &e, &turn, &V3::from(specific_force));
             self.pos
-                .correct(&p.position.into(), c.position_noise, &tilt, &m);
+                .correct(&p.position.into(), c.position_noise, &tilt, m);
             self.since_fix = 0;
         }
         match &mut self.thrust {

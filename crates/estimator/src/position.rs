@@ -34,7 +34,10 @@
 //! spread out, as EKF2's output predictor does with its time constant. The tilt term's step
 //! is spread with the attitude filter's.
 
-use nalgebra::{Matrix3, Matrix4, SMatrix, Vector2, Vector3, Vector4};
+use bctt_math::MinMax;
+#[cfg(test)]
+use nalgebra::SMatrix;
+use nalgebra::{Matrix3, Matrix4, Vector2, Vector3, Vector4};
 
 type V3 = Vector3<f32>;
 type V2 = Vector2<f32>;
@@ -127,12 +130,73 @@ fn upper4(m: &Matrix4<f32>) -> [f32; 10] {
 
 /// The input's noise `(pp, pv, vv)` on position and velocity, and the bias's walk `qb`, added
 /// to a predicted covariance whose first three states are `[p, v, b]`.
+#[cfg(test)]
 fn add_noise<const N: usize>(p: &mut SMatrix<f32, N, N>, (pp, pv, vv): (f32, f32, f32), qb: f32) {
     p[(0, 0)] += pp;
     p[(0, 1)] += pv;
     p[(1, 0)] += pv;
     p[(1, 1)] += vv;
     p[(2, 2)] += qb;
+}
+
+/// `F P F^T + Q` of the horizontal filter (position, velocity, bias, tilt term) on the upper
+/// triangle `c` of `P`, for `F = [[1, dt, -h, -h], [0, 1, -dt, -dt], [0, 0, 1, 0], [0, 0, 0, 1]]`
+/// (`h = dt^2 / 2`): the product's non-zero terms only, a quarter of the dense product's
+/// operations, and symmetric by construction.
+fn propagate4(
+    c: &[f32; 10],
+    dt: f32,
+    h: f32,
+    (qpp, qpv, qvv): (f32, f32, f32),
+    qb: f32,
+    qc: f32,
+) -> [f32; 10] {
+    let [p00, p01, p02, p03, p11, p12, p13, p22, p23, p33] = *c;
+    // A = F P, the rows that F changes.
+    let a00 = p00 + dt * p01 - h * p02 - h * p03;
+    let a01 = p01 + dt * p11 - h * p12 - h * p13;
+    let a02 = p02 + dt * p12 - h * p22 - h * p23;
+    let a03 = p03 + dt * p13 - h * p23 - h * p33;
+    let a11 = p11 - dt * p12 - dt * p13;
+    let a12 = p12 - dt * p22 - dt * p23;
+    let a13 = p13 - dt * p23 - dt * p33;
+    [
+        a00 + dt * a01 - h * a02 - h * a03 + qpp,
+        a01 - dt * a02 - dt * a03 + qpv,
+        a02,
+        a03,
+        a11 - dt * a12 - dt * a13 + qvv,
+        a12,
+        a13,
+        p22 + qb,
+        p23,
+        p33 + qc,
+    ]
+}
+
+/// `F P F^T + Q` of the vertical filter (position, velocity, bias) on the upper triangle `c`,
+/// for `F = [[1, dt, -h], [0, 1, -dt], [0, 0, 1]]`, as [`propagate4`].
+fn propagate3(
+    c: &[f32; 6],
+    dt: f32,
+    h: f32,
+    (qpp, qpv, qvv): (f32, f32, f32),
+    qb: f32,
+) -> [f32; 6] {
+    let [p00, p01, p02, p11, p12, p22] = *c;
+    let a00 = p00 + dt * p01 - h * p02;
+    let a01 = p01 + dt * p11 - h * p12;
+    let a02 = p02 + dt * p12 - h * p22;
+    let a11 = p11 - dt * p12;
+    let a12 = p12 - dt * p22;
+    [
+        a00 + dt * a01 - h * a02 + qpp,
+        a01 - dt * a02 + qpv,
+        a02,
+        a11 - dt * a12 + qvv,
+        a12,
+        p22 + qb,
+    ]
 }
 
 impl<const D: usize> Position<D> {
@@ -200,21 +264,8 @@ impl<const D: usize> Position<D> {
         self.inputs[self.head] = a;
         let h = 0.5 * dt * dt;
         let (qpp, qpv, qvv) = (h * h * m.qa, h * dt * m.qa, dt * dt * m.qa);
-        #[rustfmt::skip]
-        let f4 = Matrix4::new(
-            1.0, dt, -h, -h,
-            0.0, 1.0, -dt, -dt,
-            0.0, 0.0, 1.0, 0.0,
-            0.0, 0.0, 0.0, 1.0,
-        );
-        let mut p4 = f4 * sym4(&self.cov_h) * f4.transpose();
-        add_noise(&mut p4, (qpp, qpv, qvv), m.qb);
-        p4[(3, 3)] += m.qc;
-        self.cov_h = upper4(&p4);
-        let f3 = Matrix3::new(1.0, dt, -h, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
-        let mut p3 = f3 * sym3(&self.cov_v) * f3.transpose();
-        add_noise(&mut p3, (qpp, qpv, qvv), m.qb);
-        self.cov_v = upper3(&p3);
+        self.cov_h = propagate4(&self.cov_h, dt, h, (qpp, qpv, qvv), m.qb, m.qc);
+        self.cov_v = propagate3(&self.cov_v, dt, h, (qpp, qpv, qvv), m.qb);
         self.left = self.left.saturating_sub(1);
     }
 
@@ -245,7 +296,7 @@ impl<const D: usize> Position<D> {
         c4 -= k * c4.row(0);
         // In free fall the tilt moves no force: `sigma` is zero, and so may the variance be
         // (no process noise configured); the floor keeps the gain finite (it is then zero).
-        let k = c4.column(3) / (c4[(3, 3)] + tilt.sigma * tilt.sigma).max(f32::MIN_POSITIVE);
+        let k = c4.column(3) / (c4[(3, 3)] + tilt.sigma * tilt.sigma).fmax(f32::MIN_POSITIVE);
         self.gain_h(&k, tilt.measured - self.c.xy(), tilt.shift);
         c4 -= k * c4.row(3);
         self.cov_h = upper4(&c4);
@@ -269,5 +320,52 @@ impl<const D: usize> Position<D> {
         self.step_v = v - before_v;
         self.step_c = self.c - before_c;
         self.left = m.spread;
+    }
+}
+
+#[cfg(test)]
+mod propagation {
+    use super::*;
+
+    /// The structured products against the dense `F P F^T + Q` they replace, on covariances
+    /// of every scale the filter holds (f32 round-off of a few ulp of the largest term).
+    #[test]
+    fn the_structured_products_are_the_dense_ones() {
+        let (dt, h) = (1e-3f32, 0.5e-6f32);
+        let q = (1e-13f32, 2e-10f32, 3e-7f32);
+        for scale in [1e-6f32, 1e-3, 1.0, 10.0] {
+            let c4 =
+                [4.0, 0.3, -0.2, 0.1, 3.0, 0.25, -0.15, 2.0, 0.05, 1.5].map(|v: f32| v * scale);
+            #[rustfmt::skip]
+            let f4 = Matrix4::new(
+                1.0, dt, -h, -h,
+                0.0, 1.0, -dt, -dt,
+                0.0, 0.0, 1.0, 0.0,
+                0.0, 0.0, 0.0, 1.0,
+            );
+            let mut dense = f4 * sym4(&c4) * f4.transpose();
+            add_noise(&mut dense, q, 4e-9);
+            dense[(3, 3)] += 5e-9;
+            let want = upper4(&dense);
+            let got = propagate4(&c4, dt, h, q, 4e-9, 5e-9);
+            for (g, w) in got.iter().zip(&want) {
+                assert!(
+                    (g - w).abs() <= 4.0 * f32::EPSILON * 4.0 * scale,
+                    "{got:?} {want:?}"
+                );
+            }
+            let c3 = [4.0, 0.3, -0.2, 3.0, 0.25, 2.0].map(|v: f32| v * scale);
+            let f3 = Matrix3::new(1.0, dt, -h, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
+            let mut dense = f3 * sym3(&c3) * f3.transpose();
+            add_noise(&mut dense, q, 4e-9);
+            let want = upper3(&dense);
+            let got = propagate3(&c3, dt, h, q, 4e-9);
+            for (g, w) in got.iter().zip(&want) {
+                assert!(
+                    (g - w).abs() <= 4.0 * f32::EPSILON * 4.0 * scale,
+                    "{got:?} {want:?}"
+                );
+            }
+        }
     }
 }

@@ -5,6 +5,8 @@
 //! control period, so explicit Euler at the control rate is stable by a wide margin
 //! (`dt / tau` about 0.006 at 1 kHz).
 
+use bctt_math::MinMax;
+
 /// The rotor constants the estimate needs (from the vehicle's nominal model).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -32,8 +34,8 @@ impl RotorModel {
     /// The propeller speed that the motor speed `we` holds in steady state, rad/s: the
     /// non-negative root of `k w^2 + c w = torque(we)`.
     pub fn steady(&self, we: f32) -> f32 {
-        let t = self.torque(we).max(0.0);
-        2.0 * t / (self.c + libm::sqrtf(self.c * self.c + 4.0 * self.k * t))
+        let t = self.torque(we).fmax(0.0);
+        2.0 * t / (self.c + bctt_math::sqrt(self.c * self.c + 4.0 * self.k * t))
     }
 
     /// One explicit Euler step of `dt_s` from propeller speed `w` at motor speed `we`.

@@ -41,6 +41,7 @@
 
 use crate::filter::LowPass;
 use crate::RotorModel;
+use bctt_math::MinMax;
 
 /// The largest relative error of the nominal thrust (and drag) factor the filter may correct.
 pub const BOUND: f32 = 0.4;
@@ -179,9 +180,9 @@ impl Thrust {
             self.lp.shift(0, g * step);
             // In f32 the update can leave P indefinite along the ridge where only
             // theta / kappa is seen (a correlation within 1e-4 of 1): keep it a covariance.
-            self.p = (self.p - k0 * ph0).max(0.0);
-            d.p11 = (d.p11 - k1 * ph1).max(0.0);
-            let bound = libm::sqrtf(self.p * d.p11);
+            self.p = (self.p - k0 * ph0).fmax(0.0);
+            d.p11 = (d.p11 - k1 * ph1).fmax(0.0);
+            let bound = bctt_math::sqrt(self.p * d.p11);
             d.p01 = (d.p01 - k0 * ph1).clamp(-bound, bound);
         }
     }

@@ -65,6 +65,18 @@ fn failed<E: Error>(sensor: Sensor) -> impl Fn(E) -> SensingError {
     }
 }
 
+/// The rotor constants of (14)-(16) an estimator needs, from the controller's nominal model.
+pub fn rotor_model(m: &bctt_core::NominalModel) -> estimator::RotorModel {
+    estimator::RotorModel {
+        n: m.n,
+        r: m.r,
+        eta: m.eta,
+        k: m.k,
+        c: m.c,
+        ir: m.ir,
+    }
+}
+
 /// The estimate as the controller's measurement.
 pub fn measurement(e: &Estimate) -> Measurement {
     Measurement {
@@ -145,12 +157,13 @@ impl<I: Imu, P: PoseSource, M: MotorTelemetry, const D: usize> StateSource
         if since > self.timeout_ticks {
             return Err(SensingError::PoseLost);
         }
-        let e = self
-            .estimator
+        // The estimate is read where the estimator keeps it: on the Cortex-M4F moving the
+        // returned copy was a `memcpy` a tick.
+        self.estimator
             .step(&imu, fix.as_ref(), &tel)
             .map_err(SensingError::Refused)?;
         self.since_fix = since;
-        Ok(measurement(&e))
+        Ok(measurement(self.estimator.last()))
     }
 
     fn thrust_factor(&self) -> Option<f32> {

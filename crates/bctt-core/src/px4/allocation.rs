@@ -7,6 +7,7 @@
 //! only), then roll, then pitch. Yaw is added last, desaturated along yaw with the upper bound
 //! raised by 15 % of the range, and thrust reduced again if need be: yaw is given up first.
 
+use bctt_math::MinMax;
 use nalgebra::{Matrix4, Vector3, Vector4};
 
 /// `MINIMUM_YAW_MARGIN`: the share of the range yaw may use past the top.
@@ -89,10 +90,10 @@ fn normalization(mix: &Matrix4<f32>) -> [f32; 4] {
         if n == 0 {
             1.0
         } else {
-            libm::sqrtf(mix.column(j).norm_squared() / (n as f32 / 2.0))
+            bctt_math::sqrt(mix.column(j).norm_squared() / (n as f32 / 2.0))
         }
     };
-    let roll_pitch = rp(0).max(rp(1));
+    let roll_pitch = rp(0).fmax(rp(1));
     let yaw = mix.column(2).max();
     let n = mix
         .column(3)
@@ -118,8 +119,8 @@ fn desaturation_gain(sp: &Vector4<f32>, d: &Vector4<f32>, top: f32) -> f32 {
         for bound in [0.0, top] {
             if (bound == 0.0 && sp[i] < 0.0) || (bound == top && sp[i] > top) {
                 let k = (bound - sp[i]) / d[i];
-                k_min = k_min.min(k);
-                k_max = k_max.max(k);
+                k_min = k_min.fmin(k);
+                k_max = k_max.fmax(k);
             }
         }
     }
@@ -141,10 +142,10 @@ fn desaturate(sp: &mut Vector4<f32>, d: &Vector4<f32>, reduce_only: bool, top: f
 /// The mixer module's thrust model: the actuator output `u` whose thrust
 /// `f u^2 + (1 - f) u` is `t` (0..1), `f` = `THR_MDL_FAC`.
 pub(crate) fn thrust_to_output(t: f32, f: f32) -> f32 {
-    let t = t.max(0.0);
+    let t = t.fmax(0.0);
     if f > f32::EPSILON {
         let a = (1.0 - f) / (2.0 * f);
-        -a + libm::sqrtf(a * a + t / f)
+        -a + bctt_math::sqrt(a * a + t / f)
     } else {
         t
     }

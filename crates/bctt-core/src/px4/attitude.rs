@@ -43,9 +43,9 @@ impl AttitudeGains {
 
 /// The body-to-earth quaternion of roll, pitch, yaw (rad): `R_z(psi) R_y(theta) R_x(phi)`.
 pub(crate) fn from_euler(euler: &[f32; 3]) -> Quaternion<f32> {
-    let (sr, cr) = libm::sincosf(0.5 * euler[0]);
-    let (sp, cp) = libm::sincosf(0.5 * euler[1]);
-    let (sy, cy) = libm::sincosf(0.5 * euler[2]);
+    let (sr, cr) = bctt_math::sincos(0.5 * euler[0]);
+    let (sp, cp) = bctt_math::sincos(0.5 * euler[1]);
+    let (sy, cy) = bctt_math::sincos(0.5 * euler[2]);
     Quaternion::new(
         cr * cp * cy + sr * sp * sy,
         sr * cp * cy - cr * sp * sy,
@@ -85,7 +85,7 @@ pub(crate) fn between(src: &Vector3<f32>, dst: &Vector3<f32>) -> Quaternion<f32>
         cr = src.cross(&axis);
         0.0
     } else {
-        dt + libm::sqrtf(src.norm_squared() * dst.norm_squared())
+        dt + bctt_math::sqrt(src.norm_squared() * dst.norm_squared())
     };
     Quaternion::new(w, cr.x, cr.y, cr.z).normalize()
 }
@@ -93,7 +93,7 @@ pub(crate) fn between(src: &Vector3<f32>, dst: &Vector3<f32>) -> Quaternion<f32>
 /// `ControlMath::bodyzToAttitude`: the attitude whose body z axis is `body_z` (unit, earth
 /// axes) and whose x axis points along `yaw` (rad) as nearly as that allows.
 pub(crate) fn thrust_to_attitude(body_z: &Vector3<f32>, yaw: f32) -> Quaternion<f32> {
-    let (s, c) = libm::sincosf(yaw);
+    let (s, c) = bctt_math::sincos(yaw);
     let y_c = Vector3::new(-s, c, 0.0);
     let mut body_x = y_c.cross(body_z);
     if body_z.z < 0.0 {
@@ -140,10 +140,10 @@ pub(crate) fn rate_setpoint(
     dyaw.k = dyaw.k.clamp(-1.0, 1.0);
     let w = g.yaw_weight;
     let scaled = Quaternion::new(
-        libm::cosf(w * libm::acosf(dyaw.w)),
+        bctt_math::cos(w * bctt_math::acos(dyaw.w)),
         0.0,
         0.0,
-        libm::sinf(w * libm::asinf(dyaw.k)),
+        bctt_math::sin(w * bctt_math::asin(dyaw.k)),
     );
     let qd = qd_red * scaled;
     let qe = canonical(q.conjugate() * qd);

@@ -87,7 +87,7 @@ impl LowPass2 {
             pass: true,
         };
         if cutoff_hz > 0.0 && cutoff_hz < 0.5 * sample_hz {
-            let ohm = libm::tanf(core::f32::consts::PI * cutoff_hz / sample_hz);
+            let ohm = bctt_math::tan(core::f32::consts::PI * cutoff_hz / sample_hz);
             let cos_q = core::f32::consts::FRAC_1_SQRT_2;
             let c = 1.0 + 2.0 * cos_q * ohm + ohm * ohm;
             f.b0 = ohm * ohm / c;
@@ -170,7 +170,7 @@ mod tests {
         let mut f = LowPass2::new(40.0, DT);
         let mut peak = 0.0f32;
         for n in 0..4000 {
-            let y = f.update(libm::sinf(
+            let y = f.update(bctt_math::sin(
                 2.0 * core::f32::consts::PI * 40.0 * n as f32 * DT,
             ));
             if n > 2000 {

@@ -50,6 +50,7 @@ use crate::io::{Measurement, Reference, Signal, StepError};
 use crate::model::NominalModel;
 use allocation::Mixer;
 use attitude::AttitudeGains;
+use bctt_math::MinMax;
 use filter::LowPass2;
 use nalgebra::{Quaternion, Vector3};
 pub use params::{ParamError, Px4Params};
@@ -188,7 +189,7 @@ impl Px4 {
             w_max: model.w_max,
             rotor_thrust_max: model.b * model.w_max * model.w_max,
             u_dead: model.u_dead,
-            v_full: (model.u_dead + full).min(model.u_max),
+            v_full: (model.u_dead + full).fmin(model.u_max),
             v_top: model.u_max,
             hover,
         })
@@ -314,13 +315,13 @@ impl Px4 {
         let (t, unallocated) = self.mixer.allocate(&torque, collective);
         self.rate.set_unallocated(&unallocated);
         let outputs =
-            t.map(|ti| allocation::thrust_to_output(ti, self.params.thr_mdl_fac).min(1.0));
-        let top = self.v_full.min(self.v_top);
+            t.map(|ti| allocation::thrust_to_output(ti, self.params.thr_mdl_fac).fmin(1.0));
+        let top = self.v_full.fmin(self.v_top);
         let voltages = outputs.map(|u| {
             if top > self.u_dead {
                 self.u_dead + u * (top - self.u_dead)
             } else {
-                top.max(0.0)
+                top.fmax(0.0)
             }
         });
         Px4Command {
@@ -344,7 +345,7 @@ impl Px4 {
 
     /// The propeller speeds the allocation asks for, rad/s: `sqrt(t_i) w^m`.
     pub fn propeller_speeds(&self, cmd: &Px4Command) -> [f32; 4] {
-        cmd.rotor_thrusts.map(|t| libm::sqrtf(t) * self.w_max)
+        cmd.rotor_thrusts.map(|t| bctt_math::sqrt(t) * self.w_max)
     }
 }
 
@@ -352,9 +353,9 @@ impl Px4 {
 fn euler_of(q: &Quaternion<f32>) -> [f32; 3] {
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
     [
-        libm::atan2f(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
-        libm::asinf((2.0 * (w * y - z * x)).clamp(-1.0, 1.0)),
-        libm::atan2f(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
+        bctt_math::atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
+        bctt_math::asin((2.0 * (w * y - z * x)).clamp(-1.0, 1.0)),
+        bctt_math::atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
     ]
 }
 
@@ -367,13 +368,14 @@ pub fn static_thrust(model: &NominalModel, u: f32) -> f32 {
     let a = model.ra * model.n * model.r / model.cm;
     let b = model.ce * model.eta;
     let we = if a > 0.0 {
-        (-b + libm::sqrtf(b * b + 4.0 * a * v)) / (2.0 * a)
+        (-b + bctt_math::sqrt(b * b + 4.0 * a * v)) / (2.0 * a)
     } else {
         v / b
     };
     // u_4(w_e) = n r w_e^2 / eta = k w^2 + c w.
     let load = model.n * model.r * we * we / model.eta;
-    let w = (-model.c + libm::sqrtf(model.c * model.c + 4.0 * model.k * load)) / (2.0 * model.k);
+    let w =
+        (-model.c + bctt_math::sqrt(model.c * model.c + 4.0 * model.k * load)) / (2.0 * model.k);
     (w / model.w_max) * (w / model.w_max)
 }
 
@@ -476,10 +478,14 @@ mod tests {
         for k in 0..200 {
             let s = k as f32;
             let mut meas = Measurement::at_rest([0.0; 3], 0.0, 0.0);
-            meas.position = [libm::sinf(s) * 50.0, libm::cosf(s) * 30.0, s - 100.0];
-            meas.velocity = [libm::sinf(3.0 * s) * 20.0, 0.0, libm::cosf(s) * 9.0];
-            meas.euler = [libm::sinf(s) * 1.4, libm::cosf(2.0 * s) * 1.4, s];
-            meas.rates = [libm::sinf(5.0 * s) * 30.0, 0.0, -10.0];
+            meas.position = [
+                bctt_math::sin(s) * 50.0,
+                bctt_math::cos(s) * 30.0,
+                s - 100.0,
+            ];
+            meas.velocity = [bctt_math::sin(3.0 * s) * 20.0, 0.0, bctt_math::cos(s) * 9.0];
+            meas.euler = [bctt_math::sin(s) * 1.4, bctt_math::cos(2.0 * s) * 1.4, s];
+            meas.rates = [bctt_math::sin(5.0 * s) * 30.0, 0.0, -10.0];
             let cmd = c.step(&meas, &Reference::hover([0.0; 3], 0.3)).unwrap();
             for v in cmd.voltages {
                 assert!((0.0..=11.0).contains(&v), "{v}");

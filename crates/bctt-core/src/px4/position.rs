@@ -9,6 +9,7 @@
 
 use super::filter::Derivative;
 use super::params::{Px4Params, G};
+use bctt_math::MinMax;
 use nalgebra::{Vector2, Vector3};
 
 /// What the position stage needs of the parameters, in SI units.
@@ -41,7 +42,7 @@ impl PositionGains {
             vel_max_down: p.mpc_z_vel_max_dn,
             tilt_max: p.mpc_tiltmax_air.to_radians(),
             // PositionControl::setThrustLimits: a tiny least thrust to keep a direction.
-            thr_min: p.mpc_thr_min.max(1e-3),
+            thr_min: p.mpc_thr_min.fmax(1e-3),
             thr_max: p.mpc_thr_max,
             thr_xy_margin: p.mpc_thr_xy_marg,
             hover,
@@ -85,7 +86,7 @@ pub(crate) fn constrain_xy(v0: Vector2<f32>, v1: Vector2<f32>, max: f32) -> Vect
     let u1 = v1.normalize();
     let m = u1.dot(&v0);
     let c = v0.dot(&v0) - max * max;
-    let s = -m + libm::sqrtf(m * m - c);
+    let s = -m + bctt_math::sqrt(m * m - c);
     v0 + u1 * s
 }
 
@@ -131,12 +132,13 @@ impl Position {
         // Vertical priority, keeping a horizontal margin.
         let xy = thr.xy();
         let xy_norm = xy.norm();
-        let allocated_xy = xy_norm.min(g.thr_xy_margin);
-        let z_max = libm::sqrtf((g.thr_max * g.thr_max - allocated_xy * allocated_xy).max(0.0));
-        thr.z = thr.z.min(z_max);
+        let allocated_xy = xy_norm.fmin(g.thr_xy_margin);
+        let z_max =
+            bctt_math::sqrt((g.thr_max * g.thr_max - allocated_xy * allocated_xy).fmax(0.0));
+        thr.z = thr.z.fmin(z_max);
         let xy_max_sq = g.thr_max * g.thr_max - thr.z * thr.z;
         let xy_max = if xy_max_sq > 0.0 {
-            libm::sqrtf(xy_max_sq)
+            bctt_math::sqrt(xy_max_sq)
         } else {
             0.0
         };
@@ -165,14 +167,14 @@ pub(crate) fn acceleration_to_thrust(acc_sp: &Vector3<f32>, g: &PositionGains) -
     let mut body_z = Vector3::new(acc_sp.x, acc_sp.y, G).normalize();
     limit_tilt(&mut body_z, g.tilt_max);
     let collective = g.hover * (1.0 + acc_sp.z / G) / body_z.z;
-    body_z * collective.max(g.thr_min)
+    body_z * collective.fmax(g.thr_min)
 }
 
 /// `ControlMath::limitTilt`: turn the unit vector `body_z` toward the vertical until it leans
 /// at most `tilt_max` (rad).
 pub(crate) fn limit_tilt(body_z: &mut Vector3<f32>, tilt_max: f32) {
     let dot = body_z.z.clamp(-1.0, 1.0);
-    let angle = libm::acosf(dot);
+    let angle = bctt_math::acos(dot);
     if angle <= tilt_max {
         return;
     }
@@ -183,7 +185,7 @@ pub(crate) fn limit_tilt(body_z: &mut Vector3<f32>, tilt_max: f32) {
         *body_z = Vector3::z();
         return;
     }
-    let (s, c) = libm::sincosf(tilt_max);
+    let (s, c) = bctt_math::sincos(tilt_max);
     *body_z = Vector3::z() * c + rejection / n * s;
 }
 
@@ -235,7 +237,7 @@ mod tests {
         let g = gains();
         let acc = Vector3::new(3.0 * G, 0.0, 0.0);
         let thr = acceleration_to_thrust(&acc, &g);
-        let tilt = libm::atan2f(thr.x, thr.z);
+        let tilt = bctt_math::atan2(thr.x, thr.z);
         assert!((tilt - core::f32::consts::FRAC_PI_4).abs() < 1e-5, "{tilt}");
         // Projected: hover / cos(45 deg).
         assert!((thr.norm() - 0.5 * core::f32::consts::SQRT_2).abs() < 1e-5);
@@ -252,7 +254,7 @@ mod tests {
             acceleration: Vector3::new(0.0, 0.0, 30.0),
         };
         let thr = p.update(&sp, &Vector3::zeros(), &Vector3::zeros(), DT);
-        let z_max = libm::sqrtf(1.0 - 0.3 * 0.3);
+        let z_max = bctt_math::sqrt(1.0 - 0.3 * 0.3);
         assert!((thr.z - z_max).abs() < 1e-6, "{thr}");
         assert!((thr.xy().norm() - 0.3).abs() < 1e-5, "{thr}");
     }

@@ -3,6 +3,7 @@
 //! the allocator reports saturated, and limited. The output is normalized torque (1 = the
 //! allocator's full authority on that axis, see [`super`]).
 
+use bctt_math::MinMax;
 use nalgebra::Vector3;
 
 /// The rate stage's parameters: P, I, D already multiplied by `MC_*RATE_K`.
@@ -58,13 +59,13 @@ impl Rate {
         for i in 0..3 {
             let mut e = error[i];
             if self.saturated_positive[i] {
-                e = e.min(0.0);
+                e = e.fmin(0.0);
             }
             if self.saturated_negative[i] {
-                e = e.max(0.0);
+                e = e.fmax(0.0);
             }
             let f = e / I_FACTOR_RATE;
-            let factor = (1.0 - f * f).max(0.0);
+            let factor = (1.0 - f * f).fmax(0.0);
             let next = self.integral[i] + factor * g.i[i] * e * dt;
             if next.is_finite() {
                 self.integral[i] = next.clamp(-g.int_lim[i], g.int_lim[i]);
