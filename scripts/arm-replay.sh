@@ -4,6 +4,8 @@
 #   arm_replay_ticks, host_hash, arm_hash          the stream and both output hashes
 #   arm_tick_instructions, arm_bctt_instructions   Thumb-2 instructions per tick (QEMU icount,
 #                                                  SysTick calibrated on a loop of known length)
+#   arm_step_instructions                          the controller step alone, without the
+#                                                  identifications after it
 #   arm_tick_instructions_max                      the longest tick of the replay, likewise
 #   arm_stack_bytes                                stack high-water mark of the replay image
 #   arm_flash_bytes, arm_ram_bytes                 of the image that is flashed: vector table,
@@ -54,6 +56,7 @@ echo "arm_hash $arm_hash"
 echo "arm_systick_per_kinsn $(get systick_per_kinsn "$work/arm.txt")"
 echo "arm_tick_instructions $(get tick_instructions "$work/arm.txt")"
 echo "arm_bctt_instructions $(get bctt_instructions "$work/arm.txt")"
+echo "arm_step_instructions $(get step_instructions "$work/arm.txt")"
 echo "arm_tick_instructions_max $(get tick_instructions_max "$work/arm.txt")"
 echo "arm_stack_bytes $stack"
 echo "arm_flash_bytes $((flash_vt + flash_text + flash_ro + flash_data))"

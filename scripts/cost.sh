@@ -37,11 +37,12 @@ echo "nostd_bss_bytes $bss"
 # On the MCU: the replay of a recorded SIL flight on the emulated STM32F405 (scripts/arm-replay.sh),
 # bit-identical to the host or nothing is printed and the script fails. The tick a flight runs:
 # a mocap flight's sensor samples through the estimator and the BCTTC.
-bash scripts/arm-replay.sh 10000 sensors | grep -E '^arm_(tick|bctt)_instructions(_max)? |^arm_(flash|ram|stack)_bytes |_hash '
+bash scripts/arm-replay.sh 10000 sensors | grep -E '^arm_(tick|bctt|step)_instructions(_max)? |^arm_(flash|ram|stack)_bytes |_hash '
 # The same loop fed the true state (the paper's assumption): no estimator in the tick.
 bash scripts/arm-replay.sh | awk '
   $1 == "arm_tick_instructions" { print "arm_state_tick_instructions", $2 }
   $1 == "arm_bctt_instructions" { print "arm_state_bctt_instructions", $2 }
+  $1 == "arm_step_instructions" { print "arm_state_step_instructions", $2 }
   $1 == "arm_tick_instructions_max" { print "arm_state_tick_instructions_max", $2 }
   $1 == "arm_hash" { print "arm_state_hash", $2 }'
 # PX4's cascade on the same records, its hash checked against the host's likewise.

@@ -312,14 +312,14 @@ fn d2_off_on_mocap(gains: &[&str]) -> (f64, f64) {
 }
 
 /// The README's figures of that batch, each seeded and deterministic: with the default,
-/// `robust-id`, every flight completes and 195 track; with `robust` 199 complete and 186
-/// track. Before the speed margin (`firmware_sim::sim::controller_model`) they were 200 and
+/// `robust-id`, every flight completes and 193 track; with `robust` 199 complete and 184
+/// track (195 and 186 on `libm`'s trigonometry, before the f32 mathematics). Before the speed margin (`firmware_sim::sim::controller_model`) they were 200 and
 /// 197, and 200 and 191 (`tuned`: 39 complete). Exact: the batch is seeded, and which flights
 /// fail to track moves with the last bits of the estimate.
 #[test]
 fn robust_and_the_default_fly_the_physical_disturbances_on_sensors() {
-    assert_eq!(d2_off_on_mocap(&["--gains", "robust"]), (0.995, 0.93));
-    assert_eq!(d2_off_on_mocap(&[]), (1.0, 0.975));
+    assert_eq!(d2_off_on_mocap(&["--gains", "robust"]), (0.995, 0.92));
+    assert_eq!(d2_off_on_mocap(&[]), (1.0, 0.965));
 }
 
 /// The paper flight with every disturbance at full size completes, at the README's IAE, with
@@ -331,7 +331,7 @@ fn the_default_completes_the_paper_flight() {
     assert_eq!(v["gains"], "robust-id");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
     // The README prints two decimals.
-    for (a, want) in [("x", 5.06), ("y", 10.71), ("z", 9.63)] {
+    for (a, want) in [("x", 5.00), ("y", 10.88), ("z", 9.58)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }
 }
@@ -342,7 +342,7 @@ fn robust_completes_the_paper_flight() {
     assert_eq!(code, 0, "{v}");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
     // The README prints two decimals.
-    for (a, want) in [("x", 5.40), ("y", 10.71), ("z", 11.94)] {
+    for (a, want) in [("x", 5.56), ("y", 10.54), ("z", 11.91)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }
 }

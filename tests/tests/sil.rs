@@ -368,14 +368,20 @@ fn tuned_tracks_yaw_without_disturbances() {
     }
 }
 
-/// `margin --gains tuned`: it survives d2 and d3 at every scale of the grid up to full size.
+/// `margin --gains tuned`: it survived d2 and d3 at every scale of the grid up to full size on
+/// `libm`'s trigonometry, and survives to 0.572 of full size on the f32 mathematics, whose
+/// results differ from `libm`'s in the last bits: `tuned`, chosen on one flight, is fragile in
+/// that way (`docs/ERRATA.md`, "Gain design"). Seeded and deterministic; the default survives
+/// every scale on both.
 #[test]
-fn tuned_survives_every_scale() {
+fn tuned_survival_moves_with_round_off() {
     let (code, v) = json(&["margin", "--gains", "tuned", "--json"]);
     assert_eq!(code, 0, "{v}");
+    let survive = v["survive"].as_f64().unwrap();
+    assert!((survive - 0.571875).abs() < 1e-9, "{v}");
+    let (code, v) = json(&["margin", "--json"]);
+    assert_eq!(code, 0, "{v}");
     assert_eq!(v["survive"].as_f64().unwrap(), 1.0, "{v}");
-    let flown = v["survive_flown"].as_array().unwrap();
-    assert_eq!(flown.len(), 21, "the whole grid, no bisection: {v}");
 }
 
 #[test]

@@ -17,7 +17,8 @@
 //! `systick_per_kinsn` (SysTick counts per 1000 instructions), `tick_instructions` and
 //! `bctt_instructions` (mean per tick: the whole flight-loop tick, `FlightLoop::tick`, without
 //! the replay's loading of the record and hashing of the outputs; and the controller's step
-//! with the identifications that follow it, `FlightController::observe`),
+//! with the identifications that follow it, `FlightController::observe`), `step_instructions`
+//! (the step alone, `FlightController::control`),
 //! `tick_instructions_max` (the longest tick of the replay), `stack_bytes` (the high-water
 //! mark).
 //!
@@ -135,10 +136,12 @@ fn calibrate() -> u64 {
     counts * 1000 / (2 * u64::from(CALIBRATION_ITERATIONS))
 }
 
-/// The controller, with the SysTick counts of its steps.
+/// The controller, with the SysTick counts of its steps and of its steps with the
+/// identifications after them.
 struct Timed<C> {
     inner: C,
     counts: u64,
+    step_counts: u64,
 }
 
 impl<C: FlightController> FlightController for Timed<C> {
@@ -149,7 +152,9 @@ impl<C: FlightController> FlightController for Timed<C> {
     ) -> Result<ControlOutput, bctt_core::StepError> {
         let t0 = SYST::get_current();
         let out = self.inner.control(meas, reference);
-        self.counts += u64::from(elapsed(t0, SYST::get_current()));
+        let counts = u64::from(elapsed(t0, SYST::get_current()));
+        self.counts += counts;
+        self.step_counts += counts;
         out
     }
 
@@ -228,6 +233,7 @@ pub fn run() -> ! {
             Timed {
                 inner: bctt,
                 counts: 0,
+                step_counts: 0,
             },
             core::array::from_fn(MemEsc),
             src,
@@ -286,6 +292,10 @@ pub fn run() -> ! {
     hprintln!(
         "bctt_instructions {}",
         per_tick(replay.flight.controller().counts)
+    );
+    hprintln!(
+        "step_instructions {}",
+        per_tick(replay.flight.controller().step_counts)
     );
     hprintln!("stack_bytes {}", crate::stack::high_water_bytes());
     exit(debug::EXIT_SUCCESS)

@@ -163,7 +163,7 @@ impl State {
 
 /// The BCTTC controller: a validated [`Config`], its stages' constants, the supply-dependent
 /// limits, and the state.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct Bctt {
     config: Config,
     k: Consts,
@@ -188,6 +188,27 @@ pub struct Bctt {
     emf: Option<emf::Identifier>,
     /// The drag identification when on.
     drag: Option<drag::Identifier>,
+}
+
+impl core::fmt::Debug for Bctt {
+    /// As a derived `Debug` with one `state`, the one the next step starts from (the spare slot
+    /// does not count, as for [`PartialEq`]).
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Bctt")
+            .field("config", &self.config)
+            .field("k", &self.k)
+            .field("lim", &self.lim)
+            .field("state", self.state())
+            .field("b_nominal", &self.b_nominal)
+            .field("thrust_factor", &self.thrust_factor)
+            .field("k_nominal", &self.k_nominal)
+            .field("drag_factor", &self.drag_factor)
+            .field("ce_nominal", &self.ce_nominal)
+            .field("back_emf_factor", &self.back_emf_factor)
+            .field("emf", &self.emf)
+            .field("drag", &self.drag)
+            .finish()
+    }
 }
 
 impl PartialEq for Bctt {
@@ -514,21 +535,24 @@ struct Stages<'a> {
 }
 
 impl Stages<'_> {
-    /// The reference the stages track when it differs from `raw` (`None`: `raw` itself), and the
-    /// setpoint shaper's next state. The shaper, when on, comes ahead of the cascade; while a
+    /// The reference the stages track when it differs from `raw` (`None`: `raw` itself); the
+    /// setpoint shaper's next state goes to `next`. The shaper, when on, comes ahead of the cascade; while a
     /// thrust yield is being taken back at a rate, the reference yaw is turned back from where
     /// yaw was ([`crate::YawYield::reacquire_rate`]).
     #[inline(always)]
-    fn shape(&self, raw: &Reference) -> (Option<Reference>, shaper::State) {
+    fn shape(&self, raw: &Reference, next: &mut shaper::State) -> Option<Reference> {
         let s = self.s;
-        let (mut shaped, shaper) = match &self.k.shaper {
-            Some(ks) => shaper::step(ks, &s.shaper, raw),
-            None => (None, s.shaper),
+        let mut shaped = match &self.k.shaper {
+            Some(ks) => shaper::step_into(ks, &s.shaper, raw, next),
+            None => {
+                *next = s.shaper;
+                None
+            }
         };
         if let (Some(y), true) = (&self.config.options().yaw_yield, s.yaw.turning()) {
             s.yaw.turn(y, shaped.get_or_insert(*raw), self.config.dt());
         }
-        (shaped, shaper)
+        shaped
     }
 
     /// The cascade; pure but for `next`: reads the stages, writes the next state into `next`
@@ -536,7 +560,7 @@ impl Stages<'_> {
     #[inline(always)]
     fn compute(&self, next: &mut State, meas: &Measurement, raw: &Reference) -> Command {
         let (k, lim, s) = (self.k, self.lim, self.s);
-        let (shaped, shaper) = self.shape(raw);
+        let shaped = self.shape(raw, &mut next.shaper);
         let (g, opt) = (self.config.gains(), self.config.options());
         let reference = shaped.as_ref().unwrap_or(raw);
         let yielded = s.yaw.yielded();
@@ -586,7 +610,6 @@ impl Stages<'_> {
             propeller: d.saturated,
             voltage: e.saturated,
         };
-        next.shaper = shaper;
         next.yaw = s.yaw;
         self.hold(next, &saturation, &e, yielded);
         if let Some(y) = &opt.yaw_yield {

@@ -110,9 +110,14 @@ fn minmod(a: f32, b: f32) -> f32 {
 /// One period: the reference the stages see when it differs from `r` (`None`: `r` itself),
 /// and the next state.
 #[inline(always)]
-pub(crate) fn step(k: &Consts, s: &State, r: &Reference) -> (Option<Reference>, State) {
+pub(crate) fn step_into(
+    k: &Consts,
+    s: &State,
+    r: &Reference,
+    next: &mut State,
+) -> Option<Reference> {
     let (p, v) = (V3::from(r.position), V3::from(r.velocity));
-    let mut next = State {
+    *next = State {
         last: [p, v],
         primed: true,
         ..*s
@@ -130,7 +135,7 @@ pub(crate) fn step(k: &Consts, s: &State, r: &Reference) -> (Option<Reference>, 
         }
     }
     if !next.active {
-        return (None, next);
+        return None;
     }
     let [z1, z2, z3, z4] = next.z;
     let [w, w2, w3] = k.w;
@@ -153,7 +158,15 @@ pub(crate) fn step(k: &Consts, s: &State, r: &Reference) -> (Option<Reference>, 
         next.z = [V3::zeros(); 4];
         next.active = false;
     }
-    (Some(out), next)
+    Some(out)
+}
+
+/// [`step_into`], returning the next state: the stage's tests call it.
+#[cfg(test)]
+pub(crate) fn step(k: &Consts, s: &State, r: &Reference) -> (Option<Reference>, State) {
+    let mut next = *s;
+    let out = step_into(k, s, r, &mut next);
+    (out, next)
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@
 //! under NED, which turns pitch and yaw by pi about x on both sides of the law and leaves it
 //! unchanged.
 
+use super::Norms;
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 
 /// The attitude stage's parameters in SI units.
@@ -69,7 +70,7 @@ pub(crate) fn dcm_z(q: &Quaternion<f32>) -> Vector3<f32> {
 pub(crate) fn between(src: &Vector3<f32>, dst: &Vector3<f32>) -> Quaternion<f32> {
     let mut cr = src.cross(dst);
     let dt = src.dot(dst);
-    let w = if cr.norm() < 1e-5 && dt < 0.0 {
+    let w = if cr.norm_f() < 1e-5 && dt < 0.0 {
         let a = src.abs();
         let axis = if a.x < a.y {
             if a.x < a.z {
@@ -87,7 +88,7 @@ pub(crate) fn between(src: &Vector3<f32>, dst: &Vector3<f32>) -> Quaternion<f32>
     } else {
         dt + bctt_math::sqrt(src.norm_squared() * dst.norm_squared())
     };
-    Quaternion::new(w, cr.x, cr.y, cr.z).normalize()
+    Quaternion::new(w, cr.x, cr.y, cr.z).normalized_f()
 }
 
 /// `ControlMath::bodyzToAttitude`: the attitude whose body z axis is `body_z` (unit, earth
@@ -102,7 +103,7 @@ pub(crate) fn thrust_to_attitude(body_z: &Vector3<f32>, yaw: f32) -> Quaternion<
     if body_z.z.abs() < 1e-6 {
         body_x = Vector3::z();
     }
-    let body_x = body_x.normalize();
+    let body_x = body_x.normalized_f();
     let body_y = body_z.cross(&body_x);
     let r = Matrix3::from_columns(&[body_x, body_y, *body_z]);
     *UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)).quaternion()

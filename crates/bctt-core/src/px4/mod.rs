@@ -46,6 +46,38 @@ pub mod params;
 pub(crate) mod position;
 pub(crate) mod rate;
 
+/// nalgebra's `norm` and `normalize` with the root from `bctt_math` (the M4F's `VSQRT.F32`):
+/// nalgebra's reach `libm::sqrtf` on the MCU, a software routine. The same arithmetic
+/// otherwise (the root of `norm_squared`, the vector divided by it), so the same bits.
+pub(crate) trait Norms: Sized {
+    /// The Euclidean norm.
+    fn norm_f(&self) -> f32;
+    /// Scaled to unit norm.
+    fn normalized_f(&self) -> Self;
+}
+
+impl<const R: usize> Norms for nalgebra::SVector<f32, R> {
+    #[inline]
+    fn norm_f(&self) -> f32 {
+        bctt_math::sqrt(self.norm_squared())
+    }
+    #[inline]
+    fn normalized_f(&self) -> Self {
+        self.unscale(self.norm_f())
+    }
+}
+
+impl Norms for Quaternion<f32> {
+    #[inline]
+    fn norm_f(&self) -> f32 {
+        self.coords.norm_f()
+    }
+    #[inline]
+    fn normalized_f(&self) -> Self {
+        Quaternion::from(self.coords.normalized_f())
+    }
+}
+
 use crate::io::{Measurement, Reference, Signal, StepError};
 use crate::model::NominalModel;
 use allocation::Mixer;
@@ -281,7 +313,7 @@ impl Px4 {
             &Vector3::from(meas.velocity),
             self.dt,
         );
-        let collective = thr.norm();
+        let collective = thr.norm_f();
         let body_z = if collective > f32::EPSILON {
             thr / collective
         } else {
@@ -300,7 +332,7 @@ impl Px4 {
         yaw_rate: f32,
     ) -> Px4Command {
         let dt = self.dt;
-        let collective = thr.norm();
+        let collective = thr.norm_f();
         let q = attitude::from_euler(&meas.euler);
         let rate_sp = attitude::rate_setpoint(&self.attitude, &q, qd, yaw_rate);
         let gyro = Vector3::from(meas.rates);

@@ -9,6 +9,7 @@
 
 use super::filter::Derivative;
 use super::params::{Px4Params, G};
+use super::Norms;
 use bctt_math::MinMax;
 use nalgebra::{Vector2, Vector3};
 
@@ -70,20 +71,20 @@ pub(crate) struct Setpoint {
 /// term) first and spending what is left on `v1` (the feed-forward) along its own direction.
 pub(crate) fn constrain_xy(v0: Vector2<f32>, v1: Vector2<f32>, max: f32) -> Vector2<f32> {
     let sum = v0 + v1;
-    if sum.norm() <= max {
+    if sum.norm_f() <= max {
         return sum;
     }
-    if v0.norm() >= max {
-        return v0.normalize() * max;
+    if v0.norm_f() >= max {
+        return v0.normalized_f() * max;
     }
-    if (v1 - v0).norm() < 1e-3 {
-        return sum.normalize() * max;
+    if (v1 - v0).norm_f() < 1e-3 {
+        return sum.normalized_f() * max;
     }
-    if v0.norm() < 1e-3 {
-        return v1.normalize() * max;
+    if v0.norm_f() < 1e-3 {
+        return v1.normalized_f() * max;
     }
     // The intersection of the circle of radius max with the line v0 + s u1, s >= 0.
-    let u1 = v1.normalize();
+    let u1 = v1.normalized_f();
     let m = u1.dot(&v0);
     let c = v0.dot(&v0) - max * max;
     let s = -m + bctt_math::sqrt(m * m - c);
@@ -131,7 +132,7 @@ impl Position {
         }
         // Vertical priority, keeping a horizontal margin.
         let xy = thr.xy();
-        let xy_norm = xy.norm();
+        let xy_norm = xy.norm_f();
         let allocated_xy = xy_norm.fmin(g.thr_xy_margin);
         let z_max =
             bctt_math::sqrt((g.thr_max * g.thr_max - allocated_xy * allocated_xy).fmax(0.0));
@@ -164,7 +165,7 @@ impl Position {
 /// gravity, tilt-limited; its size from the vertical acceleration through the hover thrust,
 /// projected on that direction, at least `thr_min`.
 pub(crate) fn acceleration_to_thrust(acc_sp: &Vector3<f32>, g: &PositionGains) -> Vector3<f32> {
-    let mut body_z = Vector3::new(acc_sp.x, acc_sp.y, G).normalize();
+    let mut body_z = Vector3::new(acc_sp.x, acc_sp.y, G).normalized_f();
     limit_tilt(&mut body_z, g.tilt_max);
     let collective = g.hover * (1.0 + acc_sp.z / G) / body_z.z;
     body_z * collective.fmax(g.thr_min)
@@ -180,7 +181,7 @@ pub(crate) fn limit_tilt(body_z: &mut Vector3<f32>, tilt_max: f32) {
     }
     // The unit vector perpendicular to the vertical in the plane of the two.
     let rejection = Vector3::new(body_z.x, body_z.y, 0.0);
-    let n = rejection.norm();
+    let n = rejection.norm_f();
     if n < 1e-6 {
         *body_z = Vector3::z();
         return;
