@@ -322,7 +322,7 @@ const VERTICAL_TIER_MAX: f32 = 0.95;
 fn share_vertical_first(u1d: &mut V3, first: f32, a_max: f32) {
     let first = u1d[2].fmin(first).fmin(VERTICAL_TIER_MAX * a_max);
     let lat_max = bctt_math::sqrt((a_max * a_max - first * first).fmax(0.0));
-    let lat = bctt_math::sqrt(u1d[0] * u1d[0] + u1d[1] * u1d[1]);
+    let lat = bctt_math::norm2(u1d[0], u1d[1]);
     if lat > lat_max {
         let shrink = lat_max / lat;
         u1d[0] *= shrink;
