@@ -1,13 +1,13 @@
 //! The fail-safe: what the image does when it can no longer run its loop (a panic, a hard
 //! fault). Every ESC output goes to its stop value first, then the core halts.
 //!
-//! On the board the four motor outputs S1-S4 (PC6-PC9) are TIM8's compare registers CCR1-CCR4:
-//! the stop is zero duty, a line held low, which is the stop of the duty-cycle interface this
-//! image drives (it becomes DShot's command 0 once a DShot driver drives the outputs). The
-//! registers are written directly (RM0090, 17.4: CCR1-CCR4 at offsets 0x34-0x40 of TIM8), not
-//! through the HAL's channels: a panic can come from anywhere, including code that holds them.
-//! With the compare preload on, the zero takes effect at the next timer update, within one PWM
-//! period (62.5 us at 16 kHz).
+//! On the board the four motors M1-M4 (PC6-PC9) are driven by bidirectional DShot, bit-banged
+//! by TIM8 and DMA2 (`dshot.rs`). The stop ([`crate::dshot::stop_all`]) turns the stream and
+//! the timer off and holds the four lines at their idle level, written through the registers
+//! (RM0090), not through the port's owner: a panic can come from anywhere, including code that
+//! holds it. No frame follows, and the ESCs stop the motors on their signal-loss timeout, as
+//! they do when a Betaflight board stops. The PIL build drives no motor output: its commands go
+//! over the wire, and the simulator it answers stops when the wire does.
 //!
 //! QEMU's STM32F405 models no TIM8. In the QEMU builds the ESC channels are the memory cells
 //! [`ESC_DUTY`] the replay writes its duties to ([`MemEsc`]), the stop zeroes them, and the
@@ -54,16 +54,8 @@ pub fn duties() -> [u16; 4] {
 
 /// Every ESC output to its stop value: zero duty.
 pub fn stop_escs() {
-    #[cfg(not(feature = "qemu"))]
-    {
-        let tim8 = stm32f4xx_hal::pac::TIM8::ptr() as usize;
-        for ccr in [0x34, 0x38, 0x3C, 0x40] {
-            // SAFETY: TIM8's compare registers, always mapped on the STM32F405; a volatile
-            // 32-bit write of zero duty, which no state of the timer makes unsafe. Nothing
-            // runs after the fail-safe that could race it.
-            unsafe { core::ptr::write_volatile((tim8 + ccr) as *mut u32, 0) };
-        }
-    }
+    #[cfg(not(any(feature = "pil", feature = "qemu")))]
+    crate::dshot::stop_all();
     #[cfg(feature = "qemu")]
     for d in &ESC_DUTY {
         d.store(0, Ordering::SeqCst);

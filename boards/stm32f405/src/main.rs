@@ -1,14 +1,15 @@
 //! The BCTTC flight loop on an STM32F405 flight controller.
 //!
-//! The pins are those of the Matek F405-STD (Betaflight target `MATEKF405STD`): motor outputs
-//! S1-S4 on PC6-PC9 (TIM8 CH1-CH4), the battery divider on PC5 (ADC1 IN15, 1:11), an 8 MHz
-//! crystal. The loop runs at 1 kHz from SysTick, with the BCTTC and the `robust-id` gains
-//! designed for the consistent model (`firmware::replay::replay_config`).
+//! The pins are those of the Matek F405-STD (Betaflight target `MATEKF405STD`): the gyro on
+//! SPI1 (PA5-PA7, chip select PC2, data ready PC3), motors M1-M4 on PC6-PC9 driven by
+//! bidirectional DShot600 (bit-banged by TIM8 and DMA2), the battery divider on PC5 (ADC1 IN15,
+//! 1:11), an 8 MHz crystal. The loop runs at 1 kHz on the gyro's data-ready edge, with the
+//! BCTTC and the `robust-id` gains designed for the vehicle of `config.rs` (`board.rs`).
 //!
-//! What it does not do yet: there is no IMU, pose or ESC-telemetry driver. The state source is a
-//! mailbox (`BCTT_STATE_MAILBOX`) that no driver fills yet: while it is empty the loop latches
-//! `Fault::Sensor` (`NotReady`) on its first tick and holds zero throttle, the intended behaviour
-//! of an image without sensors.
+//! What it does not do yet: there is no pose link (motion capture over MAVLink), so the loop
+//! latches the lost pose half a second after arming and holds zero throttle. With the
+//! `qemu-boot` feature the same image boots in QEMU, where nothing is on SPI1: it reports the
+//! missing gyro over semihosting and holds zero throttle (`report.rs`).
 //!
 //! With the `qemu` feature (the one switch) the same loop replays a recorded SIL flight on
 //! QEMU's `netduinoplus2` instead: see `qemu.rs`. With the `pil` feature it flies a simulated
@@ -24,11 +25,17 @@
 mod board;
 #[cfg(not(any(feature = "qemu", feature = "pil")))]
 mod config;
+#[cfg(any(all(feature = "qemu", not(feature = "pil")), feature = "qemu-boot"))]
+mod count;
+#[cfg(not(any(feature = "qemu", feature = "pil")))]
+mod dshot;
 mod failsafe;
 #[cfg(feature = "pil")]
 mod pil;
 #[cfg(all(feature = "qemu", not(feature = "pil")))]
 mod qemu;
+#[cfg(not(any(feature = "qemu", feature = "pil")))]
+mod report;
 mod stack;
 
 // The vector table comes from the device crate; the QEMU build uses no peripheral of it.

@@ -30,6 +30,7 @@
 //! The ESC channels are the memory cells of `failsafe::ESC_DUTY`; a panic or a hard fault stops
 //! them and prints them (`failsafe.rs`).
 
+use crate::count::{calibrate, elapsed};
 use crate::failsafe::MemEsc;
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_semihosting::{debug, hprintln, nr, syscall};
@@ -85,8 +86,6 @@ fn controller(_first: &Record) -> Option<Controller> {
 
 /// Records read per semihosting call.
 const CHUNK: usize = 16;
-/// Iterations of the calibration loop.
-const CALIBRATION_ITERATIONS: u32 = 1_000_000;
 
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {
@@ -108,32 +107,6 @@ fn exit(status: debug::ExitStatus) -> ! {
     loop {
         cortex_m::asm::wfi();
     }
-}
-
-/// SysTick counts elapsed from `start` to `end` (a 24-bit down-counter).
-fn elapsed(start: u32, end: u32) -> u32 {
-    start.wrapping_sub(end) & 0x00FF_FFFF
-}
-
-/// SysTick counts per 1000 instructions, from a loop of known length.
-fn calibrate() -> u64 {
-    let mut counts = 0u64;
-    // Eight rounds, so that no round exceeds SysTick's 24 bits.
-    for _ in 0..8 {
-        let t0 = SYST::get_current();
-        // SAFETY: a register-only countdown loop; it touches no memory.
-        unsafe {
-            core::arch::asm!(
-                "1:",
-                "subs {0}, {0}, #1",
-                "bne 1b",
-                inout(reg) CALIBRATION_ITERATIONS / 8 => _,
-                options(nomem, nostack)
-            );
-        }
-        counts += u64::from(elapsed(t0, SYST::get_current()));
-    }
-    counts * 1000 / (2 * u64::from(CALIBRATION_ITERATIONS))
 }
 
 /// The controller, with the SysTick counts of its steps and of its steps with the

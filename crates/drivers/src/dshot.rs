@@ -76,6 +76,51 @@ pub fn throttle_for(volts: f32, supply_v: f32) -> Throttle {
     Throttle(THROTTLE_MIN + libm::roundf(frac.min(1.0) * span) as u16)
 }
 
+/// The duty-cycle range of a [`Channel`]: one step per throttle value above the stop.
+pub const DUTY_SPAN: u16 = THROTTLE_MAX - THROTTLE_MIN;
+
+/// The throttle of a duty cycle `duty` out of [`DUTY_SPAN`]: 0 is the stop, `d` > 0 is
+/// `48 + d`, capped at 2047. Through the flight loop's `volts_to_duty` this is
+/// [`throttle_for`] for every voltage of at least half a step (`supply / 3998`); below that
+/// the duty rounds to the stop where `throttle_for` gives 48.
+pub fn throttle_of_duty(duty: u16) -> Throttle {
+    if duty == 0 {
+        Throttle::STOP
+    } else {
+        Throttle(THROTTLE_MIN + duty.min(DUTY_SPAN))
+    }
+}
+
+/// One ESC as the flight loop's duty-cycle channel (`embedded_hal::pwm::SetDutyCycle`): the
+/// throttle it is set to goes into `cell`, where the board's DShot port reads all four when it
+/// sends their frames.
+pub struct Channel<'a> {
+    cell: &'a core::sync::atomic::AtomicU16,
+}
+
+impl<'a> Channel<'a> {
+    /// The channel whose throttle goes into `cell`.
+    pub fn new(cell: &'a core::sync::atomic::AtomicU16) -> Self {
+        Self { cell }
+    }
+}
+
+impl embedded_hal::pwm::ErrorType for Channel<'_> {
+    type Error = core::convert::Infallible;
+}
+
+impl embedded_hal::pwm::SetDutyCycle for Channel<'_> {
+    fn max_duty_cycle(&self) -> u16 {
+        DUTY_SPAN
+    }
+
+    fn set_duty_cycle(&mut self, duty: u16) -> Result<(), Self::Error> {
+        let t = throttle_of_duty(duty).value();
+        self.cell.store(t, core::sync::atomic::Ordering::Relaxed);
+        Ok(())
+    }
+}
+
 /// The DShot frame of `throttle`, with the telemetry bit `telemetry`, in the bidirectional
 /// mode's complemented checksum when `bidirectional`.
 pub fn frame(throttle: Throttle, telemetry: bool, bidirectional: bool) -> u16 {
@@ -319,6 +364,33 @@ mod tests {
         assert_eq!(frame(Throttle::STOP, false, true), 0x000F);
         assert_eq!(frame(t(2047), false, false), 0xFFEE);
         assert_eq!(frame(t(2047), false, true), 0xFFE1);
+    }
+
+    /// The flight loop's duty on a channel is `throttle_for`'s throttle from half a step up,
+    /// and the stop at zero and on a fully-off channel.
+    #[test]
+    fn a_channel_carries_the_throttle_of_the_voltage() {
+        use core::sync::atomic::{AtomicU16, Ordering};
+        use embedded_hal::pwm::SetDutyCycle;
+        let cell = AtomicU16::new(1234);
+        let mut ch = Channel::new(&cell);
+        let supply = 16.8;
+        let half_step = supply / (2.0 * f32::from(DUTY_SPAN));
+        for k in 0..=4000 {
+            let volts = supply * k as f32 / 4000.0;
+            let duty = firmware::volts_to_duty(volts, supply, ch.max_duty_cycle());
+            ch.set_duty_cycle(duty).unwrap();
+            let got = cell.load(Ordering::Relaxed);
+            if volts == 0.0 {
+                assert_eq!(got, 0);
+            } else if volts >= half_step {
+                assert_eq!(got, throttle_for(volts, supply).value(), "{volts} V");
+            }
+        }
+        ch.set_duty_cycle(u16::MAX).unwrap();
+        assert_eq!(cell.load(Ordering::Relaxed), 2047);
+        ch.set_duty_cycle_fully_off().unwrap();
+        assert_eq!(cell.load(Ordering::Relaxed), 0);
     }
 
     #[test]

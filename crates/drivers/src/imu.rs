@@ -29,6 +29,9 @@ pub const GYRO_LSB_PER_DPS: f32 = 16.4;
 pub const ACCEL_LSB_PER_G: f32 = 2048.0;
 /// Standard gravity, m/s^2, for the accelerometer's g.
 const G: f32 = 9.80665;
+/// The SPI clock every chip of the family takes for its set-up, Hz: the MPU6000 writes its
+/// configuration registers at 1 MHz at most.
+pub const SETUP_CLOCK_HZ: u32 = 1_000_000;
 /// Identical bursts in a row that make a stuck sensor: 8 ms at 1 kHz, where a working
 /// sensor's noise (a few LSB on every axis) makes even two in a row rare.
 pub const STUCK_BURSTS: u8 = 8;
@@ -60,6 +63,17 @@ impl Chip {
             0x47 => Self::Icm42688p,
             _ => return None,
         })
+    }
+
+    /// The highest SPI clock the chip takes for its sample burst, Hz (BOARD.md: an MPU6000
+    /// reads its sensor registers at 20 MHz, an ICM20602 at 8 MHz, an ICM42688P at 24 MHz).
+    /// The MPU6500 and the ICM20689 are given the ICM20602's 8 MHz, the lower of the family's.
+    pub fn data_clock_hz(self) -> u32 {
+        match self {
+            Self::Mpu6000 => 20_000_000,
+            Self::Icm42688p => 24_000_000,
+            _ => 8_000_000,
+        }
     }
 
     /// The first register of the 14-byte sample burst.
@@ -184,6 +198,18 @@ impl<S: SpiDevice> SpiImu<S> {
     /// The SPI device back.
     pub fn release(self) -> S {
         self.spi
+    }
+
+    /// The same chip, set up, on the device `f` makes of this one: for a board that runs the
+    /// set-up at [`SETUP_CLOCK_HZ`] and the bursts at [`Chip::data_clock_hz`].
+    pub fn map_bus<T: SpiDevice>(self, f: impl FnOnce(S) -> T) -> SpiImu<T> {
+        SpiImu {
+            spi: f(self.spi),
+            chip: self.chip,
+            rotation: self.rotation,
+            last: self.last,
+            repeats: self.repeats,
+        }
     }
 }
 
@@ -397,6 +423,34 @@ mod tests {
         assert_eq!(imu.chip(), Chip::Icm42688p);
         assert_eq!(waits.0, vec![1, 1]);
         imu.release().done();
+    }
+
+    /// The set-up on one device, the bursts on the one `map_bus` makes (the board's faster
+    /// clock): every set-up transaction on the first, the burst on the second.
+    #[test]
+    fn the_bursts_go_to_the_mapped_bus() {
+        let setup = mpu_sequence(0x12, 0x01, 0x01);
+        let mut data = [0u8; 14];
+        data[4..6].copy_from_slice(&2048i16.to_be_bytes());
+        let fast = burst(0x3B, data);
+        let mut waits = Waits::default();
+        let imu = SpiImu::new(
+            Mock::new(&setup),
+            &mut waits,
+            OutputRate::Khz1,
+            Rotation::Cw0,
+        )
+        .unwrap();
+        let mut first = None;
+        let mut imu = imu.map_bus(|slow| {
+            first = Some(slow);
+            Mock::new(&fast)
+        });
+        first.unwrap().done();
+        assert!((imu.read().unwrap().accel[2] - 9.80665).abs() < 1e-4);
+        imu.release().done();
+        assert_eq!(Chip::Icm20602.data_clock_hz(), 8_000_000);
+        assert!(Chip::Mpu6000.data_clock_hz() > SETUP_CLOCK_HZ);
     }
 
     /// Nothing on the bus reads 0x00 or 0xFF: refused by name, with the answer.

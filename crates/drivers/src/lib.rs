@@ -15,5 +15,6 @@
 //!   stops answering latched as a fault.
 #![cfg_attr(not(test), no_std)]
 
+pub mod bitbang;
 pub mod dshot;
 pub mod imu;
