@@ -13,8 +13,13 @@
 //! - [`dshot::EscTelemetry`]: the four decoded speeds as the firmware's
 //!   [`firmware::MotorTelemetry`], with corrupt replies counted and refused and a motor that
 //!   stops answering latched as a fault.
+//! - [`bitbang`]: bidirectional DShot on one GPIO port, as Betaflight bit-bangs it on the F4:
+//!   the frame's set/reset words and the four replies read from the sampled port.
+//! - [`crsf`]: the pilot's receiver (CRSF, ExpressLRS): frames from the UART's bytes, the
+//!   channels, the link statistics, the link's loss after 150 ms.
 #![cfg_attr(not(test), no_std)]
 
 pub mod bitbang;
+pub mod crsf;
 pub mod dshot;
 pub mod imu;
