@@ -17,9 +17,13 @@
 //!   the frame's set/reset words and the four replies read from the sampled port.
 //! - [`crsf`]: the pilot's receiver (CRSF, ExpressLRS): frames from the UART's bytes, the
 //!   channels, the link statistics, the link's loss after 150 ms.
+//! - [`mocap`]: the motion-capture pose over MAVLink (`ATT_POS_MOCAP`,
+//!   `VISION_POSITION_ESTIMATE`), NED to the controller's frame, as the firmware's
+//!   [`firmware::PoseSource`], stale after a timeout.
 #![cfg_attr(not(test), no_std)]
 
 pub mod bitbang;
 pub mod crsf;
 pub mod dshot;
 pub mod imu;
+pub mod mocap;
