@@ -29,6 +29,7 @@
 //! Nothing here knows the plant.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 
+pub mod arming;
 pub mod estimated;
 mod fmt;
 pub mod replay;
