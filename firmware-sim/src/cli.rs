@@ -269,6 +269,9 @@ pub struct RunArgs {
     /// Write the CSV log (one row per control tick) to this file.
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// Write the telemetry the board sends (MAVLink 2, QGroundControl's `.tlog`) to this file.
+    #[arg(long)]
+    pub tlog: Option<PathBuf>,
 }
 
 /// Options of `compare`.
@@ -666,6 +669,29 @@ fn save_page(file: crate::atomic::AtomicFile, page: &str, path: &Path) -> Result
     Ok(())
 }
 
+/// The `.tlog` writer of `--tlog`, when asked for.
+type TlogFile = crate::tlog::Tlog<std::io::BufWriter<crate::atomic::AtomicFile>>;
+
+fn open_tlog(path: &Option<PathBuf>, rate_hz: f64) -> Result<Option<TlogFile>, CliError> {
+    let Some(path) = path else {
+        return Ok(None);
+    };
+    let file = crate::atomic::AtomicFile::create(path)
+        .map_err(|e| flag_error("--tlog", format!("cannot write {}: {e}", path.display())))?;
+    Ok(Some(crate::tlog::Tlog::new(
+        std::io::BufWriter::new(file),
+        rate_hz,
+    )))
+}
+
+fn close_tlog(t: TlogFile, path: &Path) -> Result<(), CliError> {
+    let fail =
+        |e: std::io::Error| flag_error("--tlog", format!("cannot write {}: {e}", path.display()));
+    let w = t.finish().map_err(fail)?;
+    let file = w.into_inner().map_err(|e| fail(e.into_error()))?;
+    file.commit().map_err(fail)
+}
+
 fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let spec = flight_spec(&a.flight, a.flight.controller)?;
     run_spec(a, &spec, None, out)
@@ -688,12 +714,15 @@ fn run_spec(
         Traj::Step(s) => Some(crate::metrics::StepWatch::new(*s)),
         _ => None,
     };
+    let mut tlog = open_tlog(&a.tlog, spec.rate_hz)?;
     let (r, wall) = {
-        let mut obs: (Option<&mut Trace>, Option<&mut crate::metrics::StepWatch>) =
-            (trace.as_mut(), step.as_mut());
+        let mut obs = ((trace.as_mut(), step.as_mut()), tlog.as_mut());
         let backend = remote.as_deref_mut().map(|r| r as &mut dyn sim::Backend);
         fly_reporting(spec, a.log.as_deref(), Some(&mut obs), kind, backend)?
     };
+    if let (Some(t), Some(path)) = (tlog, &a.tlog) {
+        close_tlog(t, path)?;
+    }
     let wire = remote.as_ref().map(|r| r.stats);
     let response = step.as_ref().map(crate::metrics::StepWatch::response);
     if a.flight.json {

@@ -32,6 +32,7 @@ pub mod sensors;
 pub mod setpoints;
 pub mod sim;
 pub mod spec;
+pub mod tlog;
 pub mod wind;
 
 pub use fileerr::FileError;

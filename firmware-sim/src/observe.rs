@@ -36,6 +36,10 @@ pub struct Row {
     /// The air's velocity at the vehicle over the tick, earth frame, m/s (zero without a
     /// wind, [`crate::wind`]).
     pub wind: [f64; 3],
+    /// The battery's voltage at `t`, V.
+    pub supply_v: f64,
+    /// The fault the firmware latched, once it has.
+    pub fault: Option<firmware::Fault>,
 }
 
 /// What receives each row (the CSV log, the plot traces).

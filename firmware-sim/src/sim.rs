@@ -641,6 +641,8 @@ pub fn fly_with(
             est_k: factor.1.map(|f| f64::from(f) * f64::from(spec.nominal.k)),
             est_ce: factor.2.map(|f| f64::from(f) * f64::from(spec.nominal.ce)),
             wind: air.map_or([0.0; 3], |w| [w[0], w[1], w[2]]),
+            supply_v: supply,
+            fault,
         };
         obs.row(&row).map_err(SimError::Io)?;
         let factors = (row.est_b, row.est_k, row.est_ce);

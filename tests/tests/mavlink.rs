@@ -91,3 +91,118 @@ fn poses_pymavlink_writes_decode_to_the_same_pose() {
     // there is 2.4e-7 rad; measured 2.5e-7).
     assert!(worst < 2e-6, "worst angle error {worst} rad");
 }
+
+/// Reads a `.tlog` with pymavlink and prints, per message: its type, the tlog's timestamp (us),
+/// and its fields (ATTITUDE: time, roll, pitch, yaw, rates; LOCAL_POSITION_NED: time, x..vz;
+/// SYS_STATUS: mV; STATUSTEXT: severity and text); a frame that does not decode stops it with
+/// an error.
+const READER: &str = r#"
+import sys
+from pymavlink import mavutil
+m = mavutil.mavlink_connection(sys.argv[1], robust_parsing=False)
+while True:
+    msg = m.recv_match()
+    if msg is None:
+        break
+    t = msg.get_type()
+    if t == 'BAD_DATA':
+        sys.exit('a frame did not decode: %r' % msg)
+    us = int(round(msg._timestamp * 1e6))
+    if t == 'ATTITUDE':
+        print(t, us, msg.time_boot_ms, repr(msg.roll), repr(msg.pitch), repr(msg.yaw))
+    elif t == 'LOCAL_POSITION_NED':
+        print(t, us, msg.time_boot_ms, repr(msg.x), repr(msg.y), repr(msg.z), repr(msg.vx), repr(msg.vy), repr(msg.vz))
+    elif t == 'SYS_STATUS':
+        print(t, us, msg.voltage_battery)
+    elif t == 'STATUSTEXT':
+        print(t, us, msg.severity, msg.text.replace(' ', '_'))
+    else:
+        print(t, us)
+"#;
+
+fn run_cli(args: &[&str]) -> u8 {
+    use clap::Parser;
+    let cli = firmware_sim::cli::Cli::try_parse_from(
+        std::iter::once("firmware-sim").chain(args.iter().copied()),
+    )
+    .expect("arguments parse");
+    firmware_sim::cli::execute(&cli, &mut Vec::new())
+}
+
+/// The columns of the flight log by name, one row a tick.
+fn log_columns(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).expect("the log");
+    let mut lines = text.lines();
+    let header = lines.next().expect("a header").split(',').map(String::from);
+    let rows = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    (header.collect(), rows)
+}
+
+/// A real client reads the telemetry: pymavlink decodes every message of a flight's `.tlog`,
+/// and the attitude and position it reads are the flight log's estimate columns to the f32
+/// (the frames are NED and FRD: y, z, pitch and yaw change sign).
+#[test]
+fn pymavlink_reads_a_flights_tlog_as_its_log() {
+    let dir = std::env::temp_dir().join(format!("bctt-tlog-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("a temporary folder");
+    let (tlog, log) = (dir.join("flight.tlog"), dir.join("flight.csv"));
+    let code = run_cli(&[
+        "run",
+        "--no-disturbances",
+        "--duration",
+        "6",
+        "--sensors",
+        "mocap",
+        "--tlog",
+        tlog.to_str().expect("utf-8 path"),
+        "--log",
+        log.to_str().expect("utf-8 path"),
+    ]);
+    assert_eq!(code, 0);
+    let out = Command::new("python3")
+        .args(["-c", READER, tlog.to_str().expect("utf-8 path")])
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "pymavlink reads the tlog (python3 -m pip install pymavlink): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (header, rows) = log_columns(&log);
+    let col = |name: &str| header.iter().position(|h| h == name).expect(name);
+    let est = |row: usize, name: &str| -> f32 { rows[row][col(name)].parse().expect(name) };
+    let text = String::from_utf8(out.stdout).expect("utf-8");
+    let (mut attitudes, mut positions, mut heartbeats) = (0, 0, 0);
+    let mut texts = Vec::new();
+    for line in text.lines() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let num = |i: usize| -> f32 { f[i].parse().expect("a number") };
+        match f[0] {
+            "ATTITUDE" | "LOCAL_POSITION_NED" => {
+                let ms: usize = f[2].parse().expect("time_boot_ms");
+                let us: u64 = f[1].parse().expect("timestamp");
+                assert_eq!(us, ms as u64 * 1000, "the tlog stamps the flight's time");
+                let r = ms; // one row a millisecond at 1 kHz
+                if f[0] == "ATTITUDE" {
+                    assert_eq!(num(3), est(r, "est_phi"), "{line}");
+                    assert_eq!(num(4), -est(r, "est_theta"), "{line}");
+                    assert_eq!(num(5), -est(r, "est_psi"), "{line}");
+                    attitudes += 1;
+                } else {
+                    assert_eq!(num(3), est(r, "est_x"), "{line}");
+                    assert_eq!(num(4), -est(r, "est_y"), "{line}");
+                    assert_eq!(num(5), -est(r, "est_z"), "{line}");
+                    assert_eq!(num(8), -est(r, "est_vz"), "{line}");
+                    positions += 1;
+                }
+            }
+            "HEARTBEAT" => heartbeats += 1,
+            "STATUSTEXT" => texts.push(f[3].replace('_', " ")),
+            _ => {}
+        }
+    }
+    assert_eq!((attitudes, positions, heartbeats), (300, 300, 6));
+    assert_eq!(texts, ["armed"]);
+}

@@ -20,6 +20,8 @@
 //! - [`mocap`]: the motion-capture pose over MAVLink (`ATT_POS_MOCAP`,
 //!   `VISION_POSITION_ESTIMATE`), NED to the controller's frame, as the firmware's
 //!   [`firmware::PoseSource`], stale after a timeout.
+//! - [`telemetry`]: MAVLink telemetry out (HEARTBEAT, SYS_STATUS, ATTITUDE,
+//!   LOCAL_POSITION_NED, STATUSTEXT) at rates a 57 600 baud link carries.
 #![cfg_attr(not(test), no_std)]
 
 pub mod bitbang;
@@ -27,3 +29,4 @@ pub mod crsf;
 pub mod dshot;
 pub mod imu;
 pub mod mocap;
+pub mod telemetry;
