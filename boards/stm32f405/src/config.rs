@@ -28,6 +28,8 @@ pub const IMU_RATE: OutputRate = OutputRate::Khz1;
 pub const IMU_ROTATION: Rotation = Rotation::Cw180;
 /// The motors M1-M4: PC6, PC7, PC8, PC9, all on GPIOC (one DShot DMA stream for the four).
 pub const MOTOR_PINS: [u8; 4] = [6, 7, 8, 9];
+/// The MAVLink link's baud rate on USART1 (motion capture in, telemetry out): 921 600, 8N1.
+pub const MAVLINK_BAUD: u32 = 921_600;
 /// The motors' pole pairs, for eRPM to speed: 7 for the 14-pole (12N14) motors of most 5-inch
 /// vehicles. Yours to set: count the motor's magnets and halve.
 pub const POLE_PAIRS: u8 = 7;

@@ -30,6 +30,12 @@ mod count;
 #[cfg(not(any(feature = "qemu", feature = "pil")))]
 mod dshot;
 mod failsafe;
+#[cfg(not(any(feature = "qemu", feature = "pil")))]
+mod flight;
+#[cfg(not(any(feature = "qemu", feature = "pil")))]
+mod links;
+#[cfg(not(any(feature = "qemu", feature = "pil")))]
+mod parts;
 #[cfg(feature = "pil")]
 mod pil;
 #[cfg(all(feature = "qemu", not(feature = "pil")))]

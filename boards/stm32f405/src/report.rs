@@ -69,14 +69,25 @@ pub fn holding(periods: u32, port: &Port) -> bool {
     false
 }
 
-/// Periods the QEMU flight on the memory gyro runs: 2 s of arming and 1 s of loop.
+/// Periods the QEMU flight on the memory gyro runs after its 2 s of stop frames (the script
+/// of [`Script`]).
 #[cfg(feature = "qemu-boot")]
-pub const FLIGHT_PERIODS: u32 = 3 * crate::config::RATE_HZ;
+pub const FLIGHT_PERIODS: u32 = 2500;
 
-/// The loop's state after each tick: in QEMU, once [`FLIGHT_PERIODS`] periods have passed
-/// since the boot's hold, the state, the fault and the stack's high-water mark, then the exit.
-pub fn flying<C, E, S, B, T, const N: usize>(fl: &firmware::FlightLoop<C, E, S, B, T, N>)
-where
+/// An event or a refusal, in words (what the STATUSTEXT says): over semihosting in QEMU.
+pub fn event(text: &str) {
+    #[cfg(feature = "qemu-boot")]
+    hprintln!("event: {}", text);
+    let _ = text;
+}
+
+/// The loop's state after each period: in QEMU, once [`FLIGHT_PERIODS`] have passed, the state,
+/// the fault and the stack's high-water mark, then the exit.
+pub fn flying<C, E, S, B, T, const N: usize>(
+    fl: &firmware::FlightLoop<C, E, S, B, T, N>,
+    periods: u32,
+    state: firmware::arming::State,
+) where
     C: firmware::FlightController,
     E: embedded_hal::pwm::SetDutyCycle,
     S: firmware::sensor::StateSource,
@@ -84,10 +95,10 @@ where
     T: bctt_core::reference::Trajectory,
 {
     #[cfg(feature = "qemu-boot")]
-    if fl.ticks() + crate::config::ARM_MS >= FLIGHT_PERIODS {
+    if periods >= FLIGHT_PERIODS {
         hprintln!(
-            "loop: armed {}, {} ticks, {} held, fault {:?}",
-            fl.is_armed(),
+            "loop: {:?}, {} ticks, {} held, fault {:?}",
+            state,
             fl.ticks(),
             fl.held(),
             fl.fault()
@@ -95,7 +106,73 @@ where
         hprintln!("stack_bytes {}", crate::stack::high_water_bytes());
         debug::exit(debug::EXIT_SUCCESS);
     }
-    let _ = fl;
+    let _ = (fl, periods, state);
+}
+
+/// The links of the QEMU flight, scripted by period (QEMU's USARTs have nothing on them, and
+/// it models no DMA for the ESCs' replies):
+/// - to period 500 nothing: the receiver is not linked, and arming is refused by name;
+/// - from 500 a CRSF frame every 4 ms (the arm switch off, throttle low), an ATT_POS_MOCAP
+///   every 10 ms (at the origin, level) and a stopped motor's reply from each ESC every period;
+/// - at 1000 the arm switch on: the checks pass and the loop arms;
+/// - at 2000 the kill switch on: the motors are cut.
+///
+/// Telemetry is counted, its frames read back by the MAVLink parser of `drivers::mocap`'s
+/// crate (`telemetry_frames`).
+#[cfg(feature = "qemu-boot")]
+#[derive(Default)]
+pub struct Script {
+    period: u32,
+    sent: u32,
+}
+
+#[cfg(feature = "qemu-boot")]
+impl crate::links::Io for Script {
+    fn receiver(&mut self, buf: &mut [u8]) -> usize {
+        self.period += 1;
+        let p = self.period;
+        if p < 500 || p % 4 != 0 {
+            return 0;
+        }
+        let mut ch = [992u16; 16];
+        ch[2] = 172;
+        ch[4] = if p >= 1000 { 1811 } else { 172 };
+        ch[6] = if p >= 2000 { 1811 } else { 172 };
+        let f = drivers::crsf::channels_frame(&ch);
+        buf[..f.len()].copy_from_slice(&f);
+        f.len()
+    }
+
+    fn mavlink(&mut self, buf: &mut [u8]) -> usize {
+        let p = self.period;
+        if p < 500 || p % 10 != 0 {
+            return 0;
+        }
+        let fix = firmware::sensor::PoseFix {
+            position: [0.0; 3],
+            euler: [0.0; 3],
+        };
+        let mut n = 0;
+        drivers::mocap::encode_mocap(&fix, u64::from(p) * 1000, p as u8, &mut |b: &[u8]| {
+            let m = b.len().min(buf.len() - n);
+            buf[n..n + m].copy_from_slice(&b[..m]);
+            n += m;
+        });
+        n
+    }
+
+    fn send(&mut self, bytes: &[u8]) {
+        self.sent = self.sent.wrapping_add(bytes.len() as u32);
+    }
+
+    fn replies(&mut self, telemetry: &mut drivers::dshot::EscTelemetry) {
+        use drivers::dshot::{encode_reply, reply_word, STOPPED};
+        if self.period >= 500 {
+            for m in 0..4 {
+                telemetry.receive(m, Some(encode_reply(reply_word(STOPPED))));
+            }
+        }
+    }
 }
 
 /// The drivers' work a period, in instructions (QEMU, `-icount shift=0`; `count.rs`): the

@@ -14,6 +14,8 @@
 //! packet, whatever the packet's length, so of two frames that arrive together the second is
 //! lost (`docs/ERRATA.md`, "The crsf crate loses a frame that follows another").
 
+/// CRSF's baud rate, 8N1, not inverted.
+pub const BAUD: u32 = 420_000;
 /// The addresses a frame to a flight controller starts with: the flight controller's own
 /// (0xC8, CRSF's sync byte) and the transmitter module's (0xEE), which some receivers send.
 pub const ADDRESSES: [u8; 2] = [0xC8, 0xEE];

@@ -8,39 +8,76 @@
 //! turn about x apart, so a pose `(x, y, z)` is `(x, -y, -z)` here, a quaternion `(w, x, y, z)`
 //! is `(w, x, -y, -z)`, and Euler angles `(roll, pitch, yaw)` are `(roll, -pitch, -yaw)`.
 //!
-//! [`PoseLink::period`] takes the bytes that came since the last period; the framing, the CRC
-//! and the payloads (MAVLink 2 truncates trailing zeros) are the crate's, through its
-//! allocation-free [`mavlink::MavlinkReader`]. A fix not refreshed for
-//! [`PoseLink::new`]'s timeout is a named fault, [`PoseError::Stale`].
+//! [`PoseLink::period`] takes the bytes that came since the last period. The frames are
+//! MAVLink 2 (`0xFD`; a signed frame's 13 bytes of signature are passed over, unchecked); the
+//! checksum and each payload's decoding (MAVLink 2 truncates trailing zeros) are the crate's,
+//! for the two messages by their own types (`MessageData`): the crate's reader parses every
+//! message of the dialect through its enum, whose code for all of `common` takes 200 KiB of
+//! flash, more than the whole image. A frame whose checksum fails is passed over, and the link
+//! looks for the next start byte within it. A fix not refreshed for [`PoseLink::new`]'s timeout
+//! is a named fault, [`PoseError::Stale`].
 
 use estimator::PoseFix;
-use mavlink::dialects::common::MavMessage;
-use mavlink::error::MessageReadError;
-use mavlink::MavlinkReader;
+use mavlink::dialects::common::{ATT_POS_MOCAP_DATA, VISION_POSITION_ESTIMATE_DATA};
+use mavlink::{MavlinkVersion, MessageData};
 
-/// Bytes buffered between periods: two periods of ATT_POS_MOCAP at 1 kHz and 921 600 baud hold
-/// about 184 bytes; this holds a MAVLink 2 frame of the largest size (280) besides.
-pub const BUFFER: usize = 512;
+/// The longest MAVLink 2 frame: 10 bytes of header, 255 of payload, 2 of checksum, 13 of
+/// signature.
+pub const MAX_FRAME: usize = 280;
+/// MAVLink 2's start byte.
+const STX: u8 = 0xFD;
+/// The header's length after the start byte, and the incompatibility flag of a signed frame.
+const HEADER: usize = 10;
+const SIGNED: u8 = 0x01;
 
-/// The bytes of one period, as the reader's source.
-struct Bytes {
-    buf: [u8; BUFFER],
-    start: usize,
-    end: usize,
+/// MAVLink 2 frames from bytes, one at a time.
+struct Framer {
+    buf: [u8; MAX_FRAME],
+    at: usize,
 }
 
-impl embedded_io::ErrorType for Bytes {
-    type Error = core::convert::Infallible;
-}
-
-/// What came this period; `Ok(0)`, the end of the stream, once it is all read.
-impl embedded_io::Read for Bytes {
-    fn read(&mut self, out: &mut [u8]) -> Result<usize, Self::Error> {
-        let n = out.len().min(self.end - self.start);
-        out[..n].copy_from_slice(&self.buf[self.start..self.start + n]);
-        self.start += n;
-        Ok(n)
+impl Framer {
+    /// One byte: the whole frame it completes, if it does.
+    fn push(&mut self, b: u8) -> Option<usize> {
+        if self.at == 0 && b != STX {
+            return None;
+        }
+        self.buf[self.at] = b;
+        self.at += 1;
+        if self.at < 3 {
+            return None;
+        }
+        let len = HEADER + usize::from(self.buf[1]) + 2;
+        let len = len + if self.buf[2] & SIGNED != 0 { 13 } else { 0 };
+        (self.at >= len).then(|| {
+            self.at = 0;
+            len
+        })
     }
+
+    /// A frame refused: look for the next start byte in what was taken, and take from there.
+    fn resync(&mut self, len: usize) {
+        let copy = self.buf;
+        if let Some(i) = copy[1..len].iter().position(|&b| b == STX) {
+            for &b in &copy[1 + i..len] {
+                let _ = self.push(b);
+            }
+        }
+    }
+}
+
+/// The payload of the frame in `f` (`len` bytes) when its checksum holds for message `D`.
+fn payload_of<D: MessageData>(f: &[u8]) -> Option<D> {
+    let id = u32::from_le_bytes([f[7], f[8], f[9], 0]);
+    let n = usize::from(f[1]);
+    if id != D::ID {
+        return None;
+    }
+    let crc = u16::from_le_bytes([f[HEADER + n], f[HEADER + n + 1]]);
+    if mavlink::calculate_crc(&f[1..HEADER + n], D::EXTRA_CRC) != crc {
+        return None;
+    }
+    D::deser(MavlinkVersion::V2, &f[HEADER..HEADER + n]).ok()
 }
 
 /// Why there is no pose.
@@ -63,7 +100,7 @@ impl firmware::sensor::Error for PoseError {
 
 /// The pose link: the fixes of one MAVLink byte stream.
 pub struct PoseLink {
-    reader: MavlinkReader<Bytes>,
+    framer: Framer,
     fix: Option<PoseFix>,
     fresh: bool,
     age: u32,
@@ -75,11 +112,10 @@ impl PoseLink {
     /// A link read every period, stale after `timeout_periods` periods without a fix.
     pub fn new(timeout_periods: u32) -> Self {
         Self {
-            reader: MavlinkReader::new(Bytes {
-                buf: [0; BUFFER],
-                start: 0,
-                end: 0,
-            }),
+            framer: Framer {
+                buf: [0; MAX_FRAME],
+                at: 0,
+            },
             fix: None,
             fresh: false,
             age: u32::MAX,
@@ -88,29 +124,37 @@ impl PoseLink {
         }
     }
 
-    /// The bytes that came since the last period (at most [`BUFFER`]; more are dropped), and
-    /// the period's passing: every pose message among them is decoded, the last one kept.
+    /// The bytes that came since the last period, and the period's passing: every pose
+    /// message among them is decoded, the last one kept.
     pub fn period(&mut self, bytes: &[u8]) {
         self.age = self.age.saturating_add(1);
-        let src = self.reader.get_mut();
-        let n = bytes.len().min(BUFFER);
-        src.buf[..n].copy_from_slice(&bytes[..n]);
-        (src.start, src.end) = (0, n);
-        // Until the bytes run out (`Io`); a message the dialect cannot parse is passed over.
-        loop {
-            match self.reader.read_any_message::<MavMessage>() {
-                Ok((_, msg)) => {
-                    if let Some(fix) = pose_of(&msg) {
-                        self.fix = Some(fix);
-                        self.fresh = true;
-                        self.age = 0;
-                        self.fixes = self.fixes.saturating_add(1);
-                    }
+        for &b in bytes {
+            let Some(len) = self.framer.push(b) else {
+                continue;
+            };
+            let f = &self.framer.buf[..len];
+            let fix = payload_of::<ATT_POS_MOCAP_DATA>(f)
+                .map(|d| mocap_pose(&d))
+                .or_else(|| {
+                    payload_of::<VISION_POSITION_ESTIMATE_DATA>(f).map(|d| vision_pose(&d))
+                });
+            match fix {
+                Some(Some(fix)) => {
+                    self.fix = Some(fix);
+                    self.fresh = true;
+                    self.age = 0;
+                    self.fixes = self.fixes.saturating_add(1);
                 }
-                Err(MessageReadError::Io) => break,
-                Err(MessageReadError::Parse(_)) => {}
+                Some(None) => {}
+                None if is_pose(f) => self.framer.resync(len),
+                None => {}
             }
         }
+    }
+
+    /// No fix for the timeout (or none yet).
+    pub fn stale(&self) -> bool {
+        self.age >= self.timeout_periods
     }
 
     /// Pose messages decoded so far.
@@ -130,7 +174,7 @@ impl firmware::PoseSource for PoseLink {
     /// The fix that came since the last read; `None` when none did; [`PoseError::Stale`]
     /// past the timeout.
     fn read(&mut self) -> Result<Option<PoseFix>, PoseError> {
-        if self.age >= self.timeout_periods {
+        if self.stale() {
             return Err(PoseError::Stale);
         }
         Ok(core::mem::take(&mut self.fresh)
@@ -139,29 +183,72 @@ impl firmware::PoseSource for PoseLink {
     }
 }
 
-/// The pose a message carries, in the controller's frame; `None` for other messages and for a
-/// pose that is not finite.
-pub fn pose_of(msg: &MavMessage) -> Option<PoseFix> {
-    let fix = match msg {
-        MavMessage::ATT_POS_MOCAP(d) => {
-            let [w, x, y, z] = d.q;
-            PoseFix {
-                position: [d.x, -d.y, -d.z],
-                euler: euler_of([w, x, -y, -z]),
-            }
-        }
-        MavMessage::VISION_POSITION_ESTIMATE(d) => PoseFix {
-            position: [d.x, -d.y, -d.z],
-            euler: [d.roll, -d.pitch, -d.yaw],
-        },
-        _ => return None,
-    };
+/// Whether the frame `f` claims to be one of the two pose messages (its checksum then failed).
+fn is_pose(f: &[u8]) -> bool {
+    let id = u32::from_le_bytes([f[7], f[8], f[9], 0]);
+    id == ATT_POS_MOCAP_DATA::ID || id == VISION_POSITION_ESTIMATE_DATA::ID
+}
+
+/// The pose of an ATT_POS_MOCAP in the controller's frame; `None` when not finite.
+pub fn mocap_pose(d: &ATT_POS_MOCAP_DATA) -> Option<PoseFix> {
+    let [w, x, y, z] = d.q;
+    finite(PoseFix {
+        position: [d.x, -d.y, -d.z],
+        euler: euler_of([w, x, -y, -z]),
+    })
+}
+
+/// The pose of a VISION_POSITION_ESTIMATE in the controller's frame; `None` when not finite.
+pub fn vision_pose(d: &VISION_POSITION_ESTIMATE_DATA) -> Option<PoseFix> {
+    finite(PoseFix {
+        position: [d.x, -d.y, -d.z],
+        euler: [d.roll, -d.pitch, -d.yaw],
+    })
+}
+
+fn finite(fix: PoseFix) -> Option<PoseFix> {
     let all = fix
         .position
         .iter()
         .chain(&fix.euler)
         .fold(0.0f32, |a, v| a + v);
     all.is_finite().then_some(fix)
+}
+
+/// `fix` as the ATT_POS_MOCAP a motion-capture bridge sends (NED, a quaternion), stamped
+/// `time_usec`, as one MAVLink 2 frame through `out`: the inverse of [`mocap_pose`], for tests and
+/// for scripted links.
+pub fn encode_mocap<F: FnMut(&[u8]) + ?Sized>(
+    fix: &PoseFix,
+    time_usec: u64,
+    sequence: u8,
+    out: &mut F,
+) {
+    let [roll, pitch, yaw] = [fix.euler[0], -fix.euler[1], -fix.euler[2]];
+    let (sr, cr) = bctt_math::sincos(roll / 2.0);
+    let (sp, cp) = bctt_math::sincos(pitch / 2.0);
+    let (sy, cy) = bctt_math::sincos(yaw / 2.0);
+    let q = [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ];
+    let msg = ATT_POS_MOCAP_DATA {
+        time_usec,
+        q,
+        x: fix.position[0],
+        y: -fix.position[1],
+        z: -fix.position[2],
+    };
+    let header = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 197,
+        sequence,
+    };
+    let mut raw = mavlink::MAVLinkV2MessageRaw::new();
+    raw.serialize_message_data(header, &msg);
+    out(raw.raw_bytes());
 }
 
 /// Roll, pitch, yaw (ZYX) of the unit quaternion `(w, x, y, z)` (normalized here first).
@@ -259,6 +346,23 @@ mod tests {
         );
         use firmware::sensor::Error;
         assert_eq!(PoseError::Stale.sensor(), firmware::sensor::Sensor::Pose);
+    }
+
+    #[test]
+    fn an_encoded_pose_reads_back() {
+        let fix = PoseFix {
+            position: [1.0, -2.0, 0.5],
+            euler: [0.1, -0.2, 2.5],
+        };
+        let mut bytes = Vec::new();
+        encode_mocap(&fix, 42, 7, &mut |b: &[u8]| bytes.extend_from_slice(b));
+        let mut link = PoseLink::new(10);
+        link.period(&bytes);
+        let got = link.read().unwrap().unwrap();
+        assert_eq!(got.position, fix.position);
+        for (a, b) in got.euler.iter().zip(fix.euler) {
+            assert!((a - b).abs() < 1e-5, "{:?}", got.euler);
+        }
     }
 
     #[test]

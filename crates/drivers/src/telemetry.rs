@@ -14,10 +14,10 @@
 
 pub use mavlink::dialects::common::MavSeverity;
 use mavlink::dialects::common::{
-    MavAutopilot, MavMessage, MavModeFlag, MavState, MavSysStatusSensor, MavType, ATTITUDE_DATA,
+    MavAutopilot, MavModeFlag, MavState, MavSysStatusSensor, MavType, ATTITUDE_DATA,
     HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
 };
-use mavlink::{MAVLinkV2MessageRaw, MavHeader};
+use mavlink::{MAVLinkV2MessageRaw, MavHeader, MessageData};
 
 /// HEARTBEAT and SYS_STATUS, Hz.
 pub const SLOW_HZ: u32 = 1;
@@ -71,8 +71,10 @@ impl Telemetry {
         Self { sequence: 0 }
     }
 
-    /// One message as a MAVLink 2 frame, through `out`.
-    pub fn send<F: FnMut(&[u8]) + ?Sized>(&mut self, msg: &MavMessage, out: &mut F) {
+    /// One message as a MAVLink 2 frame, through `out`. Each message is serialized by its own
+    /// type (`MessageData`), not through the dialect's enum, whose code for every message of
+    /// `common` would take 200 KiB of flash.
+    pub fn send<D: MessageData, F: FnMut(&[u8]) + ?Sized>(&mut self, msg: &D, out: &mut F) {
         let header = MavHeader {
             system_id: u32::from(SYSTEM_ID),
             component_id: COMPONENT_ID,
@@ -80,7 +82,7 @@ impl Telemetry {
         };
         self.sequence = self.sequence.wrapping_add(1);
         let mut raw = MAVLinkV2MessageRaw::new();
-        raw.serialize_message(header, msg);
+        raw.serialize_message_data(header, msg);
         out(raw.raw_bytes());
     }
 
@@ -116,16 +118,16 @@ impl Telemetry {
         while !text.is_char_boundary(cut) {
             cut -= 1;
         }
-        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        let msg = STATUSTEXT_DATA {
             severity,
             text: text[..cut].into(),
-        });
+        };
         self.send(&msg, out);
     }
 }
 
 /// HEARTBEAT of a quadrotor in `status`.
-pub fn heartbeat(status: Status) -> MavMessage {
+pub fn heartbeat(status: Status) -> HEARTBEAT_DATA {
     let (state, armed) = match status {
         Status::Standby => (MavState::MAV_STATE_STANDBY, false),
         Status::Active => (MavState::MAV_STATE_ACTIVE, true),
@@ -136,18 +138,18 @@ pub fn heartbeat(status: Status) -> MavMessage {
     if armed {
         mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+    HEARTBEAT_DATA {
         custom_mode: 0,
         mavtype: MavType::MAV_TYPE_QUADROTOR,
         autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
         base_mode: mode,
         system_status: state,
         mavlink_version: 3,
-    })
+    }
 }
 
 /// SYS_STATUS with the battery voltage (mV; what is not measured is left unset).
-pub fn sys_status(battery_v: f32) -> MavMessage {
+pub fn sys_status(battery_v: f32) -> SYS_STATUS_DATA {
     let sensors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
         | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL;
     let mv = if battery_v.is_finite() && battery_v >= 0.0 {
@@ -155,7 +157,7 @@ pub fn sys_status(battery_v: f32) -> MavMessage {
     } else {
         u16::MAX
     };
-    MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+    SYS_STATUS_DATA {
         onboard_control_sensors_present: sensors,
         onboard_control_sensors_enabled: sensors,
         onboard_control_sensors_health: sensors,
@@ -169,12 +171,12 @@ pub fn sys_status(battery_v: f32) -> MavMessage {
         errors_count3: 0,
         errors_count4: 0,
         battery_remaining: -1,
-    })
+    }
 }
 
 /// ATTITUDE in FRD.
-pub fn attitude(s: &Snapshot) -> MavMessage {
-    MavMessage::ATTITUDE(ATTITUDE_DATA {
+pub fn attitude(s: &Snapshot) -> ATTITUDE_DATA {
+    ATTITUDE_DATA {
         time_boot_ms: s.time_ms,
         roll: s.euler[0],
         pitch: -s.euler[1],
@@ -182,12 +184,12 @@ pub fn attitude(s: &Snapshot) -> MavMessage {
         rollspeed: s.rates[0],
         pitchspeed: -s.rates[1],
         yawspeed: -s.rates[2],
-    })
+    }
 }
 
 /// LOCAL_POSITION_NED.
-pub fn local_position(s: &Snapshot) -> MavMessage {
-    MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+pub fn local_position(s: &Snapshot) -> LOCAL_POSITION_NED_DATA {
+    LOCAL_POSITION_NED_DATA {
         time_boot_ms: s.time_ms,
         x: s.position[0],
         y: -s.position[1],
@@ -195,12 +197,13 @@ pub fn local_position(s: &Snapshot) -> MavMessage {
         vx: s.velocity[0],
         vy: -s.velocity[1],
         vz: -s.velocity[2],
-    })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mavlink::dialects::common::MavMessage;
     use mavlink::MavlinkVersion;
 
     fn frames(f: impl FnOnce(&mut Telemetry, &mut dyn FnMut(&[u8]))) -> Vec<Vec<u8>> {

@@ -729,9 +729,17 @@ where
         self.fault
     }
 
-    /// Whether [`FlightLoop::arm`] has completed.
+    /// Whether [`FlightLoop::arm`] has completed (and no [`FlightLoop::disarm`] since).
     pub fn is_armed(&self) -> bool {
         self.armed
+    }
+
+    /// Disarm: zero throttle on every ESC at once, and no more control until
+    /// [`FlightLoop::arm`] again (the arming machine's disarm, kill and landing,
+    /// [`crate::arming`]). A latched fault stays latched.
+    pub fn disarm(&mut self) {
+        self.armed = false;
+        let _ = self.write_zero();
     }
 
     /// Ticks run since construction.
@@ -767,6 +775,12 @@ where
     /// The controller.
     pub fn controller(&self) -> &C {
         &self.controller
+    }
+
+    /// The controller, to be replaced (a new one started at the measured state when the loop
+    /// arms again, as flight stacks reset their controllers at arming).
+    pub fn controller_mut(&mut self) -> &mut C {
+        &mut self.controller
     }
 
     /// The ESC channels.

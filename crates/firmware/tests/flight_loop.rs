@@ -141,6 +141,29 @@ fn nothing_flies_before_arming_and_arming_holds_zero_throttle() {
     assert_eq!(fl.telemetry().recent().unwrap().duties, rep.duties);
 }
 
+/// Disarmed in flight: zero on every ESC at once, no control after; armed again, with a
+/// controller started at the measured state, it flies again.
+#[test]
+fn a_disarm_stops_every_esc_and_the_loop_arms_again() {
+    let mut fl = flight_loop();
+    fl.arm(&mut Clock::default(), 0).unwrap();
+    assert!(fl.tick().output.is_some());
+    assert!(fl.escs().iter().all(|e| e.duty > 0));
+    fl.disarm();
+    assert!(!fl.is_armed());
+    assert!(fl.escs().iter().all(|e| e.duty == 0), "zero at once");
+    assert!(fl.tick().output.is_none());
+    assert!(fl.escs().iter().all(|e| e.duty == 0));
+    let model = NominalModel::consistent();
+    let h = model.hover();
+    let meas = Measurement::at_rest([0.0, 0.0, 1.0], h.w, h.we);
+    let cfg = Config::try_new(model, Gains::baseline(), Options::baseline(), 1e-3).unwrap();
+    *fl.controller_mut() = Bctt::new(cfg, &meas);
+    fl.arm(&mut Clock::default(), 0).unwrap();
+    assert!(fl.tick().output.is_some());
+    assert!(fl.escs().iter().all(|e| e.duty > 0));
+}
+
 #[test]
 fn a_non_finite_sensor_latches_a_fault_and_zero_throttle() {
     let mut fl = flight_loop();

@@ -1,0 +1,344 @@
+//! The flight: one period per data-ready edge, the pilot and the pose through their links,
+//! arming and failsafe by `firmware::arming`, telemetry out.
+//!
+//! Each period:
+//! 1. the receiver's bytes into `drivers::crsf::Receiver`, the MAVLink bytes into the pose
+//!    link (`drivers::mocap::PoseLink`), the ESCs' last replies into their telemetry;
+//! 2. what the firmware measures ([`Health`]) and the pilot's channels step the arming machine;
+//!    its command arms the loop (a new controller started at the measured state), disarms it
+//!    (zero throttle at once), or moves the hold point (hold where the failsafe began; land or
+//!    descend at the land rate);
+//! 3. the loop's tick, the DShot frames, the telemetry due (`drivers::telemetry`), a
+//!    STATUSTEXT for every event and every new refusal.
+//!
+//! While disarmed the loop does not run the estimator, so the gyro is read here for the
+//! checks (at rest; the tilt from the accelerometer).
+//!
+//! The loop's own pose timeout (`firmware::estimated::POSE_TIMEOUT_S`, 0.5 s) latches a fault
+//! and cuts the motors before the machine's pose-loss descent could begin: the estimator does
+//! not yet run on dead reckoning alone.
+
+use crate::config::{controller_config, estimator_config, ARM_MS, POLE_PAIRS, RATE_HZ};
+use crate::dshot::Port;
+use crate::failsafe::halt;
+use crate::links::Io;
+use crate::parts::{publish, Bench, DataReady, Paced, Period, StopFrames};
+use crate::report;
+use bctt_core::reference::Hover;
+use drivers::crsf::{self, Receiver};
+use drivers::dshot::EscTelemetry;
+use drivers::imu::SpiImu;
+use drivers::mocap::PoseLink;
+use drivers::telemetry::{MavSeverity, Snapshot, Status, Telemetry};
+use firmware::arming::{self, Arming, ChannelMap, Command, Event, Health, Limits, State};
+use firmware::sensor::{BatterySensor, ImuSample};
+use firmware::{Estimated, FlightLoop, Imu, MotorTelemetry};
+
+/// Ticks of the estimator's delayed horizon: above the pose's 10 ticks of delay.
+const HORIZON: usize = 12;
+/// Bytes read from a link a period.
+const PERIOD_BYTES: usize = 256;
+/// The gyro reads the vehicle at rest below this rate on every axis, rad/s.
+const AT_REST_RADPS: f32 = 0.1;
+/// At rest this long calibrates the gyro (its bias is what it reads at rest), s.
+const CALIBRATION_S: f32 = 0.5;
+/// Touchdown: the estimate within this height of the ground, m, and this vertical speed, m/s.
+const TOUCHDOWN_M: f32 = 0.05;
+const TOUCHDOWN_MPS: f32 = 0.1;
+
+type Sensors<S> = Estimated<Paced<S>, PoseLink, EscTelemetry, HORIZON>;
+/// The flight loop of this image.
+type Loop<S, B> =
+    FlightLoop<bctt_core::Bctt, drivers::dshot::Channel<'static>, Sensors<S>, B, Hover, 64>;
+
+/// What the machine needs that the loop keeps.
+struct Watch {
+    at_rest_periods: u32,
+    last_z: (f32, f32),
+    refusal: Option<arming::Refusal>,
+}
+
+/// The flight loop on the sensors and the links, for good.
+pub fn fly<S, R, B, L>(
+    imu: SpiImu<S>,
+    mut drdy: R,
+    vbat: B,
+    mut port: Port,
+    mut period: Period,
+    mut esc: EscTelemetry,
+    mut io: L,
+) -> !
+where
+    S: embedded_hal::spi::SpiDevice,
+    R: DataReady,
+    B: BatterySensor,
+    L: Io,
+{
+    let Some(config) = controller_config() else {
+        halt()
+    };
+    let start = estimator::Start {
+        position: [0.0; 3],
+        velocity: [0.0; 3],
+        euler: [0.0; 3],
+        motor: [0.0; 4],
+    };
+    let Ok(est) = estimator::Estimator::<HORIZON>::new(estimator_config(), &start) else {
+        halt()
+    };
+    let dt = config.dt();
+    let m0 = bctt_core::Measurement::at_rest([0.0; 3], 0.0, 0.0);
+    let hold = Hover {
+        position: [0.0, 0.0, 1.0],
+        yaw: 0.0,
+    };
+    let paced = Paced {
+        imu,
+        ready: false,
+        last: ImuSample::default(),
+    };
+    let pose = PoseLink::new(libm::roundf(0.5 / dt) as u32);
+    let sensors: Sensors<S> = Estimated::new(paced, pose, EscTelemetry::new(POLE_PAIRS), est);
+    let mut fl: Loop<S, B> = FlightLoop::new(
+        bctt_core::Bctt::new(config, &m0),
+        port.channels(),
+        sensors,
+        vbat,
+        hold,
+        dt,
+    );
+    // ESCs arm on two seconds of stop frames, before anything else.
+    let mut feed = StopFrames {
+        port: &mut port,
+        period: &mut period,
+        telemetry: &mut esc,
+    };
+    embedded_hal::delay::DelayNs::delay_ms(&mut feed, ARM_MS);
+    let mut receiver = Receiver::new(dt);
+    let mut machine = Arming::new(Limits::new(dt));
+    let mut telemetry = Telemetry::new();
+    let mut watch = Watch {
+        at_rest_periods: 0,
+        last_z: (0.0, 0.0),
+        refusal: None,
+    };
+    let mut buf = [0u8; PERIOD_BYTES];
+    let mut periods = 0u32;
+    period.watch();
+    loop {
+        // The data-ready edge, or one and a half periods without one.
+        let mut ready = drdy.take();
+        while !ready && !period.wrapped() {
+            ready = drdy.take();
+        }
+        period.restart();
+        periods = periods.wrapping_add(1);
+        let n = io.receiver(&mut buf);
+        receiver.period(&buf[..n]);
+        let n = io.mavlink(&mut buf);
+        fl.sensors_mut().pose_mut().period(&buf[..n]);
+        let s = fl.sensors_mut();
+        s.imu_mut().ready = ready;
+        port.collect(s.telemetry_mut());
+        io.replies(s.telemetry_mut());
+        let health = health(&mut fl, &mut watch);
+        let pilot = receiver
+            .channels()
+            .map(|c| arming::pilot(&c.map(crsf::channel_us), &ChannelMap::default()));
+        let step = machine.step(pilot, &health);
+        obey(&mut fl, step.command, step.event, &watch, config, dt);
+        let rep = fl.tick();
+        port.send();
+        if let Some(m) = rep.measurement {
+            watch.last_z = (m.position[2], m.velocity[2]);
+        }
+        let mut out = |b: &[u8]| io.send(b);
+        say(
+            &mut telemetry,
+            &mut watch,
+            &machine,
+            step.event,
+            pilot,
+            &health,
+            &mut out,
+        );
+        let snap = snapshot(&fl, rep.measurement);
+        let status = match (fl.fault(), machine.state()) {
+            (Some(_), _) => Status::Fault,
+            (None, State::Disarmed | State::Cut) => Status::Standby,
+            (None, State::Armed) => Status::Active,
+            (None, _) => Status::Failsafe,
+        };
+        telemetry.period(periods, RATE_HZ, status, &snap, &mut out);
+        bench(&mut fl, &port);
+        report::flying(&fl, periods, machine.state());
+    }
+}
+
+/// What the firmware measures, for the checks and the failsafe. While disarmed the loop reads
+/// no sensor, so the gyro is read here.
+fn health<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
+    fl: &mut Loop<S, B>,
+    watch: &mut Watch,
+) -> Health {
+    let armed = fl.is_armed();
+    let s = fl.sensors_mut();
+    if !armed {
+        let p = s.imu_mut();
+        if let Ok(x) = p.imu.read() {
+            p.last = x;
+        }
+    }
+    let imu = s.imu_mut().last;
+    let at_rest = imu.gyro.iter().all(|w| w.abs() < AT_REST_RADPS);
+    watch.at_rest_periods = if at_rest {
+        watch.at_rest_periods.saturating_add(1)
+    } else {
+        0
+    };
+    let [ax, ay, az] = imu.accel;
+    let g = bctt_math::sqrt(ax * ax + ay * ay + az * az);
+    let tilt = if g > 1.0 {
+        bctt_math::acos((az / g).clamp(-1.0, 1.0))
+    } else {
+        core::f32::consts::PI
+    };
+    let silent = match s.telemetry_mut().read() {
+        Ok(_) => None,
+        Err(
+            drivers::dshot::TelemetryError::NotYet(m) | drivers::dshot::TelemetryError::Lost(m),
+        ) => Some(m),
+    };
+    let pose = !s.pose_mut().stale();
+    let battery_v = fl.battery_mut().voltage().unwrap_or(0.0);
+    let (z, vz) = watch.last_z;
+    let dt = fl.dt_s();
+    Health {
+        gyro: true,
+        at_rest,
+        calibrated: watch.at_rest_periods as f32 * dt >= CALIBRATION_S,
+        silent_motor: silent,
+        pose,
+        tilt_rad: tilt,
+        battery_v,
+        touchdown: z < TOUCHDOWN_M && vz.abs() < TOUCHDOWN_MPS,
+    }
+}
+
+/// The machine's command on the loop.
+fn obey<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
+    fl: &mut Loop<S, B>,
+    command: Command,
+    event: Option<Event>,
+    watch: &Watch,
+    config: bctt_core::Config,
+    dt: f32,
+) {
+    match (command, fl.is_armed()) {
+        (Command::Off, true) => fl.disarm(),
+        (Command::Off, false) => {}
+        (_, false) => {
+            // Armed: a controller started where the vehicle is, the hold point 1 m above it.
+            let m = firmware::estimated::measurement(fl.sensors_mut().estimator().last());
+            *fl.controller_mut() = bctt_core::Bctt::new(config, &m);
+            let t = fl.trajectory_mut();
+            t.position = [m.position[0], m.position[1], m.position[2] + 1.0];
+            let _ = fl.arm(&mut NoWait, 0);
+        }
+        (Command::Land(rate) | Command::LevelDescend(rate), true) => {
+            let t = fl.trajectory_mut();
+            t.position[2] = (t.position[2] - rate * dt).max(0.0);
+        }
+        (Command::Hold, true) if event == Some(Event::ReceiverLost) => {
+            let z = watch.last_z.0;
+            let m = firmware::estimated::measurement(fl.sensors_mut().estimator().last());
+            fl.trajectory_mut().position = [m.position[0], m.position[1], z];
+        }
+        _ => {}
+    }
+}
+
+/// STATUSTEXT of this period's event, and of a refusal that is new (the first check failing
+/// while the vehicle is disarmed, said once until it changes).
+fn say(
+    telemetry: &mut Telemetry,
+    watch: &mut Watch,
+    machine: &Arming,
+    event: Option<Event>,
+    pilot: Option<arming::Pilot>,
+    health: &Health,
+    out: &mut impl FnMut(&[u8]),
+) {
+    use core::fmt::Write;
+    let mut text: heapless::String<64> = heapless::String::new();
+    if let Some(e) = event {
+        let _ = write!(text, "{e}");
+        let severity = match e {
+            Event::Armed | Event::Disarmed | Event::Recovered => MavSeverity::MAV_SEVERITY_INFO,
+            Event::Refused(_) => MavSeverity::MAV_SEVERITY_WARNING,
+            _ => MavSeverity::MAV_SEVERITY_CRITICAL,
+        };
+        telemetry.text(severity, &text, out);
+        report::event(&text);
+    }
+    let refusal = (machine.state() == State::Disarmed)
+        .then(|| machine.check(pilot.as_ref(), health))
+        .flatten()
+        .filter(|r| *r != arming::Refusal::SwitchNotCycled);
+    if refusal != watch.refusal {
+        watch.refusal = refusal;
+        if let Some(r) = refusal {
+            text.clear();
+            let _ = write!(text, "{r}");
+            telemetry.text(MavSeverity::MAV_SEVERITY_WARNING, &text, out);
+            report::event(&text);
+        }
+    }
+}
+
+fn snapshot<C, E, S, B>(
+    fl: &FlightLoop<C, E, S, B, Hover, 64>,
+    m: Option<bctt_core::Measurement>,
+) -> Snapshot
+where
+    C: firmware::FlightController,
+    E: embedded_hal::pwm::SetDutyCycle,
+    S: firmware::sensor::StateSource,
+    B: BatterySensor,
+{
+    let m = m.unwrap_or_default();
+    Snapshot {
+        time_ms: (fl.time_ns() / 1_000_000) as u32,
+        battery_v: fl.telemetry().recent().map_or(0.0, |f| f.battery_v),
+        euler: m.euler,
+        rates: m.rates,
+        position: m.position,
+        velocity: m.velocity,
+    }
+}
+
+fn bench<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(fl: &mut Loop<S, B>, port: &Port) {
+    let (ticks, armed, fault) = (fl.ticks(), fl.is_armed(), fl.fault().is_some());
+    let s = fl.sensors_mut();
+    let (imu, tel) = (s.imu_mut().last, *s.telemetry_mut());
+    publish(Bench {
+        gyro: imu.gyro,
+        accel: imu.accel,
+        motor: MotorTelemetry::read(&mut { tel }).unwrap_or_default(),
+        corrupt: tel.corrupt(),
+        stalls: port.stalls(),
+        ticks,
+        state: match (fault, armed) {
+            (true, _) => 2,
+            (false, true) => 1,
+            (false, false) => 0,
+        },
+    });
+}
+
+/// No wait: the ESCs have had their stop frames.
+struct NoWait;
+
+impl embedded_hal::delay::DelayNs for NoWait {
+    fn delay_ns(&mut self, _: u32) {}
+}
