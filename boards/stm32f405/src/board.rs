@@ -6,14 +6,10 @@
 //! identified by WHO_AM_I and set up at [`drivers::imu::SETUP_CLOCK_HZ`], then re-clocked for
 //! its bursts. No gyro (nothing answers, or an unknown chip) is reported by name
 //! (`report.rs`), and the image holds zero throttle for good: stop frames every period, never
-//! armed. With a gyro, the loop arms after 2 s of stop frames and ticks on the gyro's
-//! data-ready edge.
-//!
-//! The pose comes over the motion-capture link, which this image does not have yet: the
-//! estimator runs on the gyro and the telemetry alone, and after
-//! `firmware::estimated::POSE_TIMEOUT_S` the loop latches the lost pose
-//! (`Fault::Sensor { sensor: Pose, .. }`) and holds zero throttle. The gyro and the telemetry can
-//! be checked on the bench meanwhile (`BCTT_BENCH`, the README's bench checks).
+//! armed. With a gyro, the serial links start (`links.rs`: the receiver on USART2, MAVLink on
+//! USART1) and the flight runs on the gyro's data-ready edge (`flight.rs`), armed and disarmed
+//! by the pilot through the arming machine. The gyro and the telemetry can be checked on the
+//! bench (`BCTT_BENCH`, the README's bench checks).
 
 use crate::config::{IMU_RATE, IMU_ROTATION, MAVLINK_BAUD, POLE_PAIRS, SYSCLK_HZ, VBAT_DIVIDER};
 use crate::dshot::Port;
@@ -198,10 +194,10 @@ pub fn run() -> ! {
     crate::flight::fly(imu, drdy, vbat, port, period, telemetry, links)
 }
 
-/// After the boot without a gyro, QEMU flies the same loop on a gyro in memory
-/// (`report::MemoryGyro`, at rest, an edge every period) for [`report::FLIGHT_PERIODS`]: it arms on 2 s
-/// of stop frames, ticks, and latches the lost pose (there is no pose link); the report gives
-/// the loop's state and the stack's high-water mark.
+/// After the boot without a gyro, QEMU flies the same flight on a gyro in memory
+/// (`report::MemoryGyro`, at rest, an edge every period) with scripted links
+/// (`report::Script`) for [`report::FLIGHT_PERIODS`]: refused, armed, killed; the report gives
+/// the loop's state, the period's instruction counts and the stack's high-water mark.
 #[cfg(feature = "qemu-boot")]
 fn after_hold(port: Port, period: Period, telemetry: EscTelemetry) -> ! {
     let imu = SpiImu::new(

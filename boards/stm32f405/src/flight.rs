@@ -124,6 +124,7 @@ where
     };
     let mut buf = [0u8; PERIOD_BYTES];
     let mut periods = 0u32;
+    let mut meter = report::Meter::default();
     period.watch();
     loop {
         // The data-ready edge, or one and a half periods without one.
@@ -133,22 +134,28 @@ where
         }
         period.restart();
         periods = periods.wrapping_add(1);
+        let t0 = meter.now();
         let n = io.receiver(&mut buf);
         receiver.period(&buf[..n]);
         let n = io.mavlink(&mut buf);
         fl.sensors_mut().pose_mut().period(&buf[..n]);
         let s = fl.sensors_mut();
         s.imu_mut().ready = ready;
+        let t1 = meter.now();
         port.collect(s.telemetry_mut());
         io.replies(s.telemetry_mut());
+        let t2 = meter.now();
         let health = health(&mut fl, &mut watch);
         let pilot = receiver
             .channels()
             .map(|c| arming::pilot(&c.map(crsf::channel_us), &ChannelMap::default()));
         let step = machine.step(pilot, &health);
         obey(&mut fl, step.command, step.event, &watch, config, dt);
+        let t3 = meter.now();
         let rep = fl.tick();
+        let t4 = meter.now();
         port.send();
+        let t5 = meter.now();
         if let Some(m) = rep.measurement {
             watch.last_z = (m.position[2], m.velocity[2]);
         }
@@ -171,7 +178,13 @@ where
         };
         telemetry.period(periods, RATE_HZ, status, &snap, &mut out);
         bench(&mut fl, &port);
-        report::flying(&fl, periods, machine.state());
+        let t6 = meter.now();
+        // The period's work besides the tick and the DShot exchange, and an armed tick.
+        meter.add(0, &[(t0, t1), (t2, t3), (t5, t6)]);
+        if fl.is_armed() {
+            meter.add(1, &[(t3, t4)]);
+        }
+        report::flying(&fl, periods, machine.state(), &meter);
     }
 }
 

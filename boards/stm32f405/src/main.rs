@@ -6,10 +6,11 @@
 //! 1:11), an 8 MHz crystal. The loop runs at 1 kHz on the gyro's data-ready edge, with the
 //! BCTTC and the `robust-id` gains designed for the vehicle of `config.rs` (`board.rs`).
 //!
-//! What it does not do yet: there is no pose link (motion capture over MAVLink), so the loop
-//! latches the lost pose half a second after arming and holds zero throttle. With the
-//! `qemu-boot` feature the same image boots in QEMU, where nothing is on SPI1: it reports the
-//! missing gyro over semihosting and holds zero throttle (`report.rs`).
+//! The pilot's receiver (CRSF on USART2) arms and disarms it through `firmware::arming`; the
+//! motion-capture pose comes and the telemetry goes over MAVLink on USART1 (`flight.rs`,
+//! `links.rs`). With the `qemu-boot` feature the same image boots in QEMU, where nothing is on
+//! SPI1: it reports the missing gyro over semihosting and holds zero throttle, then flies a
+//! scripted receiver and pose on a gyro in memory (`report.rs`).
 //!
 //! With the `qemu` feature (the one switch) the same loop replays a recorded SIL flight on
 //! QEMU's `netduinoplus2` instead: see `qemu.rs`. With the `pil` feature it flies a simulated

@@ -74,6 +74,55 @@ pub fn holding(periods: u32, port: &Port) -> bool {
 #[cfg(feature = "qemu-boot")]
 pub const FLIGHT_PERIODS: u32 = 2500;
 
+/// SysTick counts per 1000 instructions, from the calibration of [`costs`].
+#[cfg(feature = "qemu-boot")]
+static PER_KINSN: core::sync::atomic::AtomicU32 = core::sync::atomic::AtomicU32::new(168);
+
+/// Instruction counts of stretches of the QEMU flight: `[0]` the period's work besides the
+/// loop's tick and the DShot exchange (the links, the receiver, the pose link, the checks, the
+/// arming machine, STATUSTEXT and telemetry), `[1]` the tick of an armed loop. A no-op on a
+/// board.
+#[derive(Default)]
+pub struct Meter {
+    #[cfg(feature = "qemu-boot")]
+    sum: [u64; 2],
+    #[cfg(feature = "qemu-boot")]
+    max: [u32; 2],
+    #[cfg(feature = "qemu-boot")]
+    n: [u32; 2],
+}
+
+impl Meter {
+    /// SysTick now (0 on a board).
+    pub fn now(&self) -> u32 {
+        #[cfg(feature = "qemu-boot")]
+        return cortex_m::peripheral::SYST::get_current();
+        #[cfg(not(feature = "qemu-boot"))]
+        0
+    }
+
+    /// One period's stretches of kind `k`, each from SysTick `t0` to `t1` (a down-counter with
+    /// its current reload), summed.
+    pub fn add(&mut self, k: usize, spans: &[(u32, u32)]) {
+        #[cfg(feature = "qemu-boot")]
+        if let (Some(s), Some(m), Some(n)) =
+            (self.sum.get_mut(k), self.max.get_mut(k), self.n.get_mut(k))
+        {
+            let span = cortex_m::peripheral::SYST::get_reload() + 1;
+            let per = PER_KINSN.load(core::sync::atomic::Ordering::Relaxed).max(1);
+            let counts: u64 = spans
+                .iter()
+                .map(|&(t0, t1)| u64::from((t0 + span - t1) % span))
+                .sum();
+            let insn = (counts * 1000 / u64::from(per)) as u32;
+            *s += u64::from(insn);
+            *m = (*m).max(insn);
+            *n += 1;
+        }
+        let _ = (k, spans);
+    }
+}
+
 /// An event or a refusal, in words (what the STATUSTEXT says): over semihosting in QEMU.
 pub fn event(text: &str) {
     #[cfg(feature = "qemu-boot")]
@@ -87,6 +136,7 @@ pub fn flying<C, E, S, B, T, const N: usize>(
     fl: &firmware::FlightLoop<C, E, S, B, T, N>,
     periods: u32,
     state: firmware::arming::State,
+    meter: &Meter,
 ) where
     C: firmware::FlightController,
     E: embedded_hal::pwm::SetDutyCycle,
@@ -103,10 +153,23 @@ pub fn flying<C, E, S, B, T, const N: usize>(
             fl.held(),
             fl.fault()
         );
+        for (k, name) in ["period_work_instructions", "armed_tick_instructions"]
+            .iter()
+            .enumerate()
+        {
+            let mean = meter.sum[k] / u64::from(meter.n[k].max(1));
+            hprintln!(
+                "{} {} (longest {}, over {} periods)",
+                name,
+                mean,
+                meter.max[k],
+                meter.n[k]
+            );
+        }
         hprintln!("stack_bytes {}", crate::stack::high_water_bytes());
         debug::exit(debug::EXIT_SUCCESS);
     }
-    let _ = (fl, periods, state);
+    let _ = (fl, periods, state, meter);
 }
 
 /// The links of the QEMU flight, scripted by period (QEMU's USARTs have nothing on them, and
@@ -192,6 +255,7 @@ pub fn costs(syst: &mut cortex_m::peripheral::SYST) {
     syst.clear_current();
     syst.enable_counter();
     let per_kinsn = calibrate().max(1);
+    PER_KINSN.store(per_kinsn as u32, core::sync::atomic::Ordering::Relaxed);
     let rounds = 100u32;
     // Four replies on PC6-PC9, 40 to 70 samples after the frame, three samples a bit.
     let words = [0x3F47u16, 0x064D, 0xFFF0, reply_word(0x123)];
