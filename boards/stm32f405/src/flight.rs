@@ -5,7 +5,8 @@
 //! 1. the receiver's bytes into `drivers::crsf::Receiver`, the MAVLink bytes into the pose
 //!    link (`drivers::mocap::PoseLink`), the ESCs' last replies into their telemetry;
 //! 2. what the firmware measures ([`Health`]) and the pilot's channels step the arming machine;
-//!    its command arms the loop (a new controller started at the measured state), disarms it
+//!    its command arms the loop (the estimator and a new controller started at the latest
+//!    pose, the hold point 1 m above it), disarms it
 //!    (zero throttle at once), or moves the hold point (hold where the failsafe began; land or
 //!    descend at the land rate);
 //! 3. the loop's tick, the DShot frames, the telemetry due (`drivers::telemetry`), a
@@ -251,11 +252,25 @@ fn obey<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
         (Command::Off, true) => fl.disarm(),
         (Command::Off, false) => {}
         (_, false) => {
-            // Armed: a controller started where the vehicle is, the hold point 1 m above it.
-            let m = firmware::estimated::measurement(fl.sensors_mut().estimator().last());
+            // Armed: the estimator and a controller started where the pose says the vehicle
+            // is (the disarmed loop ran neither), the hold point 1 m above it.
+            let s = fl.sensors_mut();
+            if let Some(f) = s.pose_mut().latest() {
+                let start = estimator::Start {
+                    position: f.position,
+                    velocity: [0.0; 3],
+                    euler: f.euler,
+                    motor: [0.0; 4],
+                };
+                if let Ok(e) = estimator::Estimator::new(estimator_config(), &start) {
+                    s.restart(e);
+                }
+            }
+            let m = firmware::estimated::measurement(s.estimator().last());
             *fl.controller_mut() = bctt_core::Bctt::new(config, &m);
             let t = fl.trajectory_mut();
             t.position = [m.position[0], m.position[1], m.position[2] + 1.0];
+            t.yaw = m.euler[2];
             let _ = fl.arm(&mut NoWait, 0);
         }
         (Command::Land(rate) | Command::LevelDescend(rate), true) => {

@@ -121,6 +121,13 @@ impl<I, P, M, const D: usize> Estimated<I, P, M, D> {
         &self.estimator
     }
 
+    /// The estimator, to be started afresh (at arming, where the pose says the vehicle is),
+    /// its pose age counted from then.
+    pub fn restart(&mut self, estimator: Estimator<D>) {
+        self.estimator = estimator;
+        self.since_fix = 0;
+    }
+
     /// The IMU (a simulator feeds it between ticks).
     pub fn imu_mut(&mut self) -> &mut I {
         &mut self.imu
