@@ -224,7 +224,12 @@ fn health<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
         ) => Some(m),
     };
     let pose = !s.pose_mut().stale();
-    let battery_v = fl.battery_mut().voltage().unwrap_or(0.0);
+    // Armed, the tick has read the battery (its ADC conversion takes some 25 us): its
+    // reading, kept in the telemetry ring, serves; disarmed, nothing else reads it.
+    let battery_v = match fl.telemetry().recent().filter(|_| armed) {
+        Some(f) => f.battery_v,
+        None => fl.battery_mut().voltage().unwrap_or(0.0),
+    };
     let (z, vz) = watch.last_z;
     let dt = fl.dt_s();
     Health {

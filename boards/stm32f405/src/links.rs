@@ -42,18 +42,6 @@ pub trait Io {
     fn replies(&mut self, _telemetry: &mut drivers::dshot::EscTelemetry) {}
 }
 
-impl Io for Links {
-    fn receiver(&mut self, buf: &mut [u8]) -> usize {
-        Links::receiver(self, buf)
-    }
-    fn mavlink(&mut self, buf: &mut [u8]) -> usize {
-        Links::mavlink(self, buf)
-    }
-    fn send(&mut self, bytes: &[u8]) {
-        Links::send(self, bytes)
-    }
-}
-
 /// `CR1` bits: the receive and the transmit-empty interrupts (RM0090, 30.6.4).
 const RXNEIE: u16 = 1 << 5;
 const TXEIE: u16 = 1 << 7;
@@ -102,19 +90,21 @@ impl Links {
             tx1: pt,
         })
     }
+}
 
+impl Io for Links {
     /// The receiver's bytes since the last call, into `buf`; how many.
-    pub fn receiver(&mut self, buf: &mut [u8]) -> usize {
+    fn receiver(&mut self, buf: &mut [u8]) -> usize {
         drain(&mut self.rx2, buf)
     }
 
     /// The MAVLink bytes since the last call, into `buf`; how many.
-    pub fn mavlink(&mut self, buf: &mut [u8]) -> usize {
+    fn mavlink(&mut self, buf: &mut [u8]) -> usize {
         drain(&mut self.rx1, buf)
     }
 
     /// Queue `bytes` for USART1 (what does not fit is dropped), and start its transmission.
-    pub fn send(&mut self, bytes: &[u8]) {
+    fn send(&mut self, bytes: &[u8]) {
         for &b in bytes {
             if self.tx1.enqueue(b).is_err() {
                 break;

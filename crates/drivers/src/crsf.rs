@@ -28,19 +28,11 @@ pub const TYPE_LINK: u8 = 0x14;
 /// No channel frame for this long is a lost link, s (Betaflight's and ExpressLRS's figure).
 pub const LINK_LOSS_S: f32 = 0.150;
 
-/// CRC-8/DVB-S2 (polynomial 0xD5, initial 0, no reflection) of `data`.
+/// CRC-8/DVB-S2 (polynomial 0xD5, initial 0, no reflection) of `data`, through the `crc`
+/// crate the firmware's wire already uses.
 pub fn crc8(data: &[u8]) -> u8 {
-    data.iter().fold(0u8, |mut crc, &b| {
-        crc ^= b;
-        for _ in 0..8 {
-            crc = if crc & 0x80 != 0 {
-                crc << 1 ^ 0xD5
-            } else {
-                crc << 1
-            };
-        }
-        crc
-    })
+    const DVB_S2: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_DVB_S2);
+    DVB_S2.checksum(data)
 }
 
 /// The link statistics of frame type 0x14.
