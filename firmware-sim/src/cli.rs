@@ -202,7 +202,8 @@ pub struct FlightArgs {
     #[arg(long)]
     pub no_disturbances: bool,
     /// Inject faults: a comma-separated list of motor, stale, jitter, battery, gust (`all`:
-    /// these five), wind, com, prop, payload (`physical`: these four).
+    /// these five), wind, com, prop, payload (`physical`: these four), pose (the motion-capture
+    /// pose lost from 30 s, modelled sensors only).
     #[arg(long)]
     pub faults: Option<String>,
     /// Let the controller's nominal model differ from the plant: mass, inertia, thrust and drag
@@ -272,6 +273,11 @@ pub struct RunArgs {
     /// Write the telemetry the board sends (MAVLink 2, QGroundControl's `.tlog`) to this file.
     #[arg(long)]
     pub tlog: Option<PathBuf>,
+    /// Script the pilot's receiver (`t,roll,pitch,throttle,yaw,arm,kill,mode[,link]`): the
+    /// flight starts disarmed on the ground and flies through the board's arming and failsafe
+    /// machine
+    #[arg(long)]
+    pub rc: Option<PathBuf>,
 }
 
 /// Options of `compare`.
@@ -471,6 +477,14 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
                 .into(),
         ));
     }
+    if faults.pose_lost.is_some() && !estimated {
+        return Err(flag_error(
+            "--faults",
+            "the `pose` fault loses the motion-capture pose: fly on modelled sensors \
+             (`--sensors mocap` or a profile file)"
+                .into(),
+        ));
+    }
     if estimated && sc.disturbances[1] != 0.0 {
         eprintln!(
             "warning: d2 changes the Euler angles with no body rotation: no gyro sees it, the \
@@ -503,6 +517,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         identify_drag: a.identify_drag,
         sensors,
         wind,
+        rc: None,
     })
 }
 
@@ -693,7 +708,11 @@ fn close_tlog(t: TlogFile, path: &Path) -> Result<(), CliError> {
 }
 
 fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
-    let spec = flight_spec(&a.flight, a.flight.controller)?;
+    let mut spec = flight_spec(&a.flight, a.flight.controller)?;
+    if let Some(path) = &a.rc {
+        let script = crate::rc::RcScript::read(path).map_err(CliError::Input)?;
+        spec.rc = Some(std::sync::Arc::new(script));
+    }
     run_spec(a, &spec, None, out)
 }
 
@@ -736,9 +755,15 @@ fn run_spec(
         if let (Some(w), Some(o)) = (wire, v.as_object_mut()) {
             o.insert("wire".into(), serde_json::to_value(w).unwrap_or_default());
         }
+        if let (true, Some(o)) = (spec.rc.is_some(), v.as_object_mut()) {
+            o.insert("arming".into(), report::arming_json(&r));
+        }
         let _ = writeln!(out, "{v}");
     } else {
         let _ = write!(out, "{}", report::to_table(spec, &r, wall));
+        if spec.rc.is_some() {
+            let _ = write!(out, "{}", report::arming_lines(&r));
+        }
         if let Some(w) = wire {
             let _ = writeln!(out, "{}", crate::pil::describe(&w));
         }
@@ -757,7 +782,10 @@ fn run_spec(
         }
     }
     if let Some(t) = &trace {
-        let figures = figures_or_error(plots::flight_svgs(kind, &t.rows, &spec.params))?;
+        let mut figures = figures_or_error(plots::flight_svgs(kind, &t.rows, &spec.params))?;
+        let arming =
+            plots::arming_svg(kind, &r.arming, spec.duration_s).map(|f| f.into_iter().collect());
+        figures.splice(1..1, figures_or_error(arming)?);
         if let Some(dir) = &a.flight.plots {
             write_plots(dir, || Ok(plots::write_figures(dir, &figures)?))?;
         }
@@ -775,6 +803,14 @@ fn run_spec(
 
 /// `pil`: `run` against the firmware elsewhere.
 fn pil(a: &PilArgs, out: &mut dyn Write) -> Result<bool, CliError> {
+    if a.run.rc.is_some() {
+        return Err(flag_error(
+            "--rc",
+            "the pilot's script flies in process (`run --rc`): the wire carries no receiver \
+             channels"
+                .into(),
+        ));
+    }
     let spec = flight_spec(&a.run.flight, a.run.flight.controller)?;
     let faults = match &a.wire_faults {
         Some(s) => crate::pil::WireFaults::parse(s).map_err(|m| flag_error("--wire-faults", m))?,

@@ -19,8 +19,11 @@ pub const PHYSICAL: [&str; 4] = ["wind", "com", "prop", "payload"];
 
 /// Every fault name `--faults` accepts.
 pub fn names() -> impl Iterator<Item = &'static str> {
-    ALL.into_iter().chain(PHYSICAL)
+    ALL.into_iter().chain(PHYSICAL).chain(["pose"])
 }
+
+/// When the `pose` fault loses the pose fix, s.
+pub const POSE_LOST_S: f64 = 30.0;
 
 /// What `--faults noise` says: the fault of that name was white noise on the true state, and
 /// it is gone rather than silently redefined.
@@ -52,6 +55,9 @@ pub struct FaultSpec {
     pub prop: bool,
     /// See [`FaultSpec::wind`].
     pub payload: bool,
+    /// The pose fix lost from the first time to the second, s (modelled sensors only): the
+    /// motion-capture link down.
+    pub pose_lost: Option<(f64, f64)>,
     /// Seed of the stale, jitter and gust draws, and of the sensor model.
     pub seed: u64,
 }
@@ -68,11 +74,13 @@ impl FaultSpec {
         com: false,
         prop: false,
         payload: false,
+        pose_lost: None,
         seed: 0,
     };
 
     /// The named faults at their default sizes: one rotor at 70 %, 5 stale ticks every 0.5 s,
-    /// 2 % of ticks skipped, 14.8 V falling to 11.5 V, 2 m/s^2 gusts every 10 s on average.
+    /// 2 % of ticks skipped, 14.8 V falling to 11.5 V, 2 m/s^2 gusts every 10 s on average; the
+    /// pose fix lost from 30 s for good (`pose`, which `all` leaves out).
     pub fn named(names: &[&str], seed: u64) -> Result<Self, String> {
         let mut f = Self { seed, ..Self::NONE };
         for n in names {
@@ -87,6 +95,7 @@ impl FaultSpec {
                 "com" => f.com = true,
                 "prop" => f.prop = true,
                 "payload" => f.payload = true,
+                "pose" => f.pose_lost = Some((POSE_LOST_S, f64::INFINITY)),
                 other => return Err(unknown(other)),
             }
         }

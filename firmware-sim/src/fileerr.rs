@@ -83,6 +83,41 @@ pub fn read_toml_spec(
     Ok((path.to_path_buf(), src))
 }
 
+/// The error of a CSV file at `line` (when known) in column `field`.
+pub fn csv_error(path: &Path, line: Option<usize>, field: &str, message: String) -> FileError {
+    FileError {
+        path: path.into(),
+        line,
+        field: Some(field.into()),
+        message,
+    }
+}
+
+/// A CSV file's header and its records, each with its 1-based line, fields trimmed; a file
+/// the CSV reader refuses is refused naming the line.
+pub fn csv_rows(
+    path: &Path,
+    src: &str,
+) -> Result<(csv::StringRecord, Vec<(usize, csv::StringRecord)>), FileError> {
+    let mut rd = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(src.as_bytes());
+    let header = rd
+        .headers()
+        .map_err(|e| csv_error(path, Some(1), "header", e.to_string()))?
+        .clone();
+    let mut rows = Vec::new();
+    for rec in rd.records() {
+        let rec = rec.map_err(|e| {
+            let line = e.position().map(|p| p.line() as usize);
+            csv_error(path, line, "row", e.to_string())
+        })?;
+        let line = rec.position().map_or(0, |p| p.line() as usize);
+        rows.push((line, rec));
+    }
+    Ok((header, rows))
+}
+
 /// 1-based line number of byte `offset` in `src`.
 pub fn line_of(src: &str, offset: usize) -> usize {
     let end = offset.min(src.len());

@@ -23,6 +23,7 @@ pub mod pil;
 pub mod plots;
 pub mod px4_gains;
 pub mod px4_tune;
+pub mod rc;
 pub mod report;
 pub mod review;
 pub mod rng;

@@ -40,6 +40,19 @@ pub struct Row {
     pub supply_v: f64,
     /// The fault the firmware latched, once it has.
     pub fault: Option<firmware::Fault>,
+    /// The arming machine's period (over a wire, as the answer's status says it).
+    pub arming: Option<Supervision>,
+}
+
+/// The arming machine in a period, for the log.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Supervision {
+    /// Its state after the period.
+    pub state: firmware::arming::State,
+    /// What happened.
+    pub event: Option<firmware::arming::Event>,
+    /// A pre-arm check newly failing while disarmed.
+    pub refusal: Option<firmware::arming::Refusal>,
 }
 
 /// What receives each row (the CSV log, the plot traces).
@@ -84,7 +97,10 @@ impl<O: Observer + ?Sized> Observer for &mut O {
 /// `est_x .. est_we4` in the order and units of the state columns (equal to the truth with
 /// `ideal` sensors; empty on a tick the firmware did not run); `est_b, est_k, est_ce` (the
 /// identified factors, empty when not identified); `wind_x, wind_y, wind_z` (the air's
-/// velocity at the vehicle over the tick, earth frame, m/s; zeros without a wind).
+/// velocity at the vehicle over the tick, earth frame, m/s; zeros without a wind); `arming`
+/// (the arming machine's state after the period: `disarmed`, `armed`, `receiver-hold`,
+/// `receiver-land`, `pose-descent` or `cut`; over a wire, `disarmed` or `armed` as the
+/// firmware's answer says).
 pub struct CsvLog<W: Write> {
     out: csv::Writer<W>,
     record: csv::ByteRecord,
@@ -92,7 +108,7 @@ pub struct CsvLog<W: Write> {
 }
 
 /// The CSV header.
-pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4,est_b,est_k,est_ce,wind_x,wind_y,wind_z";
+pub const CSV_HEADER: &str = "t,x,y,z,vx,vy,vz,phi,theta,psi,p,q,r,w1,w2,w3,w4,we1,we2,we3,we4,u1,u2,u3,u4,xd,yd,zd,psid,v1,v2,v3,v4,td,phid,thetad,w1d,w2d,w3d,w4d,negsq,yawyield,sat,est_x,est_y,est_z,est_vx,est_vy,est_vz,est_phi,est_theta,est_psi,est_p,est_q,est_r,est_w1,est_w2,est_w3,est_w4,est_we1,est_we2,est_we3,est_we4,est_b,est_k,est_ce,wind_x,wind_y,wind_z,arming";
 
 impl<W: Write> CsvLog<W> {
     /// Write the header and return the log.
@@ -193,6 +209,10 @@ impl<W: Write> Observer for CsvLog<W> {
         }
         for v in r.wind {
             self.push(v);
+        }
+        match &r.arming {
+            Some(a) => self.record.push_field(a.state.name().as_bytes()),
+            None => self.record.push_field(b""),
         }
         Ok(self.out.write_byte_record(&self.record)?)
     }

@@ -193,15 +193,18 @@ where
             .draw()?;
         for s in &p.series {
             let style = ShapeStyle::from(&s.color).stroke_width(if s.dashed { 1 } else { 2 });
-            let pts = s
+            // A point that is not finite breaks the line.
+            let runs = s
                 .points
-                .iter()
-                .copied()
-                .filter(|(x, y)| x.is_finite() && y.is_finite());
-            if s.dashed {
-                chart.draw_series(DashedLineSeries::new(pts, 6, 4, style))?;
-            } else {
-                chart.draw_series(LineSeries::new(pts, style))?;
+                .split(|(x, y)| !(x.is_finite() && y.is_finite()))
+                .filter(|r| !r.is_empty());
+            for run in runs {
+                let pts = run.iter().copied();
+                if s.dashed {
+                    chart.draw_series(DashedLineSeries::new(pts, 6, 4, style))?;
+                } else {
+                    chart.draw_series(LineSeries::new(pts, style))?;
+                }
             }
         }
         for (_, l) in &p.limits {
@@ -358,6 +361,68 @@ pub fn flight_figures(
     p: &Params,
 ) -> Result<Vec<PathBuf>, Box<dyn std::error::Error>> {
     Ok(write_figures(dir, &flight_svgs(tag, rows, p)?)?)
+}
+
+/// The arming machine's state on the time axis (a flight with a pilot's script), with a mark
+/// at every refusal and event; `None` for a flight that was armed throughout.
+pub fn arming_svg(
+    tag: &str,
+    marks: &[(f64, crate::sim::Supervision)],
+    end_s: f64,
+) -> Result<Option<Figure>, Box<dyn std::error::Error>> {
+    use firmware::arming::State;
+    if marks.iter().all(|(_, a)| a.state == State::Armed) {
+        return Ok(None);
+    }
+    let level = |s: State| match s {
+        State::Cut => -1.0,
+        State::Disarmed => 0.0,
+        State::Armed => 1.0,
+        State::ReceiverHold => 2.0,
+        State::ReceiverLand => 3.0,
+        State::PoseDescent => 4.0,
+    };
+    let mut steps: Vec<(f64, f64)> = Vec::new();
+    for (t, a) in marks {
+        if let Some(&(_, last)) = steps.last() {
+            steps.push((*t, last));
+        }
+        steps.push((*t, level(a.state)));
+    }
+    if let Some(&(_, last)) = steps.last() {
+        steps.push((end_s, last));
+    }
+    // A refusal or an event is a spike of half a level above the state it happened in.
+    let spikes = |pick: fn(&crate::sim::Supervision) -> bool| -> Vec<(f64, f64)> {
+        let mut v = Vec::new();
+        for (t, a) in marks.iter().filter(|(_, a)| pick(a)) {
+            let y = level(a.state);
+            v.extend([(*t, f64::NAN), (*t, y), (*t, y + 0.5), (*t, f64::NAN)]);
+        }
+        v
+    };
+    let refused = spikes(|a| {
+        a.refusal.is_some() || matches!(a.event, Some(firmware::arming::Event::Refused(_)))
+    });
+    let events = spikes(|a| {
+        a.event
+            .is_some_and(|e| !matches!(e, firmware::arming::Event::Refused(_)))
+    });
+    Ok(Some(draw_panels(
+        format!("{tag}_arming"),
+        "Arming and failsafe: -1 cut, 0 disarmed, 1 armed, 2 receiver hold, 3 receiver land, \
+         4 pose descent",
+        &[Panel {
+            title: "the arming machine's state".into(),
+            y_label: "state".into(),
+            series: vec![
+                series("state", COLORS[0], false, steps),
+                series("refusal", COLORS[1], false, refused),
+                series("event", COLORS[2], false, events),
+            ],
+            limits: vec![],
+        }],
+    )?))
 }
 
 /// Every figure of one flight, rendered: the 3-D path, states against references, errors,

@@ -357,3 +357,44 @@ pub fn compare_table(b: Side, p: Side) -> String {
     let _ = writeln!(s, "IAE in m s (psi: rad s), ITAE in m s^2 (rad s^2), SI units over each flight; ratio = {nb} / {np}");
     s
 }
+
+/// What the arming machine said in a period, in the board's words: its event, and a pre-arm
+/// check newly failing while disarmed.
+pub fn said(a: &crate::sim::Supervision) -> String {
+    let words: Vec<String> = a
+        .event
+        .map(|e| e.to_string())
+        .into_iter()
+        .chain(a.refusal.map(|f| format!("{f} (while disarmed)")))
+        .collect();
+    words.join("; ")
+}
+
+/// The arming machine's events and refusals, one line each: `arming: T s STATE: WORDS`.
+pub fn arming_lines(r: &FlightResult) -> String {
+    let mut out = String::new();
+    for (t, a) in &r.arming {
+        let words = said(a);
+        let sep = if words.is_empty() { "" } else { ": " };
+        let _ = writeln!(out, "arming: {t:.3} s {}{sep}{words}", a.state.name());
+    }
+    out
+}
+
+/// The same as JSON: `[{"t_s": .., "state": "..", "event": ".." or null, "refusal": .. or
+/// null}]`.
+pub fn arming_json(r: &FlightResult) -> Value {
+    Value::Array(
+        r.arming
+            .iter()
+            .map(|(t, a)| {
+                serde_json::json!({
+                    "t_s": t,
+                    "state": a.state.name(),
+                    "event": a.event.map(|e| e.to_string()),
+                    "refusal": a.refusal.map(|f| f.to_string()),
+                })
+            })
+            .collect(),
+    )
+}

@@ -84,6 +84,26 @@ fn outcome_html(label: &str, r: &FlightResult) -> String {
     }
 }
 
+/// The arming machine's events and refusals in time order (a flight with a pilot's script);
+/// `None` for a flight armed throughout.
+fn arming_html(r: &FlightResult) -> Option<String> {
+    use firmware::arming::State;
+    if r.arming.iter().all(|(_, a)| a.state == State::Armed) {
+        return None;
+    }
+    let mut t = String::from("<table>\n<tr><th>t (s)</th><th>state</th><th>said</th></tr>\n");
+    for (at, a) in &r.arming {
+        let _ = writeln!(
+            t,
+            "<tr><td>{at:.3}</td><td>{}</td><td>{}</td></tr>",
+            a.state.name(),
+            escape(&crate::report::said(a))
+        );
+    }
+    t.push_str("</table>\n");
+    Some(t)
+}
+
 fn settings_html(s: &FlightSpec) -> String {
     let mut t = String::from("<table>\n");
     let (x, f) = (&s.initial, &s.faults);
@@ -346,6 +366,9 @@ pub fn flight_page(f: &Flown) -> String {
     let mut out = head(&title);
     let _ = writeln!(out, "<h1>{}</h1>", escape(&title));
     section(&mut out, "outcome", "Outcome", &outcome_html(&label, r));
+    if let Some(html) = arming_html(r) {
+        section(&mut out, "arming", "Arming and failsafe", &html);
+    }
     section(&mut out, "settings", "Settings", &settings_html(s));
     section(&mut out, "gains", "Gains", &gains_html(s));
     section(&mut out, "metrics", "Metrics", &metrics_html(&label, r));

@@ -137,19 +137,10 @@ impl Setpoints {
 
     /// Parse the text of a setpoint file.
     pub fn parse(path: &Path, src: &str) -> Result<Self, FileError> {
-        let err = |line: Option<usize>, field: &str, message: String| FileError {
-            path: path.into(),
-            line,
-            field: Some(field.into()),
-            message,
+        let err = |line: Option<usize>, field: &str, message: String| {
+            crate::fileerr::csv_error(path, line, field, message)
         };
-        let mut rd = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .from_reader(src.as_bytes());
-        let header = rd
-            .headers()
-            .map_err(|e| err(Some(1), "header", e.to_string()))?
-            .clone();
+        let (header, records) = crate::fileerr::csv_rows(path, src)?;
         let col = |name: &str| header.iter().position(|h| h == name);
         let mut idx = [0usize; 5];
         for (k, name) in REQUIRED.iter().enumerate() {
@@ -161,15 +152,7 @@ impl Setpoints {
             return Err(err(Some(1), "vx", "give all of vx, vy, vz or none".into()));
         }
         let mut rows: Vec<[f64; 8]> = Vec::new();
-        for rec in rd.records() {
-            let rec = rec.map_err(|e| {
-                err(
-                    e.position().map(|p| p.line() as usize),
-                    "row",
-                    e.to_string(),
-                )
-            })?;
-            let line = rec.position().map_or(0, |p| p.line() as usize);
+        for (line, rec) in records {
             let mut row = [0.0; 8];
             let cols = idx.iter().copied().chain(vel.iter().flatten().copied());
             let names = REQUIRED.iter().chain(&["vx", "vy", "vz"]);

@@ -6,17 +6,23 @@ use crate::hal::{
     SimBattery, SimClock, SimEsc, SimImu, SimPose, SimSensors, SimSource, SimTelemetry,
 };
 use crate::metrics::Metrics;
+pub use crate::observe::Supervision;
 use crate::observe::{Observer, Row};
 use crate::sensors::{Sensing, SensorModel, SensorProfile};
 use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
 use bctt_core::{Bctt, Config, Measurement, NominalModel, Pd, Px4, Reference, Trajectory};
-use firmware::wire::{Answer, Inputs, Node, Samples, ToHost};
+use firmware::arming::{self, ChannelMap, Limits, Mode, Pilot};
+use firmware::supervise::{self, Guided, Readings, Supervisor};
+use firmware::wire::{Answer, Inputs, Node, Samples, Status, ToHost};
 use firmware::{ControlOutput, FlightController, FlightLoop};
 use nalgebra::Vector4;
 use plant::{esc, PaperDisturbances, Plant, State};
 
 /// Telemetry frames kept by the simulated firmware.
 pub const TELEMETRY_FRAMES: usize = 64;
+
+/// The ground's height under a piloted flight (`--rc`), m.
+pub const GROUND_M: f64 = 0.0;
 
 /// Position error beyond which a flight counts as diverged, m.
 pub const DIVERGED_POSITION_ERROR_M: f64 = 10.0;
@@ -121,7 +127,7 @@ impl FlightController for AnyController {
 
 /// The simulated flight controller.
 pub type SimFlightLoop =
-    FlightLoop<AnyController, SimEsc, SimSource, SimBattery, Traj, TELEMETRY_FRAMES>;
+    FlightLoop<AnyController, SimEsc, SimSource, SimBattery, Guided<Traj>, TELEMETRY_FRAMES>;
 
 /// Why a flight did not complete.
 #[derive(Clone, Debug, PartialEq)]
@@ -174,9 +180,19 @@ pub fn controller_model(spec: &FlightSpec) -> Result<NominalModel, SimError> {
     Ok(m)
 }
 
-/// Build the controller of a spec, on [`controller_model`].
+/// Build the controller of a spec, on [`controller_model`], its filters started at the
+/// spec's initial state.
 pub fn build_controller(spec: &FlightSpec, dt: f32) -> Result<AnyController, SimError> {
-    let meas = measure(&spec.initial);
+    controller_at(spec, dt, &measure(&spec.initial))
+}
+
+/// [`build_controller`], its filters started at `meas`.
+pub fn controller_at(
+    spec: &FlightSpec,
+    dt: f32,
+    meas: &Measurement,
+) -> Result<AnyController, SimError> {
+    let meas = *meas;
     let model = controller_model(spec)?;
     Ok(match &spec.controller {
         ControllerSpec::Bcttc { gains, options, .. } => {
@@ -203,6 +219,9 @@ pub struct FlightResult {
     pub final_state: State,
     /// What the firmware identified (`--identify`).
     pub identified: Option<Identified>,
+    /// The arming machine's periods that changed its state or said something (in process),
+    /// with their time, s.
+    pub arming: Vec<(f64, Supervision)>,
 }
 
 /// The thrust and drag factors the firmware identified, against what it should have found.
@@ -411,10 +430,13 @@ impl Feed {
             Some(m) => {
                 let (imu, pose, tel) = m.sample(x, plant.specific_force(t, x));
                 let ((imu, telemetry), stale) = self.samples.apply(f, t, (imu, tel));
+                let lost = f
+                    .pose_lost
+                    .is_some_and(|(from, to)| (from..to).contains(&t));
                 Samples::Sensors {
                     imu,
-                    // A stale bus delivers no new fix.
-                    pose: if stale { None } else { pose },
+                    // A stale bus delivers no new fix; a lost link none at all.
+                    pose: if stale || lost { None } else { pose },
                     telemetry,
                 }
             }
@@ -436,17 +458,66 @@ pub trait Backend {
     /// Hand over one period's inputs; the firmware's answer, or `None` when none arrived in
     /// time (the ESCs then keep their duty).
     fn exchange(&mut self, inputs: &Inputs) -> Result<Option<Answer>, SimError>;
+
+    /// The reference the firmware flies at `t_s`, when the backend knows it (in process: the
+    /// route or the arming machine's hold point); `None`: the spec's trajectory.
+    fn reference(&self, _t_s: f32) -> Option<bctt_core::Reference> {
+        None
+    }
+
+    /// The arming machine's last period, when the backend runs one the harness can see.
+    fn supervision(&self) -> Option<Supervision> {
+        None
+    }
 }
 
-/// The firmware loop in this process, behind the same [`Node`] a board runs.
+/// The firmware loop in this process, behind the same [`Node`] a board runs, under the arming
+/// machine ([`firmware::supervise`]) as on the board.
+///
+/// A flight with a pilot's script ([`FlightSpec::rc`]) starts disarmed; the machine steps every
+/// period on the script's channels and on what the firmware measures, and arms, holds, lands,
+/// descends and cuts as the board does. At arming the estimator restarts at the latest pose
+/// fix and the controller at the estimate, as on the board. A flight without a script is armed
+/// before its first tick: the machine steps twice (the arm switch off, then on) on readings of
+/// the vehicle standing in its initial state over the ESCs' start-up, so that the flight starts
+/// armed at t = 0 as it always has, and is supervised from then on (the arm switch held on,
+/// the mode on the trajectory, the receiver linked).
 pub struct InProcess {
     fw: SimFlightLoop,
     node: Node,
     fingerprint: u64,
+    supervisor: Supervisor,
+    rc: Option<std::sync::Arc<crate::rc::RcScript>>,
+    spec: FlightSpec,
+    /// Ticks since the last pose fix arrived.
+    pose_age: u32,
+    pose_timeout: u32,
+    last_fix: Option<estimator::PoseFix>,
+    last: Option<Supervision>,
+    /// The pre-flight arming's event, said with the first period.
+    preflight: Option<arming::Event>,
+}
+
+/// The pilot of a flight without a script: the arm switch on, the throttle low, the trajectory.
+const LAUNCHED: Pilot = Pilot {
+    throttle: 0.0,
+    arm: true,
+    kill: false,
+    mode: Mode::Trajectory,
+};
+
+/// The machine's figures for a flight: the board's ([`Limits::new`]) at the flight's period,
+/// with the battery's minimum at 3.5 V a cell (Betaflight's warning level), the cells counted
+/// from the battery's voltage at 3.7 V a cell.
+pub fn limits(spec: &FlightSpec) -> Limits {
+    let mut l = Limits::new((1.0 / spec.rate_hz) as f32);
+    let cells = (spec.battery_v / 3.7).round().max(1.0);
+    l.battery_min_v = (3.5 * cells) as f32;
+    l
 }
 
 impl InProcess {
-    /// The firmware of `spec`, armed.
+    /// The firmware of `spec`: armed before its first tick, or disarmed under a pilot's script.
     pub fn new(spec: &FlightSpec) -> Result<Self, SimError> {
         spec.validate()?;
         let dt = 1.0 / spec.rate_hz;
@@ -454,26 +525,63 @@ impl InProcess {
         let battery = SimBattery {
             volts: spec.battery_v as f32,
         };
-        let source = build_source(spec, dt)?;
+        let mut source = build_source(spec, dt)?;
+        if let SimSource::Estimated(e) = &mut source {
+            e.set_dead_reckoning(true);
+        }
         let fingerprint = fingerprint(spec, &controller, &source, dt as f32);
         let mut fw: SimFlightLoop = FlightLoop::new(
             controller,
             [SimEsc::default(); 4],
             source,
             battery,
-            spec.trajectory.clone(),
+            Guided::new(spec.trajectory.clone()),
             dt as f32,
         );
         if let Some(tau) = spec.position_filter_s {
             fw = fw.with_position_filter(tau);
         }
-        let mut clock = SimClock::default();
-        fw.arm(&mut clock, spec.arm_ms)
-            .map_err(|f| SimError::Spec(format!("arming failed: {f:?}")))?;
+        let hover = spec.nominal.m * spec.nominal.g;
+        let mut supervisor = Supervisor::new(limits(spec), hover);
+        if spec.rc.is_none() {
+            supervisor = supervisor.calibrated_before();
+            let m = measure(&spec.initial);
+            let standing = Readings {
+                gyro: Some([0.0; 3]),
+                tilt_rad: supervise::tilt_from_euler(m.euler[0], m.euler[1]),
+                silent_motor: None,
+                pose: true,
+                battery_v: spec.battery_v as f32,
+            };
+            let health = supervisor.health(&standing);
+            let off = Pilot {
+                arm: false,
+                ..LAUNCHED
+            };
+            supervisor.period(&mut fw, Some(off), &health, &m);
+            let p = supervisor.period(&mut fw, Some(LAUNCHED), &health, &m);
+            if !p.arm {
+                let why = supervisor.machine().check(Some(&LAUNCHED), &health);
+                return Err(SimError::Spec(format!(
+                    "the flight cannot start armed: {}",
+                    why.map_or("refused".into(), |r| r.to_string())
+                )));
+            }
+            fw.arm(&mut SimClock::default(), spec.arm_ms)
+                .map_err(|f| SimError::Spec(format!("arming failed: {f:?}")))?;
+        }
         Ok(Self {
             fw,
             node: Node::new(dt as f32, true),
             fingerprint,
+            supervisor,
+            rc: spec.rc.clone(),
+            spec: spec.clone(),
+            pose_age: 0,
+            pose_timeout: (f64::from(firmware::estimated::POSE_TIMEOUT_S) / dt).round() as u32,
+            last_fix: None,
+            last: None,
+            preflight: spec.rc.is_none().then_some(arming::Event::Armed),
         })
     }
 
@@ -493,9 +601,121 @@ impl InProcess {
         self.node.reject(e)
     }
 
-    /// Run one period, as a board answers a frame.
+    /// Run one period, as a board answers a frame: the arming machine, then the loop.
     pub fn answer(&mut self, inputs: &Inputs) -> ToHost {
-        self.node.tick(&mut self.fw, inputs)
+        if !inputs.skip {
+            self.supervise(inputs);
+        }
+        let answer = self.node.tick(&mut self.fw, inputs);
+        if !inputs.skip {
+            let flown = self
+                .fw
+                .telemetry()
+                .recent()
+                .filter(|f| f.tick == inputs.tick);
+            let vz = self.state().velocity[2];
+            self.supervisor.flew(vz, flown.map(|f| f.thrust));
+        }
+        answer
+    }
+
+    /// The state the firmware last measured: its estimate, or the truth it was handed.
+    fn state(&self) -> Measurement {
+        match self.fw.sensors() {
+            SimSource::Truth(s) => s.measurement,
+            SimSource::Estimated(e) => firmware::estimated::measurement(e.estimator().last()),
+        }
+    }
+
+    /// The machine's period on `inputs`, before the loop's tick.
+    fn supervise(&mut self, inputs: &Inputs) {
+        let t = f64::from(inputs.tick) / self.spec.rate_hz;
+        let pilot = match &self.rc {
+            None => Some(LAUNCHED),
+            Some(s) => s.at(t).map(|us| arming::pilot(&us, &ChannelMap::default())),
+        };
+        let readings = match &inputs.samples {
+            Samples::State(m) => Readings {
+                gyro: Some(m.rates),
+                tilt_rad: supervise::tilt_from_euler(m.euler[0], m.euler[1]),
+                silent_motor: None,
+                pose: true,
+                battery_v: inputs.supply_v,
+            },
+            Samples::Sensors { imu, pose, .. } => {
+                self.pose_age = match pose {
+                    Some(f) => {
+                        self.last_fix = Some(*f);
+                        0
+                    }
+                    None => self.pose_age.saturating_add(1),
+                };
+                Readings {
+                    gyro: Some(imu.gyro),
+                    tilt_rad: supervise::tilt_from_accel(imu.accel),
+                    silent_motor: None,
+                    // Without a script the estimator was started at the initial state: that
+                    // counts as a fix, as the estimator counts it.
+                    pose: (self.rc.is_none() || self.last_fix.is_some())
+                        && self.pose_age <= self.pose_timeout,
+                    battery_v: inputs.supply_v,
+                }
+            }
+        };
+        let health = self.supervisor.health(&readings);
+        // Disarmed, the loop has not run: where the vehicle is, is what the sensors say now.
+        let at = match (&inputs.samples, self.fw.is_armed()) {
+            (_, true) => self.state(),
+            (Samples::State(m), false) => *m,
+            (Samples::Sensors { .. }, false) => self.last_fix.map_or_else(
+                || self.state(),
+                |f| Measurement {
+                    position: f.position,
+                    euler: f.euler,
+                    ..Measurement::default()
+                },
+            ),
+        };
+        let p = self.supervisor.period(&mut self.fw, pilot, &health, &at);
+        self.last = Some(Supervision {
+            state: p.step.state,
+            event: p.step.event.or(self.preflight.take()),
+            refusal: p.refusal,
+        });
+        if p.arm && self.rc.is_some() {
+            self.arm_at(&inputs.samples, &at);
+        }
+    }
+
+    /// Arm in flight: the estimator restarted at the latest pose fix, the controller at the
+    /// estimate, as the board does; the ESCs have had their stop frames while disarmed.
+    fn arm_at(&mut self, samples: &Samples, at: &Measurement) {
+        let mut m = *at;
+        if let (SimSource::Estimated(e), Samples::Sensors { telemetry, .. }) =
+            (self.fw.sensors_mut(), samples)
+        {
+            let start = estimator::Start {
+                position: at.position,
+                velocity: [0.0; 3],
+                euler: at.euler,
+                motor: *telemetry,
+            };
+            if let Ok(est) = estimator::Estimator::new(*e.estimator().config(), &start) {
+                e.restart(est);
+            }
+            m = firmware::estimated::measurement(e.estimator().last());
+        }
+        let dt = self.fw.dt_s();
+        // The spec built a controller at the start; only its filters' start differs.
+        if let Ok(c) = controller_at(&self.spec, dt, &m) {
+            *self.fw.controller_mut() = c;
+        }
+        let _ = self.fw.arm(&mut SimClock::default(), 0);
+    }
+
+    /// The reference the firmware flies at `t_s` (its route, or the machine's hold point).
+    pub fn reference_at(&self, t_s: f32) -> bctt_core::Reference {
+        bctt_core::Trajectory::sample(self.fw.trajectory(), t_s)
     }
 }
 
@@ -508,6 +728,14 @@ impl Backend for InProcess {
                 inputs.tick
             ))),
         }
+    }
+
+    fn reference(&self, t_s: f32) -> Option<bctt_core::Reference> {
+        Some(self.reference_at(t_s))
+    }
+
+    fn supervision(&self) -> Option<Supervision> {
+        self.last
     }
 }
 
@@ -568,6 +796,10 @@ pub fn fly_with(
         plant.set_motor_factor(i, factor);
     }
     physical.apply(&mut plant);
+    if spec.rc.is_some() {
+        // A piloted flight starts and ends on the ground.
+        plant.set_ground(Some(GROUND_M));
+    }
     let mut wind = spec
         .wind
         .or(physical.wind)
@@ -587,6 +819,7 @@ pub fn fly_with(
     // Kept from the first period the firmware reports an identified factor: `--identify`, or
     // the BCTTC's own identifications.
     let mut identified: Option<Identified> = None;
+    let mut arming: Vec<(f64, Supervision)> = Vec::new();
     for k in 0..n {
         let t = k as f64 * dt;
         let supply = f.battery_at(spec.battery_v, t, spec.duration_s);
@@ -622,11 +855,17 @@ pub fn fly_with(
         };
         // The firmware samples its reference at `ticks * dt` in f32; a period it did not run
         // is logged at the harness's own time.
-        let reference = if answer.is_some() && !inputs.skip {
-            spec.trajectory.sample(k as u32 as f32 * dt as f32)
+        let at = if answer.is_some() && !inputs.skip {
+            k as u32 as f32 * dt as f32
         } else {
-            spec.trajectory.sample(t as f32)
+            t as f32
         };
+        let reference = backend
+            .reference(at)
+            .unwrap_or_else(|| spec.trajectory.sample(at));
+        let disarmed = answer
+            .as_ref()
+            .is_some_and(|a| a.status == Status::Disarmed);
         let v: [f64; 4] = core::array::from_fn(|i| escs[i].nominal_voltage(supply));
         let u: [f64; 4] = core::array::from_fn(|i| esc::applied_voltage(v[i], p.u5_dead, p.u5_max));
         let row = Row {
@@ -643,8 +882,29 @@ pub fn fly_with(
             wind: air.map_or([0.0; 3], |w| [w[0], w[1], w[2]]),
             supply_v: supply,
             fault,
+            arming: backend.supervision().or_else(|| {
+                // Over a wire the machine is the board's: its state as the answer says it,
+                // the start said armed as a flight without a script is.
+                let status = answer.as_ref().map(|a| a.status);
+                let state = match status {
+                    Some(Status::Disarmed) => arming::State::Disarmed,
+                    _ => arming::State::Armed,
+                };
+                Some(Supervision {
+                    state,
+                    event: (k == 0 && state == arming::State::Armed)
+                        .then_some(arming::Event::Armed),
+                    refusal: None,
+                })
+            }),
         };
         obs.row(&row).map_err(SimError::Io)?;
+        if let Some(a) = row.arming {
+            let moved = arming.last().is_none_or(|(_, b)| b.state != a.state);
+            if moved || a.event.is_some() || a.refusal.is_some() {
+                arming.push((t, a));
+            }
+        }
         let factors = (row.est_b, row.est_k, row.est_ce);
         if identified.is_some() || factors != (None, None, None) {
             let id = identified.get_or_insert_with(|| Identified {
@@ -659,7 +919,10 @@ pub fn fly_with(
             id.record(spec, t, &x, estimate.as_ref(), factors);
         }
         // Commands are judged against the supply the firmware measured (its f32 reading).
-        metrics.record(&row, p, f64::from(supply as f32), SPEED_TOLERANCE);
+        // Disarmed (a piloted flight on the ground), nothing is commanded and nothing tracked.
+        if !disarmed {
+            metrics.record(&row, p, f64::from(supply as f32), SPEED_TOLERANCE);
+        }
         ticks = k + 1;
         if let Some(f) = fault {
             outcome = Outcome::Diverged {
@@ -683,7 +946,10 @@ pub fn fly_with(
             break;
         }
         x = plant.step(t, &x, &Vector4::from(u), dt, spec.substeps);
-        if let Some((loss, reason)) = lost(&x, &reference) {
+        if let Some((loss, reason)) = lost(&x, &reference).filter(|(l, _)| {
+            // Disarmed, the vehicle is not flying the reference.
+            !disarmed || *l == Loss::NonFinite
+        }) {
             outcome = Outcome::Diverged {
                 t_s: t + dt,
                 reason,
@@ -703,6 +969,7 @@ pub fn fly_with(
         ticks,
         final_state: x,
         identified: identified.map(Identified::finish),
+        arming,
     })
 }
 

@@ -186,6 +186,9 @@ pub struct FlightSpec {
     /// The air the vehicle flies in (`--wind`, `[wind]`): `None` flies the paper's (5); a
     /// `wind` fault draws one when this is `None`.
     pub wind: Option<crate::wind::WindSpec>,
+    /// The pilot's script (`--rc`): the flight starts disarmed on the ground and the arming
+    /// machine flies the script; `None` starts armed at t = 0.
+    pub rc: Option<std::sync::Arc<crate::rc::RcScript>>,
 }
 
 impl FlightSpec {

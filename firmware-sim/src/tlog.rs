@@ -2,11 +2,15 @@
 //! telemetry logs: each MAVLink 2 frame after an 8-byte big-endian timestamp in microseconds.
 //! The frames are `drivers::telemetry`'s (the board's own code): HEARTBEAT and SYS_STATUS at
 //! 1 Hz, ATTITUDE and LOCAL_POSITION_NED at 50 Hz from the state the firmware was fed (its
-//! estimate; the truth on `ideal` sensors), STATUSTEXT when the flight arms (at its start) and
-//! when a fault latches, in words. The timestamp is the flight's time.
+//! estimate; the truth on `ideal` sensors), STATUSTEXT in the board's words for every event of
+//! the arming machine (armed, refused and why, killed, the failsafes and their end) and every
+//! pre-arm check that newly fails while disarmed, and when a fault latches. The timestamp is
+//! the flight's time. Over a wire, where the harness does not see the machine, the state is
+//! the answers' and the flight's start is said `armed`.
 
 use crate::observe::{Observer, Row};
 use drivers::telemetry::{MavSeverity, Snapshot, Status, Telemetry};
+use firmware::arming::State;
 use std::io::Write;
 
 /// The tlog writer over `W`.
@@ -53,10 +57,25 @@ impl<W: Write> Observer for Tlog<W> {
         let tick = (r.t * self.rate_hz).round() as u32;
         let mut buf = Vec::with_capacity(256);
         let mut out = stamped(&mut buf, us);
-        if !self.armed {
-            self.armed = true;
-            self.telemetry
-                .text(MavSeverity::MAV_SEVERITY_INFO, "armed", &mut out);
+        match &r.arming {
+            Some(a) => {
+                self.armed = !matches!(a.state, State::Disarmed | State::Cut);
+                if let Some(e) = a.event {
+                    let severity = drivers::telemetry::severity(e.level());
+                    self.telemetry.text(severity, &e.to_string(), &mut out);
+                }
+                if let Some(refusal) = a.refusal {
+                    let words = refusal.to_string();
+                    self.telemetry
+                        .text(MavSeverity::MAV_SEVERITY_WARNING, &words, &mut out);
+                }
+            }
+            None if !self.armed => {
+                self.armed = true;
+                self.telemetry
+                    .text(MavSeverity::MAV_SEVERITY_INFO, "armed", &mut out);
+            }
+            None => {}
         }
         if let (Some(f), false) = (&r.fault, self.fault) {
             self.fault = true;
@@ -74,10 +93,14 @@ impl<W: Write> Observer for Tlog<W> {
                 velocity: m.velocity,
             };
         }
-        let status = if self.fault {
-            Status::Fault
-        } else {
-            Status::Active
+        let status = match (&r.arming, self.fault) {
+            (_, true) => Status::Fault,
+            (Some(a), false) => match a.state {
+                State::Disarmed | State::Cut => Status::Standby,
+                State::Armed => Status::Active,
+                _ => Status::Failsafe,
+            },
+            (None, false) => Status::Active,
         };
         self.telemetry.period(
             tick,

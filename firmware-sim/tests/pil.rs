@@ -74,8 +74,12 @@ fn a_child_process_reports_the_controllers_identified_factors_byte_for_byte() {
     let args = ["--duration", "3", "--mismatch", "0.2", "--gains", gains];
     same_log(&["--child"], &args, "identified");
     let log = std::fs::read_to_string(tmp("identified-pil.csv")).unwrap();
-    let last: Vec<&str> = log.lines().last().unwrap().rsplit(',').take(2).collect();
-    assert!(last.iter().all(|v| v.parse::<f64>().is_ok()), "{last:?}");
+    let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
+    let last: Vec<&str> = log.lines().last().unwrap().split(',').collect();
+    for name in ["est_k", "est_ce"] {
+        let i = header.iter().position(|h| *h == name).expect(name);
+        assert!(last[i].parse::<f64>().is_ok(), "{name}: {}", last[i]);
+    }
 }
 
 #[test]

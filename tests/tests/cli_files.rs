@@ -516,3 +516,27 @@ fn the_fast_position_example_sets_the_vertical_ratio_and_the_thrust_hold() {
         assert!(err.to_string().contains(field), "{err}");
     }
 }
+
+/// A malformed `--rc` script: exit 2, and the error names the file, the line and the column.
+#[test]
+fn a_bad_rc_script_exits_2_naming_the_line_and_the_column() {
+    let path = write(
+        "bad-rc.csv",
+        "t,roll,pitch,throttle,yaw,arm,kill,mode\n0,0,0,0,0,0,0,hold\n1,0,0,0,0,1,0,climb\n",
+    );
+    let err = firmware_sim::rc::RcScript::read(&path).unwrap_err();
+    assert_eq!(
+        (err.line, err.field.as_deref()),
+        (Some(3), Some("mode")),
+        "{err}"
+    );
+    let msg = err.to_string();
+    assert!(
+        msg.contains(path.to_str().unwrap()) && msg.contains(":3: field `mode`: column 8"),
+        "{msg}"
+    );
+    let (code, _) = run_cli(&["run", "--duration", "1", "--rc", path.to_str().unwrap()]);
+    assert_eq!(code, 2);
+    let (code, _) = run_cli(&["run", "--duration", "1", "--rc", "/nonexistent/rc.csv"]);
+    assert_eq!(code, 2);
+}

@@ -140,6 +140,20 @@ fn log_columns(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
     (header.collect(), rows)
 }
 
+/// What [`READER`] prints of the `.tlog` at `path`.
+fn read_tlog(path: &std::path::Path) -> String {
+    let out = Command::new("python3")
+        .args(["-c", READER, path.to_str().expect("utf-8 path")])
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "pymavlink reads the tlog (python3 -m pip install pymavlink): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8")
+}
+
 /// A real client reads the telemetry: pymavlink decodes every message of a flight's `.tlog`,
 /// and the attitude and position it reads are the flight log's estimate columns to the f32
 /// (the frames are NED and FRD: y, z, pitch and yaw change sign).
@@ -161,19 +175,10 @@ fn pymavlink_reads_a_flights_tlog_as_its_log() {
         log.to_str().expect("utf-8 path"),
     ]);
     assert_eq!(code, 0);
-    let out = Command::new("python3")
-        .args(["-c", READER, tlog.to_str().expect("utf-8 path")])
-        .output()
-        .expect("python3 runs");
-    assert!(
-        out.status.success(),
-        "pymavlink reads the tlog (python3 -m pip install pymavlink): {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = read_tlog(&tlog);
     let (header, rows) = log_columns(&log);
     let col = |name: &str| header.iter().position(|h| h == name).expect(name);
     let est = |row: usize, name: &str| -> f32 { rows[row][col(name)].parse().expect(name) };
-    let text = String::from_utf8(out.stdout).expect("utf-8");
     let (mut attitudes, mut positions, mut heartbeats) = (0, 0, 0);
     let mut texts = Vec::new();
     for line in text.lines() {
@@ -205,4 +210,58 @@ fn pymavlink_reads_a_flights_tlog_as_its_log() {
     }
     assert_eq!((attitudes, positions, heartbeats), (300, 300, 6));
     assert_eq!(texts, ["armed"]);
+}
+
+/// The arming machine's words reach the ground station: a scripted pilot who arms with the
+/// throttle up is refused by name, then armed; the `.tlog`'s STATUSTEXT says both, in order,
+/// as pymavlink reads them.
+#[test]
+fn the_tlog_carries_the_arming_refusals() {
+    let dir = std::env::temp_dir().join(format!("bctt-tlog-rc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("a temporary folder");
+    let (tlog, script) = (dir.join("flight.tlog"), dir.join("rc.csv"));
+    std::fs::write(
+        &script,
+        "t,roll,pitch,throttle,yaw,arm,kill,mode\n\
+         0,0,0,0.5,0,0,0,trajectory\n\
+         1,0,0,0.5,0,1,0,trajectory\n\
+         1.5,0,0,0,0,0,0,trajectory\n\
+         2,0,0,0,0,1,0,trajectory\n",
+    )
+    .expect("the script");
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/rc-takeoff.toml");
+    let code = run_cli(&[
+        "run",
+        "--scenario",
+        scenario,
+        "--duration",
+        "4",
+        "--sensors",
+        "mocap",
+        "--rc",
+        script.to_str().expect("utf-8 path"),
+        "--tlog",
+        tlog.to_str().expect("utf-8 path"),
+    ]);
+    assert_eq!(code, 0);
+    let text = read_tlog(&tlog);
+    let texts: Vec<String> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("STATUSTEXT "))
+        .map(|l| {
+            l.split_whitespace()
+                .nth(2)
+                .expect("the text")
+                .replace('_', " ")
+        })
+        .collect();
+    assert_eq!(
+        texts,
+        [
+            "arming refused: gyro not calibrated",
+            "arming refused: throttle not low",
+            "arming refused: throttle not low",
+            "armed"
+        ]
+    );
 }

@@ -102,9 +102,9 @@ fn still_air_logs_zeros() {
         .lines()
         .next()
         .unwrap()
-        .ends_with(",wind_x,wind_y,wind_z"));
+        .ends_with(",wind_x,wind_y,wind_z,arming"));
     for l in text.lines().skip(1) {
-        assert!(l.ends_with(",0,0,0"), "{l}");
+        assert!(l.ends_with(",0,0,0,armed"), "{l}");
     }
 }
 

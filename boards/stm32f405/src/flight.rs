@@ -4,20 +4,20 @@
 //! Each period:
 //! 1. the receiver's bytes into `drivers::crsf::Receiver`, the MAVLink bytes into the pose
 //!    link (`drivers::mocap::PoseLink`), the ESCs' last replies into their telemetry;
-//! 2. what the firmware measures ([`Health`]) and the pilot's channels step the arming machine;
-//!    its command arms the loop (the estimator and a new controller started at the latest
-//!    pose, the hold point 1 m above it), disarms it
-//!    (zero throttle at once), or moves the hold point (hold where the failsafe began; land or
-//!    descend at the land rate);
+//! 2. what the firmware measures and the pilot's channels step the arming machine through
+//!    `firmware::supervise` (the harness runs the same): its command arms the loop (the
+//!    estimator and a new controller started at the latest pose, the route's hover point 1 m
+//!    above it), disarms it (zero throttle at once), or holds a point in the route's place
+//!    (where the failsafe began; sinking at the land rate to land or descend);
 //! 3. the loop's tick, the DShot frames, the telemetry due (`drivers::telemetry`), a
 //!    STATUSTEXT for every event and every new refusal.
 //!
 //! While disarmed the loop does not run the estimator, so the gyro is read here for the
 //! checks (at rest; the tilt from the accelerometer).
 //!
-//! The loop's own pose timeout (`firmware::estimated::POSE_TIMEOUT_S`, 0.5 s) latches a fault
-//! and cuts the motors before the machine's pose-loss descent could begin: the estimator does
-//! not yet run on dead reckoning alone.
+//! Past the pose timeout (`firmware::estimated::POSE_TIMEOUT_S`, 0.5 s) the estimator runs on
+//! the IMU and the motors alone (`Estimated::set_dead_reckoning`), and the machine's pose-loss
+//! descent flies on that.
 
 use crate::config::{controller_config, estimator_config, ARM_MS, POLE_PAIRS, RATE_HZ};
 use crate::dshot::Port;
@@ -31,33 +31,20 @@ use drivers::dshot::EscTelemetry;
 use drivers::imu::SpiImu;
 use drivers::mocap::PoseLink;
 use drivers::telemetry::{MavSeverity, Snapshot, Status, Telemetry};
-use firmware::arming::{self, Arming, ChannelMap, Command, Event, Health, Limits, State};
+use firmware::arming::{self, ChannelMap, Event, Limits, State};
 use firmware::sensor::{BatterySensor, ImuSample};
+use firmware::supervise::{self, Guided, Readings, Supervisor};
 use firmware::{Estimated, FlightLoop, Imu, MotorTelemetry};
 
 /// Ticks of the estimator's delayed horizon: above the pose's 10 ticks of delay.
 const HORIZON: usize = 12;
 /// Bytes read from a link a period.
 const PERIOD_BYTES: usize = 256;
-/// The gyro reads the vehicle at rest below this rate on every axis, rad/s.
-const AT_REST_RADPS: f32 = 0.1;
-/// At rest this long calibrates the gyro (its bias is what it reads at rest), s.
-const CALIBRATION_S: f32 = 0.5;
-/// Touchdown: the estimate within this height of the ground, m, and this vertical speed, m/s.
-const TOUCHDOWN_M: f32 = 0.05;
-const TOUCHDOWN_MPS: f32 = 0.1;
 
 type Sensors<S> = Estimated<Paced<S>, PoseLink, EscTelemetry, HORIZON>;
 /// The flight loop of this image.
 type Loop<S, B> =
-    FlightLoop<bctt_core::Bctt, drivers::dshot::Channel<'static>, Sensors<S>, B, Hover, 64>;
-
-/// What the machine needs that the loop keeps.
-struct Watch {
-    at_rest_periods: u32,
-    last_z: (f32, f32),
-    refusal: Option<arming::Refusal>,
-}
+    FlightLoop<bctt_core::Bctt, drivers::dshot::Channel<'static>, Sensors<S>, B, Guided<Hover>, 64>;
 
 /// The flight loop on the sensors and the links, for good.
 pub fn fly<S, R, B, L>(
@@ -99,13 +86,14 @@ where
         last: ImuSample::default(),
     };
     let pose = PoseLink::new(libm::roundf(0.5 / dt) as u32);
-    let sensors: Sensors<S> = Estimated::new(paced, pose, EscTelemetry::new(POLE_PAIRS), est);
+    let mut sensors: Sensors<S> = Estimated::new(paced, pose, EscTelemetry::new(POLE_PAIRS), est);
+    sensors.set_dead_reckoning(true);
     let mut fl: Loop<S, B> = FlightLoop::new(
         bctt_core::Bctt::new(config, &m0),
         port.channels(),
         sensors,
         vbat,
-        hold,
+        Guided::new(hold),
         dt,
     );
     // ESCs arm on two seconds of stop frames, before anything else.
@@ -116,13 +104,9 @@ where
     };
     embedded_hal::delay::DelayNs::delay_ms(&mut feed, ARM_MS);
     let mut receiver = Receiver::new(dt);
-    let mut machine = Arming::new(Limits::new(dt));
+    let hover_n = config.model().m * config.model().g;
+    let mut supervisor = Supervisor::new(Limits::new(dt), hover_n);
     let mut telemetry = Telemetry::new();
-    let mut watch = Watch {
-        at_rest_periods: 0,
-        last_z: (0.0, 0.0),
-        refusal: None,
-    };
     let mut buf = [0u8; PERIOD_BYTES];
     let mut periods = 0u32;
     let mut meter = report::Meter::default();
@@ -146,32 +130,27 @@ where
         port.collect(s.telemetry_mut());
         io.replies(s.telemetry_mut());
         let t2 = meter.now();
-        let health = health(&mut fl, &mut watch);
+        let readings = readings(&mut fl);
+        let health = supervisor.health(&readings);
         let pilot = receiver
             .channels()
             .map(|c| arming::pilot(&c.map(crsf::channel_us), &ChannelMap::default()));
-        let step = machine.step(pilot, &health);
-        obey(&mut fl, step.command, step.event, &watch, config, dt);
+        let at = whereabouts(&mut fl);
+        let p = supervisor.period(&mut fl, pilot, &health, &at);
+        if p.arm {
+            arm(&mut fl, config);
+        }
         let t3 = meter.now();
         let rep = fl.tick();
         let t4 = meter.now();
         port.send();
         let t5 = meter.now();
-        if let Some(m) = rep.measurement {
-            watch.last_z = (m.position[2], m.velocity[2]);
-        }
+        let vz = rep.measurement.map_or(0.0, |m| m.velocity[2]);
+        supervisor.flew(vz, rep.output.map(|o| o.thrust));
         let mut out = |b: &[u8]| io.send(b);
-        say(
-            &mut telemetry,
-            &mut watch,
-            &machine,
-            step.event,
-            pilot,
-            &health,
-            &mut out,
-        );
+        say(&mut telemetry, p.step.event, p.refusal, &mut out);
         let snap = snapshot(&fl, rep.measurement);
-        let status = match (fl.fault(), machine.state()) {
+        let status = match (fl.fault(), supervisor.machine().state()) {
             (Some(_), _) => Status::Fault,
             (None, State::Disarmed | State::Cut) => Status::Standby,
             (None, State::Armed) => Status::Active,
@@ -185,16 +164,13 @@ where
         if fl.is_armed() {
             meter.add(1, &[(t3, t4)]);
         }
-        report::flying(&fl, periods, machine.state(), &meter);
+        report::flying(&fl, periods, supervisor.machine().state(), &meter);
     }
 }
 
 /// What the firmware measures, for the checks and the failsafe. While disarmed the loop reads
 /// no sensor, so the gyro is read here.
-fn health<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
-    fl: &mut Loop<S, B>,
-    watch: &mut Watch,
-) -> Health {
+fn readings<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(fl: &mut Loop<S, B>) -> Readings {
     let armed = fl.is_armed();
     let s = fl.sensors_mut();
     if !armed {
@@ -204,19 +180,6 @@ fn health<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
         }
     }
     let imu = s.imu_mut().last;
-    let at_rest = imu.gyro.iter().all(|w| w.abs() < AT_REST_RADPS);
-    watch.at_rest_periods = if at_rest {
-        watch.at_rest_periods.saturating_add(1)
-    } else {
-        0
-    };
-    let [ax, ay, az] = imu.accel;
-    let g = bctt_math::sqrt(ax * ax + ay * ay + az * az);
-    let tilt = if g > 1.0 {
-        bctt_math::acos((az / g).clamp(-1.0, 1.0))
-    } else {
-        core::f32::consts::PI
-    };
     let silent = match s.telemetry_mut().read() {
         Ok(_) => None,
         Err(
@@ -230,107 +193,88 @@ fn health<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
         Some(f) => f.battery_v,
         None => fl.battery_mut().voltage().unwrap_or(0.0),
     };
-    let (z, vz) = watch.last_z;
-    let dt = fl.dt_s();
-    Health {
-        gyro: true,
-        at_rest,
-        calibrated: watch.at_rest_periods as f32 * dt >= CALIBRATION_S,
+    Readings {
+        gyro: Some(imu.gyro),
+        tilt_rad: supervise::tilt_from_accel(imu.accel),
         silent_motor: silent,
         pose,
-        tilt_rad: tilt,
         battery_v,
-        touchdown: z < TOUCHDOWN_M && vz.abs() < TOUCHDOWN_MPS,
     }
 }
 
-/// The machine's command on the loop.
-fn obey<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
+/// Where the vehicle is: the estimate while armed, the latest pose while disarmed (the loop
+/// has not run the estimator).
+fn whereabouts<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
     fl: &mut Loop<S, B>,
-    command: Command,
-    event: Option<Event>,
-    watch: &Watch,
-    config: bctt_core::Config,
-    dt: f32,
-) {
-    match (command, fl.is_armed()) {
-        (Command::Off, true) => fl.disarm(),
-        (Command::Off, false) => {}
-        (_, false) => {
-            // Armed: the estimator and a controller started where the pose says the vehicle
-            // is (the disarmed loop ran neither), the hold point 1 m above it.
-            let s = fl.sensors_mut();
-            if let Some(f) = s.pose_mut().latest() {
-                let start = estimator::Start {
-                    position: f.position,
-                    velocity: [0.0; 3],
-                    euler: f.euler,
-                    motor: [0.0; 4],
-                };
-                if let Ok(e) = estimator::Estimator::new(estimator_config(), &start) {
-                    s.restart(e);
-                }
-            }
-            let m = firmware::estimated::measurement(s.estimator().last());
-            *fl.controller_mut() = bctt_core::Bctt::new(config, &m);
-            let t = fl.trajectory_mut();
-            t.position = [m.position[0], m.position[1], m.position[2] + 1.0];
-            t.yaw = m.euler[2];
-            let _ = fl.arm(&mut NoWait, 0);
-        }
-        (Command::Land(rate) | Command::LevelDescend(rate), true) => {
-            let t = fl.trajectory_mut();
-            t.position[2] = (t.position[2] - rate * dt).max(0.0);
-        }
-        (Command::Hold, true) if event == Some(Event::ReceiverLost) => {
-            let z = watch.last_z.0;
-            let m = firmware::estimated::measurement(fl.sensors_mut().estimator().last());
-            fl.trajectory_mut().position = [m.position[0], m.position[1], z];
-        }
-        _ => {}
+) -> bctt_core::Measurement {
+    let armed = fl.is_armed();
+    let s = fl.sensors_mut();
+    let estimate = firmware::estimated::measurement(s.estimator().last());
+    match s.pose_mut().latest().filter(|_| !armed) {
+        Some(f) => bctt_core::Measurement {
+            position: f.position,
+            euler: f.euler,
+            ..bctt_core::Measurement::default()
+        },
+        None => estimate,
     }
 }
 
-/// STATUSTEXT of this period's event, and of a refusal that is new (the first check failing
-/// while the vehicle is disarmed, said once until it changes).
+/// Arm: the estimator and a controller started where the pose says the vehicle is (the
+/// disarmed loop ran neither), the route's hover point 1 m above it.
+fn arm<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
+    fl: &mut Loop<S, B>,
+    config: bctt_core::Config,
+) {
+    let s = fl.sensors_mut();
+    if let Some(f) = s.pose_mut().latest() {
+        let start = estimator::Start {
+            position: f.position,
+            velocity: [0.0; 3],
+            euler: f.euler,
+            motor: [0.0; 4],
+        };
+        if let Ok(e) = estimator::Estimator::new(estimator_config(), &start) {
+            s.restart(e);
+        }
+    }
+    let m = firmware::estimated::measurement(s.estimator().last());
+    *fl.controller_mut() = bctt_core::Bctt::new(config, &m);
+    let route = fl.trajectory_mut().route_mut();
+    route.position = [
+        m.position[0],
+        m.position[1],
+        m.position[2] + supervise::TAKEOFF_M,
+    ];
+    route.yaw = m.euler[2];
+    let _ = fl.arm(&mut NoWait, 0);
+}
+
+/// STATUSTEXT of this period's event, and of a pre-arm check newly failing while disarmed.
 fn say(
     telemetry: &mut Telemetry,
-    watch: &mut Watch,
-    machine: &Arming,
     event: Option<Event>,
-    pilot: Option<arming::Pilot>,
-    health: &Health,
+    refusal: Option<arming::Refusal>,
     out: &mut impl FnMut(&[u8]),
 ) {
     use core::fmt::Write;
     let mut text: heapless::String<64> = heapless::String::new();
     if let Some(e) = event {
         let _ = write!(text, "{e}");
-        let severity = match e {
-            Event::Armed | Event::Disarmed | Event::Recovered => MavSeverity::MAV_SEVERITY_INFO,
-            Event::Refused(_) => MavSeverity::MAV_SEVERITY_WARNING,
-            _ => MavSeverity::MAV_SEVERITY_CRITICAL,
-        };
+        let severity = drivers::telemetry::severity(e.level());
         telemetry.text(severity, &text, out);
         report::event(&text);
     }
-    let refusal = (machine.state() == State::Disarmed)
-        .then(|| machine.check(pilot.as_ref(), health))
-        .flatten()
-        .filter(|r| *r != arming::Refusal::SwitchNotCycled);
-    if refusal != watch.refusal {
-        watch.refusal = refusal;
-        if let Some(r) = refusal {
-            text.clear();
-            let _ = write!(text, "{r}");
-            telemetry.text(MavSeverity::MAV_SEVERITY_WARNING, &text, out);
-            report::event(&text);
-        }
+    if let Some(r) = refusal {
+        text.clear();
+        let _ = write!(text, "{r}");
+        telemetry.text(MavSeverity::MAV_SEVERITY_WARNING, &text, out);
+        report::event(&text);
     }
 }
 
-fn snapshot<C, E, S, B>(
-    fl: &FlightLoop<C, E, S, B, Hover, 64>,
+fn snapshot<C, E, S, B, T>(
+    fl: &FlightLoop<C, E, S, B, T, 64>,
     m: Option<bctt_core::Measurement>,
 ) -> Snapshot
 where
@@ -338,6 +282,7 @@ where
     E: embedded_hal::pwm::SetDutyCycle,
     S: firmware::sensor::StateSource,
     B: BatterySensor,
+    T: bctt_core::Trajectory,
 {
     let m = m.unwrap_or_default();
     Snapshot {

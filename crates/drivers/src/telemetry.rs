@@ -19,6 +19,15 @@ use mavlink::dialects::common::{
 };
 use mavlink::{MAVLinkV2MessageRaw, MavHeader, MessageData};
 
+/// The STATUSTEXT severity of an arming event's level.
+pub fn severity(level: firmware::arming::Level) -> MavSeverity {
+    match level {
+        firmware::arming::Level::Info => MavSeverity::MAV_SEVERITY_INFO,
+        firmware::arming::Level::Warning => MavSeverity::MAV_SEVERITY_WARNING,
+        firmware::arming::Level::Critical => MavSeverity::MAV_SEVERITY_CRITICAL,
+    }
+}
+
 /// HEARTBEAT and SYS_STATUS, Hz.
 pub const SLOW_HZ: u32 = 1;
 /// ATTITUDE and LOCAL_POSITION_NED, Hz.

@@ -239,6 +239,20 @@ pub enum State {
     Cut,
 }
 
+impl State {
+    /// Its name in one word, for logs.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Disarmed => "disarmed",
+            Self::Armed => "armed",
+            Self::ReceiverHold => "receiver-hold",
+            Self::ReceiverLand => "receiver-land",
+            Self::PoseDescent => "pose-descent",
+            Self::Cut => "cut",
+        }
+    }
+}
+
 /// What the loop does this period.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -294,6 +308,28 @@ impl fmt::Display for Event {
             Self::PoseLost => write!(f, "failsafe: pose lost, levelling and descending"),
             Self::PoseCut => write!(f, "failsafe: pose lost too long, motors cut"),
             Self::Recovered => write!(f, "failsafe ended"),
+        }
+    }
+}
+
+/// How much an event matters, as a ground station ranks its messages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Level {
+    /// Armed, disarmed, a failsafe ended.
+    Info,
+    /// Arming refused.
+    Warning,
+    /// Killed, a failsafe, a cut.
+    Critical,
+}
+
+impl Event {
+    /// Its level (MAVLink's STATUSTEXT severity: info, warning, critical).
+    pub fn level(&self) -> Level {
+        match self {
+            Self::Armed | Self::Disarmed | Self::Recovered => Level::Info,
+            Self::Refused(_) => Level::Warning,
+            _ => Level::Critical,
         }
     }
 }

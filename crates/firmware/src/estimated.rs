@@ -99,6 +99,8 @@ pub struct Estimated<I, P, M, const D: usize> {
     /// Ticks since the last pose fix, and the most allowed.
     since_fix: u32,
     timeout_ticks: u32,
+    /// Past the timeout, go on without the pose instead of failing.
+    dead_reckoning: bool,
 }
 
 impl<I, P, M, const D: usize> Estimated<I, P, M, D> {
@@ -113,7 +115,21 @@ impl<I, P, M, const D: usize> Estimated<I, P, M, D> {
             since_fix: 0,
             // dt is positive and finite (the estimator checked it); the cast saturates.
             timeout_ticks: libm::roundf(POSE_TIMEOUT_S / dt) as u32,
+            dead_reckoning: false,
         }
+    }
+
+    /// Past [`POSE_TIMEOUT_S`] without a fix, go on estimating on the IMU and the motors
+    /// alone instead of failing with [`SensingError::PoseLost`]: for a loop under the arming
+    /// machine ([`crate::supervise`]), whose pose-loss failsafe descends on that dead
+    /// reckoning and reads the pose's freshness from [`Estimated::pose_fresh`].
+    pub fn set_dead_reckoning(&mut self, on: bool) {
+        self.dead_reckoning = on;
+    }
+
+    /// A pose fix came within [`POSE_TIMEOUT_S`].
+    pub fn pose_fresh(&self) -> bool {
+        self.since_fix <= self.timeout_ticks
     }
 
     /// The estimator.
@@ -161,7 +177,7 @@ impl<I: Imu, P: PoseSource, M: MotorTelemetry, const D: usize> StateSource
         } else {
             self.since_fix.saturating_add(1)
         };
-        if since > self.timeout_ticks {
+        if since > self.timeout_ticks && !self.dead_reckoning {
             return Err(SensingError::PoseLost);
         }
         // The estimate is read where the estimator keeps it: on the Cortex-M4F moving the

@@ -34,6 +34,7 @@ pub mod estimated;
 mod fmt;
 pub mod replay;
 pub mod sensor;
+pub mod supervise;
 pub mod wire;
 
 use bctt_core::{Bctt, Measurement, Pd, Px4, Reference, Saturation, StepError, Trajectory};
@@ -563,7 +564,7 @@ where
     }
 
     /// The reference's time for this tick, s ([`FlightLoop::tick`]).
-    fn reference_time(&self) -> f32 {
+    pub fn reference_time(&self) -> f32 {
         if self.ticks < 1 << 24 {
             // Both factors exact in f32 (the tick below 2^24), one rounding: the bits every
             // flight has been sampled at.
@@ -786,6 +787,16 @@ where
     /// The ESC channels.
     pub fn escs(&self) -> &[E; 4] {
         &self.escs
+    }
+
+    /// The state source.
+    pub fn sensors(&self) -> &S {
+        &self.sensors
+    }
+
+    /// The reference the loop samples.
+    pub fn trajectory(&self) -> &T {
+        &self.trajectory
     }
 
     /// The state source (a simulator feeds it between ticks).

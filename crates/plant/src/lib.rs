@@ -10,7 +10,7 @@ pub mod sensors;
 mod state;
 
 pub use disturbance::{Disturbance, DisturbanceValue, NoDisturbance, PaperDisturbances};
-pub use model::Plant;
+pub use model::{Plant, GROUND_RATE};
 pub use nalgebra;
 pub use params::{
     Derived, Feasibility, Infeasible, Params, BODY_DRAG, D4_SHAPE_MAX, HUMMINGBIRD_DRAG_PER_MASS,

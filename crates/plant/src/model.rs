@@ -3,6 +3,10 @@
 use crate::{Disturbance, Params, State};
 use nalgebra::{Vector3, Vector4};
 
+/// The landing gear's natural rate on the ground, rad/s ([`Plant::set_ground`]): a static
+/// sink of 6.1 mm, and 40 m/s^2 at most for a landing at 0.5 m/s.
+pub const GROUND_RATE: f64 = 40.0;
+
 /// The quadrotor with its propellers, motors and disturbances.
 ///
 /// Inputs are the *applied* armature voltages, after the ESC nonlinearity (18)-(19) (see
@@ -27,6 +31,8 @@ pub struct Plant<D> {
     com_offset: [f64; 2],
     /// The air's velocity at the vehicle, earth frame, m/s: `Some` flies the air model.
     wind: Option<Vector3<f64>>,
+    /// The ground's height, m: `Some` flies the contact model ([`Plant::set_ground`]).
+    ground: Option<f64>,
 }
 
 impl<D: Disturbance> Plant<D> {
@@ -39,6 +45,7 @@ impl<D: Disturbance> Plant<D> {
             prop_factor: [1.0; 4],
             com_offset: [0.0; 2],
             wind: None,
+            ground: None,
             params,
             disturbance,
         }
@@ -74,6 +81,50 @@ impl<D: Disturbance> Plant<D> {
     /// `Some(0)`: the drag of still air, which (5) leaves out.
     pub fn set_wind(&mut self, wind: Option<Vector3<f64>>) {
         self.wind = wind;
+    }
+
+    /// Put a ground under the vehicle at height `z_m` (m, earth frame), or none (`None`, the
+    /// paper's free flight). The contact is the landing gear as a spring and a damper
+    /// (penalty contact, as Gazebo's and MuJoCo's soft contacts are): below the ground by a
+    /// depth `d`, the ground pushes up with `m (w^2 d - 2 w z')` (never pulling), w =
+    /// [`GROUND_RATE`] and critically damped, so a vehicle at rest sinks
+    /// `g / w^2` = 6.1 mm and stays; one that lands at 0.5 m/s is stopped within some 50 ms
+    /// at a peak of `2 w z'` = 40 m/s^2, which its accelerometer reads (the contact is a
+    /// force like any other: [`Plant::specific_force`]). While it pushes, the gear also stops
+    /// the vehicle sliding (`-2 w` times the horizontal velocity) and turning (`-2 w` times
+    /// the body rates), and holds it level (`-w^2` times roll and pitch, on the rates).
+    pub fn set_ground(&mut self, z_m: Option<f64>) {
+        self.ground = z_m;
+    }
+
+    /// The ground's height, m, when there is one.
+    pub fn ground(&self) -> Option<f64> {
+        self.ground
+    }
+
+    /// The contact's acceleration on the vehicle, earth frame (m/s^2), and its angular
+    /// acceleration on the body rates (rad/s^2); zeros off the ground.
+    #[inline]
+    fn contact(&self, x: &State) -> (Vector3<f64>, Vector3<f64>) {
+        let zero = (Vector3::zeros(), Vector3::zeros());
+        let Some(g) = self.ground else {
+            return zero;
+        };
+        let depth = g - x.position[2];
+        let w = GROUND_RATE;
+        let push = w * w * depth - 2.0 * w * x.velocity[2];
+        if depth <= 0.0 || push <= 0.0 {
+            return zero;
+        }
+        let v = &x.velocity;
+        let linear = Vector3::new(-2.0 * w * v[0], -2.0 * w * v[1], push);
+        let (e, r) = (&x.euler, &x.rates);
+        let angular = Vector3::new(
+            -w * w * e[0] - 2.0 * w * r[0],
+            -w * w * e[1] - 2.0 * w * r[1],
+            -2.0 * w * r[2],
+        );
+        (linear, angular)
     }
 
     /// The air's velocity the plant flies in, earth frame, m/s (`None`: (5) as printed).
@@ -175,7 +226,11 @@ impl<D: Disturbance> Plant<D> {
             None => drag + d1,
         };
         let body = r.transpose() * outside;
-        body + Vector3::new(0.0, 0.0, self.thrust(&x.prop) / p.m)
+        let free = body + Vector3::new(0.0, 0.0, self.thrust(&x.prop) / p.m);
+        if self.ground.is_some() {
+            return free + r.transpose() * self.contact(x).0;
+        }
+        free
     }
 
     /// The time derivative of the state at `t_s` (s) with applied voltages `u` (V).
@@ -243,6 +298,12 @@ impl<D: Disturbance> Plant<D> {
                 + d.d5[i]
         });
 
+        let (accel, rates_dot) = if self.ground.is_some() {
+            let (linear, angular) = self.contact(x);
+            (accel + linear, rates_dot + angular)
+        } else {
+            (accel, rates_dot)
+        };
         State {
             position: x.velocity,
             velocity: accel,
