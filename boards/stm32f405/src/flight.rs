@@ -10,7 +10,9 @@
 //!    above it), disarms it (zero throttle at once), or holds a point in the route's place
 //!    (where the failsafe began; sinking at the land rate to land or descend);
 //! 3. the loop's tick, the DShot frames, the telemetry due (`drivers::telemetry`), a
-//!    STATUSTEXT for every event and every new refusal.
+//!    STATUSTEXT for every event and every new refusal, and `TIMESYNC` (the answer to the
+//!    motion-capture computer's request, and a request once a second), by which each fix is
+//!    dated and fused at the instant it describes.
 //!
 //! While disarmed the loop does not run the estimator, so the gyro is read here for the
 //! checks (at rest; the tilt from the accelerometer).
@@ -123,7 +125,8 @@ where
         let n = io.receiver(&mut buf);
         receiver.period(&buf[..n]);
         let n = io.mavlink(&mut buf);
-        fl.sensors_mut().pose_mut().period(&buf[..n]);
+        let now_ns = fl.time_ns();
+        fl.sensors_mut().pose_mut().period_at(&buf[..n], now_ns);
         let s = fl.sensors_mut();
         s.imu_mut().ready = ready;
         let t1 = meter.now();
@@ -157,6 +160,18 @@ where
             (None, _) => Status::Failsafe,
         };
         telemetry.period(periods, RATE_HZ, status, &snap, &mut out);
+        // TIMESYNC: the answer to the peer's request, and a request of the board's own once
+        // a second, which dates the fixes (`drivers::mocap::TimeSync`).
+        let request = periods % RATE_HZ == 0;
+        for m in fl
+            .sensors_mut()
+            .pose_mut()
+            .timesync(request)
+            .iter()
+            .flatten()
+        {
+            telemetry.send(m, &mut out);
+        }
         bench(&mut fl, &port);
         let t6 = meter.now();
         // The period's work besides the tick and the DShot exchange, and an armed tick.

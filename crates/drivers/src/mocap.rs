@@ -16,9 +16,17 @@
 //! flash, more than the whole image. A frame whose checksum fails is passed over, and the link
 //! looks for the next start byte within it. A fix not refreshed for [`PoseLink::new`]'s timeout
 //! is a named fault, [`PoseError::Stale`].
+//!
+//! **The fix's age.** Each pose carries the time it was taken, in the motion-capture
+//! computer's clock (`time_usec`, `usec`). The link learns that clock's offset from the
+//! board's by MAVLink's time synchronization ([`TimeSync`]: the board sends `TIMESYNC` with its
+//! time in `ts1`, the peer mirrors it with its own in `tc1`, as PX4's `mavlink_timesync` and
+//! MAVSDK do), and so each fix's age when it arrives (`firmware::PoseSource::age_s`), which the
+//! firmware's estimator uses to fuse it at the instant it describes
+//! (`firmware::Estimated`). The link answers the peer's own requests too.
 
 use estimator::PoseFix;
-use mavlink::dialects::common::{ATT_POS_MOCAP_DATA, VISION_POSITION_ESTIMATE_DATA};
+use mavlink::dialects::common::{ATT_POS_MOCAP_DATA, TIMESYNC_DATA, VISION_POSITION_ESTIMATE_DATA};
 use mavlink::{MavlinkVersion, MessageData};
 
 /// The longest MAVLink 2 frame: 10 bytes of header, 255 of payload, 2 of checksum, 13 of
@@ -98,6 +106,78 @@ impl firmware::sensor::Error for PoseError {
     }
 }
 
+/// A round trip longer than this gives no offset, ns (PX4's `MAX_RTT_SAMPLE`, 10 ms).
+pub const MAX_RTT_NS: i64 = 10_000_000;
+/// Each new offset sample moves the offset by this fraction of its difference, once the first
+/// is taken (an exponential filter of weight 1/20, in integer nanoseconds).
+pub const OFFSET_DIVISOR: i64 = 20;
+
+/// The offset of the peer's clock from the board's, by `TIMESYNC` round trips.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TimeSync {
+    /// Peer minus board, ns, once a round trip has given it.
+    offset_ns: Option<i64>,
+    /// The stamp of the request in flight.
+    pending: Option<i64>,
+    /// The peer's request to answer: its `ts1`.
+    answer: Option<i64>,
+    /// Round trips taken.
+    samples: u32,
+}
+
+impl TimeSync {
+    /// A `TIMESYNC` that came at the board's `now_ns`: a request of the peer's (answered at
+    /// the next [`TimeSync::outgoing`]) or the reply to the board's own request.
+    pub fn received(&mut self, m: &TIMESYNC_DATA, now_ns: i64) {
+        if m.tc1 == 0 {
+            self.answer = Some(m.ts1);
+            return;
+        }
+        if self.pending != Some(m.ts1) {
+            return;
+        }
+        self.pending = None;
+        let rtt = now_ns - m.ts1;
+        if !(0..=MAX_RTT_NS).contains(&rtt) {
+            return;
+        }
+        // The peer stamped tc1 half a round trip after ts1, as far as the board can tell.
+        let sample = m.tc1.saturating_sub(m.ts1 + rtt / 2);
+        self.offset_ns = Some(match self.offset_ns {
+            Some(o) => o.saturating_add(sample.saturating_sub(o) / OFFSET_DIVISOR),
+            None => sample,
+        });
+        self.samples = self.samples.saturating_add(1);
+    }
+
+    /// What to send at `now_ns`: the answer to the peer's request, if one came, and a request
+    /// of the board's own when `request`.
+    pub fn outgoing(&mut self, now_ns: i64, request: bool) -> [Option<TIMESYNC_DATA>; 2] {
+        let answer = self
+            .answer
+            .take()
+            .map(|ts1| TIMESYNC_DATA { tc1: now_ns, ts1 });
+        let own = request.then(|| {
+            self.pending = Some(now_ns);
+            TIMESYNC_DATA {
+                tc1: 0,
+                ts1: now_ns,
+            }
+        });
+        [answer, own]
+    }
+
+    /// Peer minus board, ns, once known.
+    pub fn offset_ns(&self) -> Option<i64> {
+        self.offset_ns
+    }
+
+    /// Round trips taken.
+    pub fn samples(&self) -> u32 {
+        self.samples
+    }
+}
+
 /// The pose link: the fixes of one MAVLink byte stream.
 pub struct PoseLink {
     framer: Framer,
@@ -106,6 +186,13 @@ pub struct PoseLink {
     age: u32,
     timeout_periods: u32,
     fixes: u32,
+    /// The board's time at this period, ns.
+    now_ns: i64,
+    /// The latest fix's stamp in the peer's clock, us (0: none given).
+    stamp_us: u64,
+    /// Its age when it came, s, when the clocks are synchronized.
+    fix_age_s: Option<f32>,
+    sync: TimeSync,
 }
 
 impl PoseLink {
@@ -121,7 +208,29 @@ impl PoseLink {
             age: u32::MAX,
             timeout_periods: timeout_periods.max(1),
             fixes: 0,
+            now_ns: 0,
+            stamp_us: 0,
+            fix_age_s: None,
+            sync: TimeSync::default(),
         }
+    }
+
+    /// [`PoseLink::period`] at the board's time `now_ns`, which dates the fixes and the
+    /// `TIMESYNC` round trips.
+    pub fn period_at(&mut self, bytes: &[u8], now_ns: u64) {
+        self.now_ns = i64::try_from(now_ns).unwrap_or(i64::MAX);
+        self.period(bytes);
+    }
+
+    /// The `TIMESYNC` messages to send this period (the answer to the peer's request; a
+    /// request of the board's own when `request`: once a second does).
+    pub fn timesync(&mut self, request: bool) -> [Option<TIMESYNC_DATA>; 2] {
+        self.sync.outgoing(self.now_ns, request)
+    }
+
+    /// The clocks' synchronization.
+    pub fn sync(&self) -> &TimeSync {
+        &self.sync
     }
 
     /// The bytes that came since the last period, and the period's passing: every pose
@@ -133,19 +242,26 @@ impl PoseLink {
                 continue;
             };
             let f = &self.framer.buf[..len];
+            if let Some(t) = payload_of::<TIMESYNC_DATA>(f) {
+                self.sync.received(&t, self.now_ns);
+                continue;
+            }
             let fix = payload_of::<ATT_POS_MOCAP_DATA>(f)
-                .map(|d| mocap_pose(&d))
+                .map(|d| (mocap_pose(&d), d.time_usec))
                 .or_else(|| {
-                    payload_of::<VISION_POSITION_ESTIMATE_DATA>(f).map(|d| vision_pose(&d))
+                    payload_of::<VISION_POSITION_ESTIMATE_DATA>(f)
+                        .map(|d| (vision_pose(&d), d.usec))
                 });
             match fix {
-                Some(Some(fix)) => {
+                Some((Some(fix), stamp_us)) => {
                     self.fix = Some(fix);
                     self.fresh = true;
                     self.age = 0;
                     self.fixes = self.fixes.saturating_add(1);
+                    self.stamp_us = stamp_us;
+                    self.fix_age_s = self.age_of(stamp_us);
                 }
-                Some(None) => {}
+                Some((None, _)) => {}
                 None if is_pose(f) => self.framer.resync(len),
                 None => {}
             }
@@ -166,6 +282,24 @@ impl PoseLink {
     pub fn latest(&self) -> Option<PoseFix> {
         self.fix
     }
+
+    /// The age at the board's time now of a fix stamped `stamp_us` in the peer's clock, s:
+    /// `None` before the clocks are synchronized, for a stamp of 0 (none given), or for one
+    /// more than a second off (a clock that jumped).
+    fn age_of(&self, stamp_us: u64) -> Option<f32> {
+        let offset = self.sync.offset_ns?;
+        if stamp_us == 0 {
+            return None;
+        }
+        let taken_ns = i64::try_from(stamp_us)
+            .ok()?
+            .checked_mul(1000)?
+            .checked_sub(offset)?;
+        let age_ns = self.now_ns.checked_sub(taken_ns)?;
+        (-1_000_000_000..=1_000_000_000)
+            .contains(&age_ns)
+            .then_some(age_ns.max(0) as f32 * 1e-9)
+    }
 }
 
 impl firmware::PoseSource for PoseLink {
@@ -180,6 +314,11 @@ impl firmware::PoseSource for PoseLink {
         Ok(core::mem::take(&mut self.fresh)
             .then_some(self.fix)
             .flatten())
+    }
+
+    /// The age of the latest fix when it came, once the clocks are synchronized.
+    fn age_s(&self) -> Option<f32> {
+        self.fix_age_s
     }
 }
 
@@ -375,5 +514,86 @@ mod tests {
             link.period(chunk);
         }
         assert_eq!(link.fixes(), 0);
+    }
+
+    /// `msg` as the motion-capture computer (system 1, component 197) frames it.
+    fn framed<D: MessageData>(msg: &D) -> Vec<u8> {
+        let header = mavlink::MavHeader {
+            system_id: 1,
+            component_id: 197,
+            sequence: 0,
+        };
+        let mut raw = mavlink::MAVLinkV2MessageRaw::new();
+        raw.serialize_message_data(header, msg);
+        raw.raw_bytes().to_vec()
+    }
+
+    /// The link learns the peer's clock from TIMESYNC round trips and dates each fix by it: a
+    /// peer clock 5 s ahead, round trips of 2 ms either way symmetric, a fix taken 13 ms before
+    /// it comes reads 13 ms old. Until the first round trip a fix's age is unknown; a reply
+    /// to no request of the board's, or one slower than 10 ms, is passed over.
+    #[test]
+    fn a_synchronized_link_dates_each_fix() {
+        const AHEAD: i64 = 5_000_000_000;
+        let mut link = PoseLink::new(100);
+        let fix = PoseFix {
+            position: [0.5, 0.25, 1.0],
+            euler: [0.0, 0.0, 0.3],
+        };
+        let mocap = |at_ns: i64| {
+            let mut out = Vec::new();
+            encode_mocap(
+                &fix,
+                ((at_ns + AHEAD) / 1000) as u64,
+                0,
+                &mut |b: &[u8]| out.extend_from_slice(b),
+            );
+            out
+        };
+        let t0 = 1_000_000_000i64;
+        link.period_at(&mocap(t0 - 13_000_000), t0 as u64);
+        assert_eq!(link.read().unwrap(), Some(fix));
+        assert_eq!(link.age_s(), None, "no round trip yet");
+        // A reply to nothing the board asked: passed over.
+        let stray = TIMESYNC_DATA { tc1: 77, ts1: 5 };
+        link.period_at(&framed(&stray), (t0 + 1_000_000) as u64);
+        assert_eq!(link.sync().samples(), 0);
+        // The board asks at t1; the peer answers 1 ms later by its clock; it comes at t1 + 2 ms.
+        let t1 = t0 + 10_000_000;
+        link.period_at(&[], t1 as u64);
+        let [answer, request] = link.timesync(true);
+        assert_eq!(answer, None);
+        let request = request.unwrap();
+        assert_eq!((request.tc1, request.ts1), (0, t1));
+        let reply = TIMESYNC_DATA {
+            tc1: t1 + 1_000_000 + AHEAD,
+            ts1: request.ts1,
+        };
+        link.period_at(&framed(&reply), (t1 + 2_000_000) as u64);
+        assert_eq!(link.sync().offset_ns(), Some(AHEAD));
+        // Now a fix taken 13 ms ago reads 13 ms old, within the f32's resolution.
+        let t2 = t1 + 50_000_000;
+        link.period_at(&mocap(t2 - 13_000_000), t2 as u64);
+        assert_eq!(link.read().unwrap(), Some(fix));
+        let age = link.age_s().unwrap();
+        assert!((age - 0.013).abs() < 1e-6, "{age}");
+        // A slow round trip (20 ms) gives no sample.
+        let [_, r] = link.timesync(true);
+        let slow = TIMESYNC_DATA {
+            tc1: 999,
+            ts1: r.unwrap().ts1,
+        };
+        link.period_at(&framed(&slow), (t2 + 20_000_000) as u64);
+        assert_eq!(
+            (link.sync().samples(), link.sync().offset_ns()),
+            (1, Some(AHEAD))
+        );
+        // The peer's own request is answered with the board's time.
+        let ask = TIMESYNC_DATA { tc1: 0, ts1: 4242 };
+        let t3 = t2 + 30_000_000;
+        link.period_at(&framed(&ask), t3 as u64);
+        let [answer, none] = link.timesync(false);
+        assert_eq!(answer, Some(TIMESYNC_DATA { tc1: t3, ts1: 4242 }));
+        assert_eq!(none, None);
     }
 }

@@ -14,7 +14,7 @@
 
 use crate::sensor::{Error, ErrorKind, Imu, MotorTelemetry, PoseSource, Sensor, StateSource};
 use bctt_core::Measurement;
-use estimator::{Estimate, EstimateError, Estimator, Input};
+use estimator::{Estimate, EstimateError, Estimator, Input, PoseFix};
 
 /// The longest the estimate may run without a pose fix, s.
 pub const POSE_TIMEOUT_S: f32 = 0.5;
@@ -101,7 +101,16 @@ pub struct Estimated<I, P, M, const D: usize> {
     timeout_ticks: u32,
     /// Past the timeout, go on without the pose instead of failing.
     dead_reckoning: bool,
+    /// Fixes younger than the estimator's horizon, held until it reaches them: each with the
+    /// ticks it still waits.
+    held: heapless::Deque<(PoseFix, u32), HELD_FIXES>,
+    /// Fixes that came older than the horizon (fused at once, late), and fixes dropped for
+    /// want of room to hold them.
+    late: u32,
 }
+
+/// Fixes held at once: a 100 Hz pose delivers one every 10 ms, and the horizon is shorter.
+pub const HELD_FIXES: usize = 4;
 
 impl<I, P, M, const D: usize> Estimated<I, P, M, D> {
     /// The sensors and a started estimator.
@@ -116,7 +125,14 @@ impl<I, P, M, const D: usize> Estimated<I, P, M, D> {
             // dt is positive and finite (the estimator checked it); the cast saturates.
             timeout_ticks: libm::roundf(POSE_TIMEOUT_S / dt) as u32,
             dead_reckoning: false,
+            held: heapless::Deque::new(),
+            late: 0,
         }
+    }
+
+    /// Fixes that came older than the estimator's horizon, or found no room to wait.
+    pub fn late_fixes(&self) -> u32 {
+        self.late
     }
 
     /// Past [`POSE_TIMEOUT_S`] without a fix, go on estimating on the IMU and the motors
@@ -142,6 +158,7 @@ impl<I, P, M, const D: usize> Estimated<I, P, M, D> {
     pub fn restart(&mut self, estimator: Estimator<D>) {
         self.estimator = estimator;
         self.since_fix = 0;
+        self.held.clear();
     }
 
     /// The IMU (a simulator feeds it between ticks).
@@ -157,6 +174,49 @@ impl<I, P, M, const D: usize> Estimated<I, P, M, D> {
     /// The telemetry.
     pub fn telemetry_mut(&mut self) -> &mut M {
         &mut self.telemetry
+    }
+}
+
+impl<I, P: PoseSource, M, const D: usize> Estimated<I, P, M, D> {
+    /// The fix the estimator fuses this tick. The estimator's position filter runs
+    /// [`estimator::Config::pose_delay_ticks`] behind (its delayed horizon, as PX4's EKF2
+    /// does), and fuses a fix there as that old. A fix whose age the source knows
+    /// ([`PoseSource::age_s`]) and that is younger waits the difference, so that it is fused
+    /// at the instant it describes; one older is fused at once, late, and counted; one of
+    /// unknown age is taken as the horizon's.
+    fn due(&mut self, arrived: Option<PoseFix>) -> Option<PoseFix> {
+        for (_, wait) in self.held.iter_mut() {
+            *wait = wait.saturating_sub(1);
+        }
+        let c = self.estimator.config();
+        let horizon = c.pose_delay_ticks as u32;
+        let mut now = None;
+        if let Some(f) = arrived {
+            let age = self.pose.age_s().map(|a| libm::roundf(a / c.dt_s));
+            match age {
+                Some(a) if a.is_finite() && a >= 0.0 && (a as u32) < horizon => {
+                    if self.held.push_back((f, horizon - a as u32)).is_err() {
+                        self.late = self.late.saturating_add(1);
+                    }
+                }
+                Some(a) if a.is_finite() && a as u32 > horizon => {
+                    self.late = self.late.saturating_add(1);
+                    now = Some(f);
+                }
+                _ => now = Some(f),
+            }
+        }
+        // One fix a tick: the one whose wait is up, else the one that came now (which, when
+        // both are due, is dropped and counted).
+        match self.held.front() {
+            Some((_, 0)) => {
+                if now.is_some() {
+                    self.late = self.late.saturating_add(1);
+                }
+                self.held.pop_front().map(|(f, _)| f)
+            }
+            _ => now,
+        }
     }
 }
 
@@ -180,10 +240,11 @@ impl<I: Imu, P: PoseSource, M: MotorTelemetry, const D: usize> StateSource
         if since > self.timeout_ticks && !self.dead_reckoning {
             return Err(SensingError::PoseLost);
         }
+        let due = self.due(fix);
         // The estimate is read where the estimator keeps it: on the Cortex-M4F moving the
         // returned copy was a `memcpy` a tick.
         self.estimator
-            .step(&imu, fix.as_ref(), &tel)
+            .step(&imu, due.as_ref(), &tel)
             .map_err(SensingError::Refused)?;
         self.since_fix = since;
         Ok(measurement(self.estimator.last()))

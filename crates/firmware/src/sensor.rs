@@ -117,6 +117,13 @@ pub trait PoseSource {
     type Error: Error;
     /// The fix that arrived since the last call, or `None` when none did.
     fn read(&mut self) -> Result<Option<PoseFix>, Self::Error>;
+
+    /// How long before the last [`PoseSource::read`] the fix it returned was taken, s, when
+    /// the source knows it (a link whose clock is synchronized with the motion-capture
+    /// system's); `None` takes it as the estimator's configured latency.
+    fn age_s(&self) -> Option<f32> {
+        None
+    }
 }
 
 /// ESC telemetry: the four motor speeds, rad/s.

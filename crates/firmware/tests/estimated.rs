@@ -207,3 +207,70 @@ fn a_repeated_imu_error_or_a_refused_sample_latches_zero_throttle() {
     );
     assert!(fl.escs().iter().all(|e| e.0 == 0));
 }
+
+/// One fix, 5 cm off, arriving at tick `at` with the age the source gives (`None`: unknown).
+struct OneFix {
+    tick: u32,
+    at: u32,
+    age_s: Option<f32>,
+}
+impl PoseSource for OneFix {
+    type Error = Infallible;
+    fn read(&mut self) -> Result<Option<PoseFix>, Infallible> {
+        self.tick += 1;
+        Ok((self.tick == self.at).then_some(PoseFix {
+            position: [0.05, 0.0, 1.0],
+            euler: [0.0; 3],
+        }))
+    }
+    fn age_s(&self) -> Option<f32> {
+        self.age_s
+    }
+}
+
+/// The estimate after 40 ticks at hover with [`OneFix`], and the fixes counted late.
+fn one_fix(at: u32, age_s: Option<f32>) -> ([f32; 3], u32) {
+    use firmware::StateSource;
+    let model = NominalModel::consistent();
+    let h = model.hover();
+    let rotor = firmware::estimated::rotor_model(&model);
+    let cfg = estimator::Config::mocap(1e-3, model.g, rotor);
+    assert_eq!(cfg.pose_delay_ticks, 10, "the mocap horizon is 10 ms");
+    let start = estimator::Start {
+        position: AT,
+        motor: [h.we; 4],
+        ..Default::default()
+    };
+    let imu = TestImu {
+        sample: ImuSample {
+            gyro: [0.0; 3],
+            accel: [0.0, 0.0, model.g],
+        },
+        fail: false,
+    };
+    let pose = OneFix { tick: 0, at, age_s };
+    let est = estimator::Estimator::new(cfg, &start).unwrap();
+    let mut s: Estimated<_, _, _, 12> = Estimated::new(imu, pose, TestTelemetry([h.we; 4]), est);
+    let mut last = [0.0; 3];
+    for _ in 0..40 {
+        last = s.read().unwrap().position;
+    }
+    (last, s.late_fixes())
+}
+
+/// A fix whose age the link knows is fused at the instant it describes: one 3 ms old waits
+/// the 7 ms to the estimator's 10 ms horizon, and the estimate is then the one of the same fix
+/// arriving 7 ms later as old as the horizon, bit for bit; one 15 ms old is fused at once,
+/// late, and counted.
+#[test]
+fn a_fix_of_known_age_is_fused_at_the_horizon() {
+    let (held, late) = one_fix(5, Some(0.003));
+    let (plain, _) = one_fix(12, None);
+    assert_eq!((held, late), (plain, 0));
+    // Not fused when it came: that estimate differs.
+    assert_ne!(held, one_fix(5, None).0);
+    let (old, late) = one_fix(5, Some(0.015));
+    assert_eq!((old, late), (one_fix(5, None).0, 1));
+    // As old as the horizon: at once, on time.
+    assert_eq!(one_fix(5, Some(0.010)), (one_fix(5, None).0, 0));
+}
