@@ -115,6 +115,12 @@ fn settings_html(s: &FlightSpec) -> String {
         ("parameters", s.params_name.clone()),
         ("trajectory", trajectory),
         (
+            "pilot (--rc)",
+            s.rc.as_ref().map_or("none: armed at t = 0".into(), |r| {
+                format!("{} ({} rows)", r.source(), r.rows().len())
+            }),
+        ),
+        (
             "initial position (m)",
             format!("{:?}", x.position.as_slice()),
         ),
