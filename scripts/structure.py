@@ -2,9 +2,11 @@
 """Structure checks that CI enforces (ARCHITECTURE.md, "Inside a crate").
 
 1. Module imports run one way: in every crate, the graph of `crate::module` references between
-   modules (imports and paths in code; comments and doc links do not count) has no cycle.
+   modules (imports and paths in code; comments and doc links do not count; a path counts as
+   the longest module it names, `crate::flight::sim::X` as `flight::sim`) has no cycle.
    A name re-exported at the crate root (`pub use module::Name` in lib.rs) counts as the module
-   that defines it.
+   that defines it. In a crate with folders, the graph between its folders and top-level
+   modules has no cycle either.
 2. No function of bctt-core outside tests is longer than 80 lines (signature to closing brace).
 
 Prints what it checked; exits 1 with every offence listed.
@@ -67,27 +69,53 @@ def reexports(lib_lines):
 
 
 def crate_graph(crate_dir):
+    """The import graph of a crate's modules, by their full paths (`flight::sim`)."""
     src = ROOT / crate_dir / "src"
     files = [p for p in src.rglob("*.rs") if "bin" not in p.relative_to(src).parts]
     modules = {module_name(src, p): p for p in files}
     lib = src / "lib.rs"
     names = reexports(code_lines(lib.read_text())) if lib.exists() else {}
-    top = {m.split("::")[0] for m in modules if m}
-    graph = {m: set() for m in modules if m}
+    known = {m for m in modules if m}
+    graph = {m: set() for m in known}
+
+    def resolve(segs):
+        """The longest known module a path `crate::a::b::..` names."""
+        if segs and segs[0] not in known and segs[0] in names:
+            whole = names[segs[0]] + "::" + segs[0]
+            segs = whole.split("::") + segs[1:] if whole in known else [names[segs[0]]] + segs[1:]
+        best = None
+        for k in range(1, len(segs) + 1):
+            cand = "::".join(segs[:k])
+            if cand in known:
+                best = cand
+        return best
+
+    path_re = re.compile(r"\bcrate((?:::[A-Za-z_][A-Za-z0-9_]*)*)(::\{[^}]*\})?")
     for mod, path in modules.items():
         if not mod:
             continue
         body = " ".join(code_lines(path.read_text()))
         refs = set()
-        for m in re.finditer(r"\bcrate::(\{[^}]*\}|[A-Za-z_][A-Za-z0-9_]*)", body):
-            for seg in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", m.group(1)) if m.group(1).startswith("{") else [m.group(1)]:
-                if seg in top:
-                    refs.add(seg)
-                elif seg in names:
-                    refs.add(names[seg])
-        me = mod.split("::")[0]
-        graph.setdefault(me, set()).update(r for r in refs if r != me)
+        for m in path_re.finditer(body):
+            base = [x for x in m.group(1).split("::") if x]
+            groups = [[]]
+            if m.group(2):
+                groups = [[x] for x in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", m.group(2)) if x != "self"] or [[]]
+            for g in groups:
+                r = resolve(base + g)
+                if r:
+                    refs.add(r)
+        graph[mod].update(r for r in refs if r != mod and not mod.startswith(r + "::"))
     return graph
+
+
+def folder_graph(graph):
+    """The same graph between the crate's top-level modules and folders."""
+    top = {}
+    for m, refs in graph.items():
+        me = m.split("::")[0]
+        top.setdefault(me, set()).update(r.split("::")[0] for r in refs if r.split("::")[0] != me)
+    return top
 
 
 def find_cycle(graph):
@@ -168,6 +196,14 @@ def main():
             bad.append(f"{crate}: import cycle {' -> '.join(cycle)}")
         else:
             print(f"ok: {crate}: {len(graph)} modules, {edges} imports, no cycle")
+        folders = folder_graph(graph)
+        if any("::" in m for m in graph):
+            cycle = find_cycle(folders)
+            if cycle:
+                bad.append(f"{crate}: folders import each other: {' -> '.join(cycle)}")
+            else:
+                n = sum(len(v) for v in folders.values())
+                print(f"ok: {crate}: {len(folders)} folders and top-level modules, {n} imports between them, one way")
         if crate in LONG_FN_CRATES:
             longs = long_functions(crate)
             bad.extend(longs)

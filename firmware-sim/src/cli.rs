@@ -1,18 +1,18 @@
 //! The command line of `firmware-sim` (`docs/INTERFACES.md`).
 
 use crate::fileerr::FileError;
-use crate::gains_file::{self, DEFAULT_GAINS};
-use crate::metrics::IaeHistory;
-use crate::observe::{CsvLog, Observer};
-use crate::params_file;
-use crate::plots::{self, Trace};
-use crate::scenario::{apply_dist_scale, Scenario};
-use crate::sim::{self, FlightResult};
-use crate::spec::{
+use crate::files::gains_file::{self, DEFAULT_GAINS};
+use crate::files::params_file;
+use crate::files::scenario::{apply_dist_scale, Scenario};
+use crate::flight::metrics::IaeHistory;
+use crate::flight::observe::{CsvLog, Observer};
+use crate::flight::sim::{self, FlightResult};
+use crate::flight::spec::{
     check_duration, check_rate, check_substeps, nominal_from, ControllerSpec, FlightSpec, SimError,
     Traj,
 };
-use crate::{report, review};
+use crate::show::plots::{self, Trace};
+use crate::show::{report, review};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -389,12 +389,12 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         .unwrap_or_else(|| "consistent".into());
     let np = params_file::resolve(&params_spec).map_err(CliError::Input)?;
     let nominal = nominal_from(&np.params);
-    let sensors = crate::sensors::resolve(
+    let sensors = crate::flight::sensors::resolve(
         a.sensors.as_deref().unwrap_or("ideal"),
         a.sensor_noise_scale.unwrap_or(1.0),
     )
     .map_err(CliError::Input)?;
-    let estimated = sensors != crate::sensors::Sensing::Ideal;
+    let estimated = sensors != crate::flight::sensors::Sensing::Ideal;
     let controller = match controller {
         ControllerKind::Bcttc => {
             let g = a
@@ -417,7 +417,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
             }
         }
         ControllerKind::Px4 => {
-            let p = crate::px4_gains::resolve(a.px4_gains.as_deref(), &nominal)
+            let p = crate::files::px4_gains::resolve(a.px4_gains.as_deref(), &nominal)
                 .map_err(CliError::Input)?;
             ControllerSpec::Px4 {
                 name: p.name,
@@ -439,18 +439,20 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         sc.disturbances = [0.0; 5];
     }
     if let Some(p) = &a.trajectory {
-        let track = crate::setpoints::Setpoints::read(p).map_err(CliError::Input)?;
+        let track = crate::flight::setpoints::Setpoints::read(p).map_err(CliError::Input)?;
         sc.trajectory = Traj::Setpoints(std::sync::Arc::new(track));
     }
     if let Some(s) = &a.dist_scale {
         apply_dist_scale(s, &mut sc.disturbances).map_err(CliError::Input)?;
     }
     let fault_names = match &a.faults {
-        Some(list) => crate::faults::parse_list(list).map_err(|m| flag_error("--faults", m))?,
+        Some(list) => {
+            crate::flight::faults::parse_list(list).map_err(|m| flag_error("--faults", m))?
+        }
         None => sc.faults.clone(),
     };
     let seed = a.fault_seed.unwrap_or(sc.fault_seed);
-    let faults = crate::faults::FaultSpec::named(&fault_names, seed)
+    let faults = crate::flight::faults::FaultSpec::named(&fault_names, seed)
         .map_err(|m| flag_error("--faults", m))?;
     let mismatch = a.mismatch.unwrap_or(sc.mismatch);
     if !(mismatch.is_finite() && (0.0..0.9).contains(&mismatch)) {
@@ -459,9 +461,11 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
             format!("{mismatch} is not in [0, 0.9)"),
         ));
     }
-    let nominal = crate::faults::mismatch(&nominal, mismatch, seed);
+    let nominal = crate::flight::faults::mismatch(&nominal, mismatch, seed);
     let wind = match &a.wind {
-        Some(w) => Some(crate::wind::WindSpec::parse(w).map_err(|m| flag_error("--wind", m))?),
+        Some(w) => {
+            Some(crate::flight::wind::WindSpec::parse(w).map_err(|m| flag_error("--wind", m))?)
+        }
         None => sc.wind,
     };
     let identify = a.identify || a.identify_drag;
@@ -506,7 +510,7 @@ pub fn flight_spec(a: &FlightArgs, controller: ControllerKind) -> Result<FlightS
         duration_s: sc.duration_s,
         substeps: sc
             .substeps
-            .unwrap_or_else(|| crate::scenario::default_substeps(sc.rate_hz)),
+            .unwrap_or_else(|| crate::files::scenario::default_substeps(sc.rate_hz)),
         battery_v: sc.battery_v,
         arm_ms: 100,
         faults,
@@ -685,7 +689,7 @@ fn save_page(file: crate::atomic::AtomicFile, page: &str, path: &Path) -> Result
 }
 
 /// The `.tlog` writer of `--tlog`, when asked for.
-type TlogFile = crate::tlog::Tlog<std::io::BufWriter<crate::atomic::AtomicFile>>;
+type TlogFile = crate::show::tlog::Tlog<std::io::BufWriter<crate::atomic::AtomicFile>>;
 
 fn open_tlog(path: &Option<PathBuf>, rate_hz: f64) -> Result<Option<TlogFile>, CliError> {
     let Some(path) = path else {
@@ -693,7 +697,7 @@ fn open_tlog(path: &Option<PathBuf>, rate_hz: f64) -> Result<Option<TlogFile>, C
     };
     let file = crate::atomic::AtomicFile::create(path)
         .map_err(|e| flag_error("--tlog", format!("cannot write {}: {e}", path.display())))?;
-    Ok(Some(crate::tlog::Tlog::new(
+    Ok(Some(crate::show::tlog::Tlog::new(
         std::io::BufWriter::new(file),
         rate_hz,
     )))
@@ -710,7 +714,7 @@ fn close_tlog(t: TlogFile, path: &Path) -> Result<(), CliError> {
 fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     let mut spec = flight_spec(&a.flight, a.flight.controller)?;
     if let Some(path) = &a.rc {
-        let script = crate::rc::RcScript::read(path).map_err(CliError::Input)?;
+        let script = crate::flight::rc::RcScript::read(path).map_err(CliError::Input)?;
         spec.rc = Some(std::sync::Arc::new(script));
     }
     run_spec(a, &spec, None, out)
@@ -720,7 +724,7 @@ fn run(a: &RunArgs, out: &mut dyn Write) -> Result<bool, CliError> {
 fn run_spec(
     a: &RunArgs,
     spec: &FlightSpec,
-    mut remote: Option<&mut crate::pil::Remote>,
+    mut remote: Option<&mut crate::wire::pil::Remote>,
     out: &mut dyn Write,
 ) -> Result<bool, CliError> {
     check_plot_dir(&a.flight.plots)?;
@@ -730,7 +734,7 @@ fn run_spec(
     let mut trace = drawn.then(|| Trace::new(ticks, 5000));
     let kind = spec.controller.kind();
     let mut step = match &spec.trajectory {
-        Traj::Step(s) => Some(crate::metrics::StepWatch::new(*s)),
+        Traj::Step(s) => Some(crate::flight::metrics::StepWatch::new(*s)),
         _ => None,
     };
     let mut tlog = open_tlog(&a.tlog, spec.rate_hz)?;
@@ -743,7 +747,9 @@ fn run_spec(
         close_tlog(t, path)?;
     }
     let wire = remote.as_ref().map(|r| r.stats);
-    let response = step.as_ref().map(crate::metrics::StepWatch::response);
+    let response = step
+        .as_ref()
+        .map(crate::flight::metrics::StepWatch::response);
     if a.flight.json {
         let mut v = report::to_json(spec, &r, wall);
         if let (Some(resp), Some(o)) = (response, v.as_object_mut()) {
@@ -765,7 +771,7 @@ fn run_spec(
             let _ = write!(out, "{}", report::arming_lines(&r));
         }
         if let Some(w) = wire {
-            let _ = writeln!(out, "{}", crate::pil::describe(&w));
+            let _ = writeln!(out, "{}", crate::wire::pil::describe(&w));
         }
         if let Some(s) = response {
             let f = |v: Option<f64>| v.map_or_else(|| "—".to_owned(), |v| format!("{v:.2} s"));
@@ -776,7 +782,7 @@ fn run_spec(
                 ["x", "y", "z"][s.axis],
                 f(s.rise_s),
                 100.0 * s.overshoot,
-                crate::metrics::STEP_SETTLE_BAND_M,
+                crate::flight::metrics::STEP_SETTLE_BAND_M,
                 f(s.settling_s)
             );
         }
@@ -813,19 +819,21 @@ fn pil(a: &PilArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     }
     let spec = flight_spec(&a.run.flight, a.run.flight.controller)?;
     let faults = match &a.wire_faults {
-        Some(s) => crate::pil::WireFaults::parse(s).map_err(|m| flag_error("--wire-faults", m))?,
-        None => crate::pil::WireFaults::default(),
+        Some(s) => {
+            crate::wire::pil::WireFaults::parse(s).map_err(|m| flag_error("--wire-faults", m))?
+        }
+        None => crate::wire::pil::WireFaults::default(),
     };
     let mut remote = if a.child {
         let args = ChildArgs {
             flight: a.run.flight.clone(),
             controller: a.run.flight.controller,
         };
-        crate::pil::Remote::child(&args, &spec, faults, !a.compact)
+        crate::wire::pil::Remote::child(&args, &spec, faults, !a.compact)
     } else if let Some(path) = &a.serial {
-        crate::pil::Remote::serial(path, a.baud, &spec, faults, !a.compact)
+        crate::wire::pil::Remote::serial(path, a.baud, &spec, faults, !a.compact)
     } else {
-        crate::pil::Remote::qemu(a.image.as_deref(), &spec, faults, !a.compact)
+        crate::wire::pil::Remote::qemu(a.image.as_deref(), &spec, faults, !a.compact)
     }
     .map_err(CliError::Sim)?;
     run_spec(&a.run, &spec, Some(&mut remote), out)
@@ -928,7 +936,7 @@ fn margin(gains: &str, json: bool, out: &mut dyn Write) -> Result<bool, CliError
         ..FlightArgs::default()
     };
     let spec = flight_spec(&args, ControllerKind::Bcttc)?;
-    let v = crate::margin::report(&spec).map_err(CliError::Sim)?;
+    let v = crate::studies::margin::report(&spec).map_err(CliError::Sim)?;
     if json {
         let _ = writeln!(out, "{v}");
     } else {
@@ -999,16 +1007,16 @@ fn matrix(a: &MatrixArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     }
     let mut spec = flight_spec(f, f.controller)?;
     spec.nominal = nominal_from(&spec.params);
-    let total = a.runs * u64::from(crate::matrix::SUBSETS);
-    let bar = crate::batch::flights_bar("matrix", total);
-    let m = crate::matrix::matrix(&spec, a.runs, a.seed, spec.mismatch, &|d| {
+    let total = a.runs * u64::from(crate::studies::matrix::SUBSETS);
+    let bar = crate::studies::batch::flights_bar("matrix", total);
+    let m = crate::studies::matrix::matrix(&spec, a.runs, a.seed, spec.mismatch, &|d| {
         bar.set_position(d)
     });
     bar.finish_and_clear();
     if f.json {
         let _ = writeln!(out, "{}", serde_json::to_value(&m).unwrap_or_default());
     } else {
-        let _ = write!(out, "{}", crate::matrix::table(&m));
+        let _ = write!(out, "{}", crate::studies::matrix::table(&m));
     }
     Ok(m.panics_or_refused == 0 && m.completed_fraction == 1.0)
 }
@@ -1038,11 +1046,11 @@ fn envelope(
     };
     check_plot_dir(plots)?;
     let base = flight_spec(&args, e.controller)?;
-    let e = crate::envelope::envelope(&base).map_err(CliError::Sim)?;
+    let e = crate::studies::envelope::envelope(&base).map_err(CliError::Sim)?;
     if json {
         let _ = writeln!(out, "{}", serde_json::to_value(&e).unwrap_or_default());
     } else {
-        let _ = write!(out, "{}", crate::envelope::table(&e));
+        let _ = write!(out, "{}", crate::studies::envelope::table(&e));
     }
     if let Some(dir) = plots {
         let figs = figures_or_error(plots::envelope_svg(&e).map(|f| vec![f]))?;
@@ -1194,11 +1202,11 @@ fn batch(a: &BatchArgs, out: &mut dyn Write) -> Result<bool, CliError> {
     spec.nominal = nominal_from(&spec.params);
     let names: Vec<String> = spec.fault_names.iter().map(|s| s.to_string()).collect();
     let mismatch = spec.mismatch;
-    let v = crate::batch::run_with_progress(&spec, a.runs, a.seed, &names, mismatch);
+    let v = crate::studies::batch::run_with_progress(&spec, a.runs, a.seed, &names, mismatch);
     if a.flight.json {
         let _ = writeln!(out, "{}", v.to_json());
     } else {
-        let _ = write!(out, "{}", crate::batch::table(&v));
+        let _ = write!(out, "{}", crate::studies::batch::table(&v));
     }
     Ok(v.clean())
 }
@@ -1237,15 +1245,21 @@ fn scoreboard(
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
-    let b = crate::scoreboard::board(&names, runs, seed, &scoreboard_flight, &mut |d, t, what| {
-        bar.set_length(t);
-        bar.set_position(d);
-        bar.set_message(what.to_owned());
-    })
+    let b = crate::studies::scoreboard::board(
+        &names,
+        runs,
+        seed,
+        &scoreboard_flight,
+        &mut |d, t, what| {
+            bar.set_length(t);
+            bar.set_position(d);
+            bar.set_message(what.to_owned());
+        },
+    )
     .map_err(|e| CliError::Sim(SimError::Spec(e)))?;
     bar.finish_and_clear();
     if let (Some(mut f), Some(p)) = (file, markdown) {
-        let text = crate::scoreboard::markdown(&b, &names);
+        let text = crate::studies::scoreboard::markdown(&b, &names);
         f.write_all(text.as_bytes())
             .and_then(|()| f.commit())
             .map_err(|e| flag_error("--markdown", format!("cannot write {}: {e}", p.display())))?;
@@ -1254,15 +1268,15 @@ fn scoreboard(
     if json {
         let _ = writeln!(out, "{}", serde_json::to_value(&b).unwrap_or_default());
     } else {
-        let _ = write!(out, "{}", crate::scoreboard::table(&b, &names));
+        let _ = write!(out, "{}", crate::studies::scoreboard::table(&b, &names));
     }
     Ok(true)
 }
 
 /// What the command line `line` (without `firmware-sim`) flies, for the scoreboard: it parses
 /// the line as the CLI does and builds its flights as the command would.
-pub fn scoreboard_flight(line: &str) -> Result<crate::scoreboard::Flight, String> {
-    use crate::scoreboard::Flight;
+pub fn scoreboard_flight(line: &str) -> Result<crate::studies::scoreboard::Flight, String> {
+    use crate::studies::scoreboard::Flight;
     let cli = Cli::try_parse_from(std::iter::once("firmware-sim").chain(line.split_whitespace()))
         .map_err(|e| e.to_string())?;
     let spec = |f: &FlightArgs| -> Result<FlightSpec, String> {
@@ -1304,7 +1318,7 @@ pub fn scoreboard_flight(line: &str) -> Result<crate::scoreboard::Flight, String
 }
 
 fn px4_tune(file: Option<&Path>, json: bool, out: &mut dyn Write) -> Result<bool, CliError> {
-    use crate::px4_tune as t;
+    use crate::studies::px4_tune as t;
     let model = bctt_core::NominalModel::consistent();
     let Some((params, [roll, yaw, position])) = t::tune(&model) else {
         let _ = writeln!(out, "no candidate of the grid passed on some axis");

@@ -7,34 +7,21 @@
 //! plots.
 
 pub mod atomic;
-pub mod batch;
 pub mod cli;
-pub mod envelope;
-pub mod faults;
 pub mod fileerr;
-pub mod gains_file;
-pub mod hal;
-pub mod margin;
-pub mod matrix;
-pub mod metrics;
-pub mod observe;
-pub mod params_file;
-pub mod pil;
-pub mod plots;
-pub mod px4_gains;
-pub mod px4_tune;
-pub mod rc;
-pub mod report;
-pub mod review;
+pub mod files;
+pub mod flight;
 pub mod rng;
-pub mod scenario;
-pub mod scoreboard;
-pub mod sensors;
-pub mod setpoints;
-pub mod sim;
-pub mod spec;
-pub mod tlog;
-pub mod wind;
+pub mod show;
+pub mod studies;
+pub mod wire;
+
+// The modules by their own names too, as the binaries, the benches and the tests use them.
+pub use files::{gains_file, params_file, px4_gains, scenario};
+pub use flight::{faults, hal, metrics, observe, rc, sensors, setpoints, sim, spec, wind};
+pub use show::{plots, report, review, tlog};
+pub use studies::{batch, envelope, margin, matrix, px4_tune, scoreboard};
+pub use wire::pil;
 
 pub use fileerr::FileError;
 pub use spec::SimError;

@@ -1,6 +1,6 @@
 //! Faults the harness injects, each seeded: a weak motor, stale samples, skipped ticks, battery
 //! sag, wind gusts; and a nominal model that differs from the plant. Sensor noise is not a
-//! fault: it is the sensor profile's (`--sensors`, [`crate::sensors`]).
+//! fault: it is the sensor profile's (`--sensors`, [`crate::flight::sensors`]).
 
 use crate::rng::Rng;
 use bctt_core::NominalModel;
@@ -12,7 +12,7 @@ pub const ALL: [&str; 5] = ["motor", "stale", "jitter", "battery", "gust"];
 
 /// The faults `--faults physical` names, the physical counterparts of the paper's lumped
 /// disturbances, each drawn per flight from its seed ([`Physical`]): a wind (the air model
-/// with a mean wind, turbulence and perhaps a gust, [`crate::wind`]), an offset centre of mass
+/// with a mean wind, turbulence and perhaps a gust, [`crate::flight::wind`]), an offset centre of mass
 /// (a constant torque), a damaged propeller (one rotor's lift lost), a payload (mass and
 /// inertia up).
 pub const PHYSICAL: [&str; 4] = ["wind", "com", "prop", "payload"];
@@ -145,7 +145,7 @@ pub struct Physical {
     /// The wind (`wind`): a mean of 0 to 6 m/s toward a uniform direction, light or moderate
     /// turbulence, and on half the flights a 1 - cosine gust of 2 to 5 m/s lasting 1 to 3 s
     /// somewhere in the flight.
-    pub wind: Option<crate::wind::WindSpec>,
+    pub wind: Option<crate::flight::wind::WindSpec>,
     /// The centre of mass's offset in body x, y (`com`), m: up to 2 cm in a uniform
     /// direction; at hover a torque of up to 0.13 N m.
     pub com_offset_m: [f64; 2],
@@ -165,16 +165,16 @@ impl FaultSpec {
             let mean = rng.range(0.0, 6.0);
             let dir = rng.range(0.0, 360.0);
             let turbulence = if rng.unit() < 0.5 {
-                crate::wind::Turbulence::Light
+                crate::flight::wind::Turbulence::Light
             } else {
-                crate::wind::Turbulence::Moderate
+                crate::flight::wind::Turbulence::Moderate
             };
-            let gust = (rng.unit() < 0.5).then(|| crate::wind::Gust {
+            let gust = (rng.unit() < 0.5).then(|| crate::flight::wind::Gust {
                 peak_mps: rng.range(2.0, 5.0),
                 at_s: rng.range(0.0, duration_s),
                 length_s: rng.range(1.0, 3.0),
             });
-            out.wind = Some(crate::wind::WindSpec {
+            out.wind = Some(crate::flight::wind::WindSpec {
                 mean_mps: mean,
                 dir_deg: dir,
                 turbulence,

@@ -125,7 +125,7 @@ fn from_hover(
     let ticks = (secs * 1000.0) as u64;
     let mut out = Vec::with_capacity(ticks as usize);
     for k in 0..ticks {
-        let Ok(cmd) = step(&mut c, hover, &crate::sim::measure(&x)) else {
+        let Ok(cmd) = step(&mut c, hover, &crate::flight::sim::measure(&x)) else {
             break;
         };
         let u = nalgebra::Vector4::from_fn(|i, _| {

@@ -2,7 +2,7 @@
 //! child process, a board on a serial port, the STM32F405 image in QEMU), in lockstep over the
 //! frames of [`firmware::wire`]. Each period the harness sends the sensor samples and waits for
 //! the firmware's answer; [`Remote`] is that side of the link, a [`Backend`] like the
-//! in-process loop, so [`crate::sim::fly_with`] flies both alike.
+//! in-process loop, so [`crate::flight::sim::fly_with`] flies both alike.
 //!
 //! Faults on the wire ([`WireFaults`], `--wire-faults`) are injected here, seeded, and counted
 //! ([`WireStats`]):
@@ -21,9 +21,9 @@
 //! Each period draws one uniform number for corrupt, drop and late (at most one of them), so
 //! the same seed injects the same faults whatever the link.
 
+use crate::flight::sim::{measure, Backend, InProcess};
+use crate::flight::spec::{FlightSpec, SimError};
 use crate::rng::Rng;
-use crate::sim::{measure, Backend, InProcess};
-use crate::spec::{FlightSpec, SimError};
 use firmware::wire::{self, Answer, Hello, Inputs, ToFirmware, ToHost, MAX_FRAME};
 use serde::Serialize;
 use std::io::{BufRead, BufReader, Read, Write};

@@ -9,10 +9,10 @@
 //! `<figure>` whose `id` is `fig-` and its `--plots` file stem, so tests and people can find
 //! them.
 
-use crate::metrics::{AXES, SETTLE_S};
-use crate::plots::Figure;
-use crate::sim::{FlightResult, Outcome};
-use crate::spec::{ControllerSpec, FlightSpec};
+use crate::flight::metrics::{AXES, SETTLE_S};
+use crate::flight::sim::{FlightResult, Outcome};
+use crate::flight::spec::{ControllerSpec, FlightSpec};
+use crate::show::plots::Figure;
 use std::fmt::Write;
 
 /// One flight on the page: its spec, its result and its figures.
@@ -97,7 +97,7 @@ fn arming_html(r: &FlightResult) -> Option<String> {
             t,
             "<tr><td>{at:.3}</td><td>{}</td><td>{}</td></tr>",
             a.state.name(),
-            escape(&crate::report::said(a))
+            escape(&crate::show::report::said(a))
         );
     }
     t.push_str("</table>\n");
@@ -176,10 +176,12 @@ fn settings_html(s: &FlightSpec) -> String {
     t
 }
 
-fn sensors_text(s: &crate::sensors::Sensing) -> String {
+fn sensors_text(s: &crate::flight::sensors::Sensing) -> String {
     match s {
-        crate::sensors::Sensing::Ideal => "ideal: the true state (the paper's assumption)".into(),
-        crate::sensors::Sensing::Modelled { name, profile } => {
+        crate::flight::sensors::Sensing::Ideal => {
+            "ideal: the true state (the paper's assumption)".into()
+        }
+        crate::flight::sensors::Sensing::Modelled { name, profile } => {
             let figures: Vec<String> = profile
                 .fields()
                 .iter()
@@ -334,7 +336,11 @@ fn constraints_html(label: &str, r: &FlightResult) -> String {
          final yaw {:.3} rad.</p>",
         m.max_tilt, m.max_motor, m.max_prop, r.final_state.euler[2]
     );
-    let _ = writeln!(t, "<p>{}.</p>", escape(&crate::report::sensing_summary(m)));
+    let _ = writeln!(
+        t,
+        "<p>{}.</p>",
+        escape(&crate::show::report::sensing_summary(m))
+    );
     t
 }
 

@@ -9,10 +9,10 @@
 //! `sqrt((T_cap / m)^2 - g^2)` while holding altitude. Above the speed where the two meet no
 //! controller can fly the figure.
 
-use crate::metrics::Metrics;
-use crate::observe::{Observer, Row};
-use crate::sim::{self, Outcome};
-use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
+use crate::flight::metrics::Metrics;
+use crate::flight::observe::{Observer, Row};
+use crate::flight::sim::{self, Outcome};
+use crate::flight::spec::{ControllerSpec, FlightSpec, SimError, Traj};
 use serde::Serialize;
 
 /// The peak speeds flown, m/s.

@@ -1,7 +1,7 @@
 //! The figures a reader of the paper expects, as SVG (plotters).
 
-use crate::metrics::Metrics;
-use crate::observe::{Observer, Row};
+use crate::flight::metrics::Metrics;
+use crate::flight::observe::{Observer, Row};
 use plant::Params;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -249,7 +249,7 @@ fn estimate_figure(
     let exact = rows.iter().all(|r| {
         r.estimate
             .as_ref()
-            .is_none_or(|m| *m == crate::sim::measure(&r.x))
+            .is_none_or(|m| *m == crate::flight::sim::measure(&r.x))
     });
     if exact {
         return Ok(None);
@@ -278,7 +278,7 @@ fn estimate_figure(
             "attitude estimate minus truth",
             "rad",
             ["phi", "theta", "psi"],
-            |m, x, i| crate::metrics::wrap_pi(f64::from(m.euler[i]) - x.euler[i]),
+            |m, x, i| crate::flight::metrics::wrap_pi(f64::from(m.euler[i]) - x.euler[i]),
         ),
         group(
             "propeller speed estimate minus truth",
@@ -367,7 +367,7 @@ pub fn flight_figures(
 /// at every refusal and event; `None` for a flight that was armed throughout.
 pub fn arming_svg(
     tag: &str,
-    marks: &[(f64, crate::sim::Supervision)],
+    marks: &[(f64, crate::flight::sim::Supervision)],
     end_s: f64,
 ) -> Result<Option<Figure>, Box<dyn std::error::Error>> {
     use firmware::arming::State;
@@ -393,7 +393,7 @@ pub fn arming_svg(
         steps.push((end_s, last));
     }
     // A refusal or an event is a spike of half a level above the state it happened in.
-    let spikes = |pick: fn(&crate::sim::Supervision) -> bool| -> Vec<(f64, f64)> {
+    let spikes = |pick: fn(&crate::flight::sim::Supervision) -> bool| -> Vec<(f64, f64)> {
         let mut v = Vec::new();
         for (t, a) in marks.iter().filter(|(_, a)| pick(a)) {
             let y = level(a.state);
@@ -753,14 +753,16 @@ pub fn compare_svgs(
 
 /// The tracking envelope: RMS and largest error after the first lap against peak speed, with
 /// the physical edge as a vertical line.
-pub fn envelope_svg(e: &crate::envelope::Envelope) -> Result<Figure, Box<dyn std::error::Error>> {
+pub fn envelope_svg(
+    e: &crate::studies::envelope::Envelope,
+) -> Result<Figure, Box<dyn std::error::Error>> {
     let title = "Tracking envelope: figure-eight 1 m across, errors after the first lap";
     let mut svg = String::new();
     {
         let whole = SVGBackend::with_string(&mut svg, (900 + LEGEND_W, 500)).into_drawing_area();
         whole.fill(&WHITE)?;
         let (area, legend) = whole.split_horizontally(900);
-        let pick = |f: fn(&crate::envelope::Point) -> Option<f64>| -> Vec<(f64, f64)> {
+        let pick = |f: fn(&crate::studies::envelope::Point) -> Option<f64>| -> Vec<(f64, f64)> {
             e.points
                 .iter()
                 .filter_map(|p| f(p).map(|v| (p.peak_speed_mps, v)))
@@ -769,7 +771,7 @@ pub fn envelope_svg(e: &crate::envelope::Envelope) -> Result<Figure, Box<dyn std
         let rms = pick(|p| p.rms_m);
         let max = pick(|p| p.max_m);
         let top = max.iter().map(|p| p.1).fold(0.1, f64::max) * 1.1;
-        let x1 = crate::envelope::SPEEDS
+        let x1 = crate::studies::envelope::SPEEDS
             .iter()
             .copied()
             .fold(e.edge_speed_mps, f64::max)

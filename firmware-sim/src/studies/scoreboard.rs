@@ -4,10 +4,10 @@
 //! Every study is defined by the `firmware-sim` command line that reproduces it alone; the
 //! scoreboard parses that very line to build its flights, so the two cannot drift apart.
 
-use crate::batch::{self, Summary};
-use crate::metrics::StepWatch;
-use crate::sim::{self, FlightResult, Outcome};
-use crate::spec::{FlightSpec, SimError, Traj};
+use crate::flight::metrics::StepWatch;
+use crate::flight::sim::{self, FlightResult, Outcome};
+use crate::flight::spec::{FlightSpec, SimError, Traj};
+use crate::studies::batch::{self, Summary};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -393,7 +393,7 @@ fn batch_cells(spec: &FlightSpec, runs: u64, seed: u64, figure: BatchFigure) -> 
 }
 
 fn matrix_cells(spec: &FlightSpec, runs: u64, seed: u64) -> Vec<Cell> {
-    let m = crate::matrix::matrix(spec, runs, seed, spec.mismatch, &|_| {});
+    let m = crate::studies::matrix::matrix(spec, runs, seed, spec.mismatch, &|_| {});
     let c = m.completed_fraction;
     vec![
         cell(Some(100.0 * c), c),
@@ -402,7 +402,7 @@ fn matrix_cells(spec: &FlightSpec, runs: u64, seed: u64) -> Vec<Cell> {
 }
 
 fn envelope_cells(base: &FlightSpec) -> Result<Vec<Cell>, SimError> {
-    let e = crate::envelope::envelope(base)?;
+    let e = crate::studies::envelope::envelope(base)?;
     let at1 = e.points.iter().find(|p| p.peak_speed_mps == 1.0);
     let edge = e
         .points

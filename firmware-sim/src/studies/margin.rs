@@ -10,9 +10,9 @@
 //! see), then bisected between the last grid point that passes and the first that fails. Every
 //! scale flown is reported with its verdict.
 
-use crate::metrics::Metrics;
-use crate::sim::{self, FlightResult, Outcome};
-use crate::spec::{FlightSpec, SimError};
+use crate::flight::metrics::Metrics;
+use crate::flight::sim::{self, FlightResult, Outcome};
+use crate::flight::spec::{FlightSpec, SimError};
 use serde_json::{json, Value};
 
 /// Grid intervals over [0, 1]: every 0.05.

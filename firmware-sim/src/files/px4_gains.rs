@@ -23,12 +23,12 @@ pub const DEFAULT: &str = "default";
 /// What flies when no set is named: the set tuned for this vehicle.
 pub const TUNED_NAME: &str = "tuned";
 
-/// The set tuned for this vehicle by `firmware-sim px4-tune` ([`crate::px4_tune`],
+/// The set tuned for this vehicle by `firmware-sim px4-tune` ([`crate::studies::px4_tune`],
 /// `docs/PX4_TUNING.md`): `THR_MDL_FAC` from a static thrust test of `model`, and the rate and
 /// attitude gains [`TUNED`] chose on attitude steps; the rest PX4's defaults. A test checks that
 /// the procedure still chooses these.
 pub fn tuned(model: &NominalModel) -> Px4Params {
-    use crate::px4_tune::{apply, Stage};
+    use crate::studies::px4_tune::{apply, Stage};
     let mut p = Px4Params::px4_default();
     p.thr_mdl_fac = bctt_core::px4::fit_thrust_model(model);
     let p = apply(&p, Stage::Roll, &TUNED[0], 1.0);
@@ -37,18 +37,18 @@ pub fn tuned(model: &NominalModel) -> Px4Params {
 }
 
 /// What `px4-tune` chose on the consistent vehicle: roll and pitch, yaw, the velocity loop.
-pub const TUNED: [crate::px4_tune::Candidate; 3] = [
-    crate::px4_tune::Candidate {
+pub const TUNED: [crate::studies::px4_tune::Candidate; 3] = [
+    crate::studies::px4_tune::Candidate {
         inner_p: 0.4,
         d_over_p: 0.1,
         outer_p: 3.0,
     },
-    crate::px4_tune::Candidate {
+    crate::studies::px4_tune::Candidate {
         inner_p: 1.0,
         d_over_p: 0.05,
         outer_p: 1.5,
     },
-    crate::px4_tune::Candidate {
+    crate::studies::px4_tune::Candidate {
         inner_p: 4.0,
         d_over_p: 0.1,
         outer_p: 1.2,
@@ -197,7 +197,7 @@ mod tests {
             }
         }
         assert_eq!(p, t);
-        let (found, _) = crate::px4_tune::tune(&model).expect("an acceptable set");
+        let (found, _) = crate::studies::px4_tune::tune(&model).expect("an acceptable set");
         assert_eq!(found, t);
         // What the board flashes for this vehicle is the same set.
         assert_eq!(Px4Params::tuned_consistent(), t);

@@ -334,7 +334,7 @@ impl SensorModel {
                 // A pose system reports an attitude, not a count of turns: each angle in
                 // [-pi, pi) (the plant's yaw keeps counting when the vehicle spins).
                 let a = f64::from(self.noisy(eul[i], p.pose_attitude_noise));
-                fix.euler[i] = crate::metrics::wrap_pi(a) as f32;
+                fix.euler[i] = crate::flight::metrics::wrap_pi(a) as f32;
             }
             fix
         });

@@ -32,7 +32,7 @@
 //! and out-of-range values are refused with the file, line and field.
 
 use crate::fileerr::FileError;
-use crate::spec::{check_duration, check_rate, check_substeps, Traj};
+use crate::flight::spec::{check_duration, check_rate, check_substeps, Traj};
 use nalgebra::{Vector3, Vector4};
 use plant::{Params, State};
 use serde::Deserialize;
@@ -86,14 +86,14 @@ pub struct Scenario {
     pub gains: Option<String>,
     /// Parameter set, if the scenario names one.
     pub params: Option<String>,
-    /// Injected faults, names of [`crate::faults::ALL`].
+    /// Injected faults, names of [`crate::flight::faults::ALL`].
     pub faults: Vec<&'static str>,
     /// Seed of the fault and mismatch draws.
     pub fault_seed: u64,
     /// Nominal-model mismatch fraction.
     pub mismatch: f64,
     /// The `[wind]` table.
-    pub wind: Option<crate::wind::WindSpec>,
+    pub wind: Option<crate::flight::wind::WindSpec>,
 }
 
 /// The longest RK4 substep by default, s. At 0.5 ms every tick of a disturbed flight stays
@@ -165,14 +165,16 @@ impl Scenario {
             "hover" => return Ok(Self::hover()),
             // A 1 m step in x from hover at 1 s, the file `examples/step.toml` built in.
             "step" => {
-                let mut s =
-                    Self::parse(Path::new("step"), include_str!("../../examples/step.toml"))?;
+                let mut s = Self::parse(
+                    Path::new("step"),
+                    include_str!("../../../examples/step.toml"),
+                )?;
                 s.name = "step".into();
                 return Ok(s);
             }
             // The figure-eight 1 m across at 1 m/s, `examples/figure-eight.toml` built in.
             "figure-eight" => {
-                let src = include_str!("../../examples/figure-eight.toml");
+                let src = include_str!("../../../examples/figure-eight.toml");
                 let mut s = Self::parse(Path::new("figure-eight"), src)?;
                 s.name = "figure-eight".into();
                 return Ok(s);
@@ -233,8 +235,8 @@ impl Scenario {
         }
         if let Some(list) = &f.faults {
             let joined = list.get_ref().join(",");
-            s.faults =
-                crate::faults::parse_list(&joined).map_err(|m| err(&list.span(), "faults", m))?;
+            s.faults = crate::flight::faults::parse_list(&joined)
+                .map_err(|m| err(&list.span(), "faults", m))?;
         }
         if let Some(seed) = &f.fault_seed {
             let v = *seed.get_ref();
@@ -272,7 +274,7 @@ impl Scenario {
                 pairs.push((k.clone(), text));
             }
             s.wind = Some(
-                crate::wind::WindSpec::from_pairs(
+                crate::flight::wind::WindSpec::from_pairs(
                     pairs.iter().map(|(k, v)| (k.as_str(), v.as_str())),
                 )
                 .map_err(|m| err(&w.span(), "wind", m))?,

@@ -34,7 +34,7 @@ pub struct Row {
     /// (`back_emf_identification`), when it ran.
     pub est_ce: Option<f64>,
     /// The air's velocity at the vehicle over the tick, earth frame, m/s (zero without a
-    /// wind, [`crate::wind`]).
+    /// wind, [`crate::flight::wind`]).
     pub wind: [f64; 3],
     /// The battery's voltage at `t`, V.
     pub supply_v: f64,

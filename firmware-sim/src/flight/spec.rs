@@ -1,9 +1,9 @@
 //! What defines one flight: the reference, the controller and its gains, the plant and the
 //! controller's belief about it, disturbances, faults, rate and duration; and the one
 //! validation of rate, duration and substeps that the command line, scenario files and
-//! [`crate::sim::fly`] all use.
+//! [`crate::flight::sim::fly`] all use.
 
-use crate::faults::FaultSpec;
+use crate::flight::faults::FaultSpec;
 use bctt_core::{Gains, NominalModel, Options, PdGains, Px4Params, Reference, Trajectory};
 use plant::{Params, State};
 
@@ -58,7 +58,7 @@ pub enum Traj {
     /// Piecewise polynomials through waypoints.
     Waypoints(Box<bctt_core::Waypoints<MAX_WAYPOINTS>>),
     /// Time-stamped setpoints from a file, interpolated.
-    Setpoints(std::sync::Arc<crate::setpoints::Setpoints>),
+    Setpoints(std::sync::Arc<crate::flight::setpoints::Setpoints>),
 }
 
 impl Trajectory for Traj {
@@ -177,7 +177,7 @@ pub struct FlightSpec {
     /// Time constant of the firmware's position and velocity low-pass, s (none: raw readings).
     pub position_filter_s: Option<f32>,
     /// What the firmware measures.
-    pub sensors: crate::sensors::Sensing,
+    pub sensors: crate::flight::sensors::Sensing,
     /// Whether the firmware identifies the vehicle's thrust factor in flight and flies with it
     /// (modelled sensors only: it needs the accelerometer).
     pub identify: bool,
@@ -185,10 +185,10 @@ pub struct FlightSpec {
     pub identify_drag: bool,
     /// The air the vehicle flies in (`--wind`, `[wind]`): `None` flies the paper's (5); a
     /// `wind` fault draws one when this is `None`.
-    pub wind: Option<crate::wind::WindSpec>,
+    pub wind: Option<crate::flight::wind::WindSpec>,
     /// The pilot's script (`--rc`): the flight starts disarmed on the ground and the arming
     /// machine flies the script; `None` starts armed at t = 0.
-    pub rc: Option<std::sync::Arc<crate::rc::RcScript>>,
+    pub rc: Option<std::sync::Arc<crate::flight::rc::RcScript>>,
 }
 
 impl FlightSpec {
@@ -199,9 +199,9 @@ impl FlightSpec {
             r.map_err(|m| SimError::Spec(format!("{what} {m}")))
         };
         named("rate", check_rate(self.rate_hz).map(drop))?;
-        if let crate::sensors::Sensing::Modelled { profile, .. } = &self.sensors {
+        if let crate::flight::sensors::Sensing::Modelled { profile, .. } = &self.sensors {
             let (_, delay) = profile.pose_ticks(1.0 / self.rate_hz);
-            let most = crate::hal::ESTIMATOR_HORIZON - 1;
+            let most = crate::flight::hal::ESTIMATOR_HORIZON - 1;
             if delay > most {
                 return Err(SimError::Spec(format!(
                     "sensors: a pose delay of {} s is {delay} ticks at {} Hz; the firmware's \

@@ -1,15 +1,15 @@
 //! The lockstep software-in-the-loop: the real firmware loop ticks every `1/rate` seconds
 //! against simulated ESCs, sensors and battery, and the plant integrates between ticks.
 
-use crate::faults::{SensorFaults, WithGusts};
-use crate::hal::{
+use crate::flight::faults::{SensorFaults, WithGusts};
+use crate::flight::hal::{
     SimBattery, SimClock, SimEsc, SimImu, SimPose, SimSensors, SimSource, SimTelemetry,
 };
-use crate::metrics::Metrics;
-pub use crate::observe::Supervision;
-use crate::observe::{Observer, Row};
-use crate::sensors::{Sensing, SensorModel, SensorProfile};
-use crate::spec::{ControllerSpec, FlightSpec, SimError, Traj};
+use crate::flight::metrics::Metrics;
+pub use crate::flight::observe::Supervision;
+use crate::flight::observe::{Observer, Row};
+use crate::flight::sensors::{Sensing, SensorModel, SensorProfile};
+use crate::flight::spec::{ControllerSpec, FlightSpec, SimError, Traj};
 use bctt_core::{Bctt, Config, Measurement, NominalModel, Pd, Px4, Reference, Trajectory};
 use firmware::arming::{self, ChannelMap, Limits, Mode, Pilot};
 use firmware::supervise::{self, Guided, Readings, Supervisor};
@@ -349,7 +349,7 @@ fn estimator_config(spec: &FlightSpec, profile: &SensorProfile, dt: f64) -> esti
     let mut cfg = estimator::Config::mocap(
         dt as f32,
         spec.nominal.g,
-        crate::sensors::rotor_model(&spec.nominal),
+        crate::flight::sensors::rotor_model(&spec.nominal),
     );
     cfg.pose_delay_ticks = profile.pose_ticks(dt).1;
     // The filter is told the profile's own figures: the pose latency and noise (position and
@@ -444,7 +444,7 @@ impl Feed {
     }
 
     /// Whether this tick is skipped (loop jitter).
-    fn skip(&mut self, f: &crate::faults::FaultSpec) -> bool {
+    fn skip(&mut self, f: &crate::flight::faults::FaultSpec) -> bool {
         match self.model {
             None => self.truth.skip(f),
             Some(_) => self.samples.skip(f),
@@ -453,7 +453,7 @@ impl Feed {
 }
 
 /// The firmware a flight runs against: this process's own loop ([`InProcess`]) or one over a
-/// wire (`crate::pil`). Each period it gets the inputs and answers, or has no answer in time.
+/// wire (`crate::wire::pil`). Each period it gets the inputs and answers, or has no answer in time.
 pub trait Backend {
     /// Hand over one period's inputs; the firmware's answer, or `None` when none arrived in
     /// time (the ESCs then keep their duty).
@@ -487,7 +487,7 @@ pub struct InProcess {
     node: Node,
     fingerprint: u64,
     supervisor: Supervisor,
-    rc: Option<std::sync::Arc<crate::rc::RcScript>>,
+    rc: Option<std::sync::Arc<crate::flight::rc::RcScript>>,
     spec: FlightSpec,
     /// Ticks since the last pose fix arrived.
     pose_age: u32,
@@ -803,7 +803,7 @@ pub fn fly_with(
     let mut wind = spec
         .wind
         .or(physical.wind)
-        .map(|w| crate::wind::WindField::new(w, f.seed));
+        .map(|w| crate::flight::wind::WindField::new(w, f.seed));
     let mut feed = Feed::new(spec, dt);
     let timeout_ticks = (firmware::wire::LINK_TIMEOUT_S / dt as f32).ceil() as u16;
 

@@ -8,7 +8,7 @@
 //! the flight's time. Over a wire, where the harness does not see the machine, the state is
 //! the answers' and the flight's start is said `armed`.
 
-use crate::observe::{Observer, Row};
+use crate::flight::observe::{Observer, Row};
 use drivers::telemetry::{MavSeverity, Snapshot, Status, Telemetry};
 use firmware::arming::State;
 use std::io::Write;

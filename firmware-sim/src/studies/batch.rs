@@ -1,10 +1,10 @@
 //! Monte Carlo batches: many flights in parallel, each randomized from its own seed, so the
 //! summary is the same whatever the number of threads.
 
-use crate::metrics::AXES;
+use crate::flight::metrics::AXES;
+use crate::flight::sim::{self, FlightResult, Loss, Outcome};
+use crate::flight::spec::FlightSpec;
 use crate::rng::Rng;
-use crate::sim::{self, FlightResult, Loss, Outcome};
-use crate::spec::FlightSpec;
 use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
@@ -30,7 +30,7 @@ pub fn randomize(base: &FlightSpec, seed: u64, index: u64, mismatch: f64) -> Fli
     if let Some((_, factor)) = s.faults.motor {
         s.faults.motor = Some((rng.index(4), factor));
     }
-    s.nominal = crate::faults::mismatch(&base.nominal, mismatch, rng.next_u64());
+    s.nominal = crate::flight::faults::mismatch(&base.nominal, mismatch, rng.next_u64());
     for i in 0..3 {
         s.initial.position[i] += rng.range(-INITIAL_POSITION_SPREAD_M, INITIAL_POSITION_SPREAD_M);
     }
@@ -159,7 +159,7 @@ pub struct Percentiles {
 }
 
 /// How the flights that failed failed: each lost flight once, by what ended it
-/// ([`crate::sim::Loss`]), and the completed flights that did not track.
+/// ([`crate::flight::sim::Loss`]), and the completed flights that did not track.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct FailureModes {
     /// Lost with roll or pitch past 1.5 rad.

@@ -1,8 +1,8 @@
 //! The metrics JSON of `docs/INTERFACES.md` and the tables people read.
 
-use crate::metrics::{IaeHistory, Metrics, AXES};
-use crate::sim::{FlightResult, Outcome};
-use crate::spec::FlightSpec;
+use crate::flight::metrics::{IaeHistory, Metrics, AXES};
+use crate::flight::sim::{FlightResult, Outcome};
+use crate::flight::spec::FlightSpec;
 use serde_json::{json, Value};
 use std::fmt::Write;
 
@@ -71,8 +71,8 @@ pub fn to_json(spec: &FlightSpec, r: &FlightResult, wall_s: f64) -> Value {
 }
 
 /// One sentence on the identified thrust and drag factors and back-EMF constant.
-pub fn identification_summary(id: &crate::sim::Identified) -> String {
-    let settle = crate::sim::IDENTIFY_SETTLE_S;
+pub fn identification_summary(id: &crate::flight::sim::Identified) -> String {
+    let settle = crate::flight::sim::IDENTIFY_SETTLE_S;
     let drag = match (id.k, id.k_max_error_after_settle) {
         (Some(k), Some(e)) => format!(
             "identified drag factor k {k:.4e} N m s^2 (nominal {:.4e}, plant {:.4e}; after \
@@ -360,7 +360,7 @@ pub fn compare_table(b: Side, p: Side) -> String {
 
 /// What the arming machine said in a period, in the board's words: its event, and a pre-arm
 /// check newly failing while disarmed.
-pub fn said(a: &crate::sim::Supervision) -> String {
+pub fn said(a: &crate::flight::sim::Supervision) -> String {
     let words: Vec<String> = a
         .event
         .map(|e| e.to_string())

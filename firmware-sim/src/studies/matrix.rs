@@ -1,11 +1,11 @@
 //! The survival matrix: every non-empty subset of d1..d5 at full size, `N` randomized batch
-//! flights each (random phases and starts, [`crate::batch::randomize`]), and per subset and
+//! flights each (random phases and starts, [`crate::studies::batch::randomize`]), and per subset and
 //! overall the fractions that complete and that track. Flight `i` of every subset draws from
 //! `(seed, i)`: the subsets are compared on the same starts and phases, and the result does not
 //! depend on the thread count.
 
-use crate::batch::{fly_one, randomize, tracked, FlightOutcome, TRACK_LIMIT_M};
-use crate::spec::FlightSpec;
+use crate::flight::spec::FlightSpec;
+use crate::studies::batch::{fly_one, randomize, tracked, FlightOutcome, TRACK_LIMIT_M};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -77,7 +77,7 @@ pub fn matrix(
             match out {
                 FlightOutcome::Flown(r) => (
                     mask,
-                    r.outcome == crate::sim::Outcome::Completed,
+                    r.outcome == crate::flight::sim::Outcome::Completed,
                     tracked(&r, TRACK_LIMIT_M),
                     false,
                 ),

@@ -1,0 +1,3 @@
+//! The firmware elsewhere: processor-in-the-loop over a pipe, a serial line or QEMU ([`pil`]).
+
+pub mod pil;
