@@ -224,14 +224,13 @@ fn whereabouts<S: embedded_hal::spi::SpiDevice, B: BatterySensor>(
 ) -> bctt_core::Measurement {
     let armed = fl.is_armed();
     let s = fl.sensors_mut();
-    let estimate = firmware::estimated::measurement(s.estimator().last());
     match s.pose_mut().latest().filter(|_| !armed) {
         Some(f) => bctt_core::Measurement {
             position: f.position,
             euler: f.euler,
             ..bctt_core::Measurement::default()
         },
-        None => estimate,
+        None => firmware::estimated::measurement(s.estimator().last()),
     }
 }
 

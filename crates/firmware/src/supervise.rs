@@ -177,6 +177,9 @@ pub struct Period {
 pub struct Supervisor {
     machine: Arming,
     dt_s: f32,
+    /// [`CALIBRATION_S`] and [`TOUCHDOWN_S`] in whole periods.
+    calibration_periods: u32,
+    touchdown_periods: u32,
     hover_thrust_n: f32,
     at_rest: u32,
     landed: u32,
@@ -187,9 +190,18 @@ pub struct Supervisor {
 impl Supervisor {
     /// The machine on `limits`, for a vehicle whose hover thrust is `hover_thrust_n` (N).
     pub fn new(limits: Limits, hover_thrust_n: f32) -> Self {
+        let periods = |s: f32| {
+            if limits.dt_s > 0.0 {
+                libm::ceilf(s / limits.dt_s) as u32
+            } else {
+                1
+            }
+        };
         Self {
             machine: Arming::new(limits),
             dt_s: limits.dt_s,
+            calibration_periods: periods(CALIBRATION_S),
+            touchdown_periods: periods(TOUCHDOWN_S),
             hover_thrust_n,
             at_rest: 0,
             landed: 0,
@@ -207,16 +219,8 @@ impl Supervisor {
     /// the supervisor began (the harness's flights begin after the ESCs' start-up, over which
     /// the vehicle stood in its initial state).
     pub fn calibrated_before(mut self) -> Self {
-        self.at_rest = self.periods(CALIBRATION_S);
+        self.at_rest = self.calibration_periods;
         self
-    }
-
-    fn periods(&self, s: f32) -> u32 {
-        if self.dt_s > 0.0 {
-            libm::ceilf(s / self.dt_s) as u32
-        } else {
-            1
-        }
     }
 
     /// The machine's health from this period's `readings`.
@@ -232,12 +236,12 @@ impl Supervisor {
         Health {
             gyro: r.gyro.is_some(),
             at_rest,
-            calibrated: self.at_rest >= self.periods(CALIBRATION_S),
+            calibrated: self.at_rest >= self.calibration_periods,
             silent_motor: r.silent_motor,
             pose: r.pose,
             tilt_rad: r.tilt_rad,
             battery_v: r.battery_v,
-            touchdown: self.landed >= self.periods(TOUCHDOWN_S),
+            touchdown: self.landed >= self.touchdown_periods,
         }
     }
 
@@ -308,8 +312,8 @@ impl Supervisor {
             }
             Command::Land(rate) | Command::LevelDescend(rate) => {
                 if guided.hold.is_none() || step.event.is_some() {
-                    let from = guided.held().map_or((here, yaw), |(p, y)| (p, y));
-                    guided.hold_at(now, from.0, from.1);
+                    let (from, turned) = guided.held().unwrap_or((here, yaw));
+                    guided.hold_at(now, from, turned);
                 }
                 if let Some(h) = guided.hold.as_mut() {
                     h.sink_mps = rate;

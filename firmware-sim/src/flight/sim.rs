@@ -487,7 +487,6 @@ pub struct InProcess {
     node: Node,
     fingerprint: u64,
     supervisor: Supervisor,
-    rc: Option<std::sync::Arc<crate::flight::rc::RcScript>>,
     spec: FlightSpec,
     /// Ticks since the last pose fix arrived.
     pose_age: u32,
@@ -575,7 +574,6 @@ impl InProcess {
             node: Node::new(dt as f32, true),
             fingerprint,
             supervisor,
-            rc: spec.rc.clone(),
             spec: spec.clone(),
             pose_age: 0,
             pose_timeout: (f64::from(firmware::estimated::POSE_TIMEOUT_S) / dt).round() as u32,
@@ -630,7 +628,7 @@ impl InProcess {
     /// The machine's period on `inputs`, before the loop's tick.
     fn supervise(&mut self, inputs: &Inputs) {
         let t = f64::from(inputs.tick) / self.spec.rate_hz;
-        let pilot = match &self.rc {
+        let pilot = match &self.spec.rc {
             None => Some(LAUNCHED),
             Some(s) => s.at(t).map(|us| arming::pilot(&us, &ChannelMap::default())),
         };
@@ -656,7 +654,7 @@ impl InProcess {
                     silent_motor: None,
                     // Without a script the estimator was started at the initial state: that
                     // counts as a fix, as the estimator counts it.
-                    pose: (self.rc.is_none() || self.last_fix.is_some())
+                    pose: (self.spec.rc.is_none() || self.last_fix.is_some())
                         && self.pose_age <= self.pose_timeout,
                     battery_v: inputs.supply_v,
                 }
@@ -682,7 +680,7 @@ impl InProcess {
             event: p.step.event.or(self.preflight.take()),
             refusal: p.refusal,
         });
-        if p.arm && self.rc.is_some() {
+        if p.arm && self.spec.rc.is_some() {
             self.arm_at(&inputs.samples, &at);
         }
     }

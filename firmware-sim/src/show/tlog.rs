@@ -18,7 +18,6 @@ pub struct Tlog<W: Write> {
     out: W,
     telemetry: Telemetry,
     rate_hz: f64,
-    armed: bool,
     fault: bool,
     last: Snapshot,
 }
@@ -30,7 +29,6 @@ impl<W: Write> Tlog<W> {
             out,
             telemetry: Telemetry::new(),
             rate_hz,
-            armed: false,
             fault: false,
             last: Snapshot::default(),
         }
@@ -57,25 +55,16 @@ impl<W: Write> Observer for Tlog<W> {
         let tick = (r.t * self.rate_hz).round() as u32;
         let mut buf = Vec::with_capacity(256);
         let mut out = stamped(&mut buf, us);
-        match &r.arming {
-            Some(a) => {
-                self.armed = !matches!(a.state, State::Disarmed | State::Cut);
-                if let Some(e) = a.event {
-                    let severity = drivers::telemetry::severity(e.level());
-                    self.telemetry.text(severity, &e.to_string(), &mut out);
-                }
-                if let Some(refusal) = a.refusal {
-                    let words = refusal.to_string();
-                    self.telemetry
-                        .text(MavSeverity::MAV_SEVERITY_WARNING, &words, &mut out);
-                }
+        if let Some(a) = &r.arming {
+            if let Some(e) = a.event {
+                let severity = drivers::telemetry::severity(e.level());
+                self.telemetry.text(severity, &e.to_string(), &mut out);
             }
-            None if !self.armed => {
-                self.armed = true;
+            if let Some(refusal) = a.refusal {
+                let words = refusal.to_string();
                 self.telemetry
-                    .text(MavSeverity::MAV_SEVERITY_INFO, "armed", &mut out);
+                    .text(MavSeverity::MAV_SEVERITY_WARNING, &words, &mut out);
             }
-            None => {}
         }
         if let (Some(f), false) = (&r.fault, self.fault) {
             self.fault = true;
