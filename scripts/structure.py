@@ -8,6 +8,8 @@
    that defines it. In a crate with folders, the graph between its folders and top-level
    modules has no cycle either.
 2. No function of bctt-core outside tests is longer than 80 lines (signature to closing brace).
+3. No source file of the harness (firmware-sim/src) is longer than 600 lines, but a test module
+   in its own file (`tests.rs`, as `wind.rs`'s `mod tests;`).
 
 Prints what it checked; exits 1 with every offence listed.
 """
@@ -19,6 +21,8 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 CRATES = ["crates/bctt-core", "crates/plant", "crates/firmware", "crates/estimator", "firmware-sim", "boards/stm32f405"]
 MAX_FN_LINES = 80
 LONG_FN_CRATES = {"crates/bctt-core"}
+MAX_FILE_LINES = 600
+SHORT_FILE_CRATES = {"firmware-sim"}
 
 STRING = re.compile(r'b?"(?:[^"\\]|\\.)*"|\'(?:[^\'\\]|\\.)\'')
 LINE_COMMENT = re.compile(r"//.*$")
@@ -184,6 +188,18 @@ def long_functions(crate_dir):
     return found
 
 
+def long_files(crate_dir):
+    src = ROOT / crate_dir / "src"
+    found = []
+    for path in sorted(src.rglob("*.rs")):
+        if path.name == "tests.rs":
+            continue
+        n = len(path.read_text().splitlines())
+        if n > MAX_FILE_LINES:
+            found.append(f"{path.relative_to(ROOT)} is {n} lines (> {MAX_FILE_LINES})")
+    return found
+
+
 def main():
     bad = []
     for crate in CRATES:
@@ -204,6 +220,11 @@ def main():
             else:
                 n = sum(len(v) for v in folders.values())
                 print(f"ok: {crate}: {len(folders)} folders and top-level modules, {n} imports between them, one way")
+        if crate in SHORT_FILE_CRATES:
+            longs = long_files(crate)
+            bad.extend(longs)
+            if not longs:
+                print(f"ok: {crate}: no source file but tests longer than {MAX_FILE_LINES} lines")
         if crate in LONG_FN_CRATES:
             longs = long_functions(crate)
             bad.extend(longs)

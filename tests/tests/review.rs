@@ -53,6 +53,35 @@ fn check_page(doc: &Html, figures: &[String]) {
         assert!(!text(&fig[0]).trim().is_empty(), "figure {f} has a caption");
     }
     assert_eq!(select(doc, "figure").len(), figures.len());
+    // The page opens on the flight: the outcome, then the figures, the path first; the settings
+    // and the gains folded away at the end, and no Debug text of a struct anywhere.
+    let order: Vec<String> = select(doc, "section")
+        .iter()
+        .map(|s| s.value().attr("id").unwrap_or("").to_owned())
+        .collect();
+    assert_eq!(order[0], "outcome", "{order:?}");
+    assert_eq!(order[1], "figures", "{order:?}");
+    let first = select(doc, "figure")[0]
+        .value()
+        .attr("id")
+        .unwrap_or("")
+        .to_owned();
+    assert!(
+        first.ends_with("_errors") || first.ends_with("_path3d"),
+        "{first}"
+    );
+    for id in ["settings", "gains"] {
+        assert_eq!(
+            select(doc, &format!("section#{id} > details > summary")).len(),
+            1,
+            "{id}"
+        );
+        assert!(order.iter().position(|o| o == id) > order.iter().position(|o| o == "constraints"));
+    }
+    let all = text(&select(doc, "body")[0]);
+    for dump in [" { ", "Some(", "FaultSpec", "Options"] {
+        assert!(!all.contains(dump), "a Debug text on the page: `{dump}`");
+    }
     assert!(select(doc, "script, link, img, iframe, object").is_empty());
     let fetched: Vec<_> = select(doc, "[src], [href]")
         .iter()

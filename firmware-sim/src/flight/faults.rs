@@ -102,6 +102,51 @@ impl FaultSpec {
         Ok(f)
     }
 
+    /// The faults in words with their sizes (units in each), `none` when there are none; the
+    /// physical ones by name, since each flight draws its own from the seed.
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some((i, k)) = self.motor {
+            parts.push(format!("motor {} at {k} of its torque constant", i + 1));
+        }
+        if let Some((every, ticks)) = self.stale {
+            parts.push(format!("stale samples: {ticks} ticks every {every} s"));
+        }
+        if let Some(p) = self.jitter {
+            parts.push(format!("jitter: a tick skipped with probability {p}"));
+        }
+        if let Some((from, to)) = self.battery {
+            parts.push(format!("battery sag from {from} V to {to} V"));
+        }
+        if let Some((a, every)) = self.gust {
+            parts.push(format!(
+                "gusts of {a} m/s^2 for 1 s, every {every} s on average"
+            ));
+        }
+        for (on, name) in [
+            (self.wind, "wind"),
+            (self.com, "centre-of-mass offset"),
+            (self.prop, "damaged propeller"),
+            (self.payload, "payload"),
+        ] {
+            if on {
+                parts.push(format!("{name} (drawn from the seed)"));
+            }
+        }
+        if let Some((from, to)) = self.pose_lost {
+            parts.push(if to.is_finite() {
+                format!("pose lost from {from} s to {to} s")
+            } else {
+                format!("pose lost from {from} s on")
+            });
+        }
+        if parts.is_empty() {
+            "none".into()
+        } else {
+            parts.join("; ")
+        }
+    }
+
     /// The supply at time `t_s` of a flight of `duration_s`, V.
     pub fn battery_at(&self, nominal_v: f64, t_s: f64, duration_s: f64) -> f64 {
         match self.battery {

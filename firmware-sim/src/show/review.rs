@@ -12,6 +12,7 @@
 use crate::flight::metrics::{AXES, SETTLE_S};
 use crate::flight::sim::{FlightResult, Outcome};
 use crate::flight::spec::{ControllerSpec, FlightSpec};
+pub use crate::show::numbers::{rounded, sig};
 use crate::show::plots::Figure;
 use std::fmt::Write;
 
@@ -48,7 +49,8 @@ table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ddd;padding
 vertical-align:top}th{background:#f4f4f4}td.num{text-align:right;font-variant-numeric:tabular-nums}\
 .outcome{font-size:1.2em;padding:.5em .8em;border-radius:4px;display:inline-block}\
 .ok{background:#e3f4e1;border:1px solid #7bbf72}.lost{background:#fbe4e2;border:1px solid #d9776b}\
-figure{margin:1.5em 0}figcaption{font-weight:600;margin-bottom:.3em}svg{max-width:100%;height:auto}\
+summary h2{display:inline-block;cursor:pointer}summary{margin-top:1.6em}\
+table.glance td,table.glance th{padding:.35em .8em}figure{margin:1.5em 0}figcaption{font-weight:600;margin-bottom:.3em}svg{max-width:100%;height:auto}\
 pre{background:#f7f7f7;padding:.6em;overflow-x:auto}code{font-size:.95em}";
 
 fn head(title: &str) -> String {
@@ -60,28 +62,82 @@ fn head(title: &str) -> String {
     )
 }
 
+/// The top-level `key: value` fields of a [`rounded`] struct text, split where no parenthesis
+/// or bracket is open.
+fn fields(text: &str) -> Vec<(String, String)> {
+    let (mut out, mut depth, mut start) = (Vec::new(), 0i32, 0);
+    let t = text.trim_start_matches('(').trim_end_matches(')');
+    let mut push = |part: &str| {
+        if let Some((k, v)) = part.split_once(": ") {
+            let v = v.trim();
+            // `Some(Struct { .. })` became `((..))`.
+            let v = match v.strip_prefix("((").and_then(|v| v.strip_suffix("))")) {
+                Some(inner) => format!("({inner})"),
+                None => v.to_owned(),
+            };
+            out.push((k.trim().to_owned(), v));
+        }
+    };
+    for (i, c) in t.char_indices() {
+        match c {
+            '(' | '[' => depth += 1,
+            ')' | ']' => depth -= 1,
+            ',' if depth == 0 => {
+                push(&t[start..i]);
+                start = i + 1;
+            }
+            _ => {}
+        }
+    }
+    push(&t[start..]);
+    out
+}
+
+/// A table row: the value's numbers [`rounded`].
 fn row(out: &mut String, key: &str, value: &str) {
     let _ = writeln!(
         out,
         "<tr><th>{}</th><td>{}</td></tr>",
         escape(key),
-        escape(value)
+        escape(&rounded(value))
     );
 }
 
 fn outcome_html(label: &str, r: &FlightResult) -> String {
     match &r.outcome {
-        Outcome::Completed => format!(
-            "<p class=\"outcome ok\">{}: completed, {} ticks</p>\n",
-            escape(label),
-            r.ticks
-        ),
+        Outcome::Completed => format!("<p class=\"outcome ok\">{}: completed</p>\n", escape(label)),
         Outcome::Diverged { t_s, reason, .. } => format!(
-            "<p class=\"outcome lost\">{}: lost at t = {t_s:.3} s, because {}</p>\n",
+            "<p class=\"outcome lost\">{}: lost at t = {} s, because {}</p>\n",
             escape(label),
-            escape(reason)
+            sig(*t_s, 6),
+            escape(&rounded(reason))
         ),
     }
+}
+
+/// The flight at a glance, under its outcome: its position error, the ticks outside a limit and
+/// the tilt (m, rad; three significant digits).
+fn glance_html(label: &str, r: &FlightResult) -> String {
+    let m = &r.metrics;
+    let v = &m.violations;
+    let broken =
+        v.voltage + v.motor_speed + v.propeller_speed + v.negative_square_demand + v.non_finite;
+    let late = m.after_20s().map_or_else(
+        || "never reached".to_owned(),
+        |e| format!("{} m", sig(e[0].max(e[1]).max(e[2]), 3)),
+    );
+    let rms = (m.rms[0].powi(2) + m.rms[1].powi(2) + m.rms[2].powi(2)).sqrt();
+    format!(
+        "<table class=\"glance\">\n<tr><th></th><th>position error, RMS</th><th>largest</th>\
+         <th>largest on an axis after {SETTLE_S} s</th><th>ticks outside a limit</th>\
+         <th>largest tilt</th></tr>\n<tr><th>{}</th><td class=\"num\">{} m</td>\
+         <td class=\"num\">{} m</td><td class=\"num\">{late}</td><td class=\"num\">{broken}</td>\
+         <td class=\"num\">{} rad</td></tr>\n</table>\n",
+        escape(label),
+        sig(rms, 3),
+        sig(m.max_position_error_m, 3),
+        sig(m.max_tilt, 3),
+    )
 }
 
 /// The arming machine's events and refusals in time order (a flight with a pilot's script);
@@ -95,7 +151,8 @@ fn arming_html(r: &FlightResult) -> Option<String> {
     for (at, a) in &r.arming {
         let _ = writeln!(
             t,
-            "<tr><td>{at:.3}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td class=\"num\">{}</td><td>{}</td><td>{}</td></tr>",
+            sig(*at, 6),
             a.state.name(),
             escape(&crate::show::report::said(a))
         );
@@ -150,7 +207,7 @@ fn settings_html(s: &FlightSpec) -> String {
             format!("{:?}", s.disturbance_phase),
         ),
         ("faults", format!("{:?}", s.fault_names)),
-        ("fault details", format!("{f:?}")),
+        ("fault details", f.describe()),
         ("fault and mismatch seed", f.seed.to_string()),
         ("model mismatch (fraction)", s.mismatch.to_string()),
         (
@@ -227,16 +284,18 @@ fn gains_html(s: &FlightSpec) -> String {
                 ),
                 ("epsilon (tanh width)", g.tanh_width.to_string()),
                 ("epsilon_1..5 (s)", format!("{:?}", g.filter_tc)),
-                ("options", format!("{options:?}")),
             ] {
                 row(&mut t, k, &v);
+            }
+            for (k, v) in fields(&rounded(&format!("{options:?}"))) {
+                row(&mut t, &format!("option {k}"), &v);
             }
             t.push_str("</table>\n");
             let cert = bctt_core::theorem::certificate(g);
             let verdict = if cert.holds() {
                 format!(
-                    "holds: the largest alpha is {:.4}, limited by <code>{}</code>",
-                    cert.alpha,
+                    "holds: the largest alpha is {}, limited by <code>{}</code>",
+                    sig(f64::from(cert.alpha), 4),
                     escape(cert.limiting().text)
                 )
             } else {
@@ -249,7 +308,7 @@ fn gains_html(s: &FlightSpec) -> String {
             );
             for c in &cert.conditions {
                 let bound = if c.alpha_max.is_finite() {
-                    format!("{:.4}", c.alpha_max)
+                    sig(f64::from(c.alpha_max), 4)
                 } else {
                     "any".into()
                 };
@@ -264,7 +323,9 @@ fn gains_html(s: &FlightSpec) -> String {
         }
         ControllerSpec::Pd { name, gains } => {
             let _ = writeln!(t, "<p>PD gains <code>{}</code>.</p>\n<table>", escape(name));
-            row(&mut t, "gains", &format!("{gains:?}"));
+            for (k, v) in fields(&rounded(&format!("{gains:?}"))) {
+                row(&mut t, &k, &v);
+            }
             t.push_str("</table>\n");
         }
         ControllerSpec::Px4 { name, params } => {
@@ -293,19 +354,21 @@ fn metrics_html(label: &str, r: &FlightResult) -> String {
     );
     let after = m.after_20s();
     for (i, a) in AXES.iter().enumerate() {
-        let late = after.map_or_else(|| "—".to_owned(), |v| format!("{:.4}", v[i]));
+        let late = after.map_or_else(|| "—".to_owned(), |v| sig(v[i], 4));
         let _ = writeln!(
             t,
-            "<tr><th>{a}</th><td class=\"num\">{:.4}</td><td class=\"num\">{:.3}</td>\
-             <td class=\"num\">{:.4}</td><td class=\"num\">{late}</td></tr>",
-            m.iae[i], m.itae[i], m.rms[i]
+            "<tr><th>{a}</th><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+             <td class=\"num\">{}</td><td class=\"num\">{late}</td></tr>",
+            sig(m.iae[i], 4),
+            sig(m.itae[i], 4),
+            sig(m.rms[i], 4)
         );
     }
     t.push_str(
         "</table>\n<p>IAE in m s (psi rad s), ITAE in m s^2 (rad s^2), RMS and max in m (rad).",
     );
     if let Outcome::Diverged { t_s, .. } = &r.outcome {
-        let _ = write!(t, " These cover the {t_s:.3} s flown.");
+        let _ = write!(t, " These cover the {} s flown.", sig(*t_s, 6));
     }
     t.push_str("</p>\n");
     t
@@ -332,20 +395,35 @@ fn constraints_html(label: &str, r: &FlightResult) -> String {
     }
     let _ = writeln!(
         t,
-        "</table>\n<p>Largest tilt {:.3} rad, motor speed {:.2} rad/s, propeller speed {:.2} rad/s; \
-         final yaw {:.3} rad.</p>",
-        m.max_tilt, m.max_motor, m.max_prop, r.final_state.euler[2]
+        "</table>\n<p>Largest tilt {} rad, motor speed {} rad/s, propeller speed {} rad/s; \
+         final yaw {} rad.</p>",
+        sig(m.max_tilt, 4),
+        sig(m.max_motor, 5),
+        sig(m.max_prop, 5),
+        sig(r.final_state.euler[2], 4)
     );
     let _ = writeln!(
         t,
         "<p>{}.</p>",
-        escape(&crate::show::report::sensing_summary(m))
+        escape(&rounded(&crate::show::report::sensing_summary(m)))
     );
     t
 }
 
+/// The figures a reader looks at first, by the end of their file stem: the path, the errors, and
+/// the speeds against their limits.
+const FIRST: [&str; 3] = ["_path3d", "_errors", "_speeds"];
+
 fn figures_html(figures: &[Figure]) -> String {
     let mut t = String::new();
+    let rank = |f: &Figure| {
+        FIRST
+            .iter()
+            .position(|e| f.name.ends_with(e))
+            .unwrap_or(FIRST.len())
+    };
+    let mut figures: Vec<&Figure> = figures.iter().collect();
+    figures.sort_by_key(|f| rank(f));
     for f in figures {
         let svg = f.svg.find("<svg").map_or("", |i| &f.svg[i..]);
         let _ = writeln!(
@@ -366,6 +444,15 @@ fn section(out: &mut String, id: &str, title: &str, body: &str) {
     );
 }
 
+/// A section folded away until its title is clicked.
+fn folded(out: &mut String, id: &str, title: &str, body: &str) {
+    let _ = write!(
+        out,
+        "<section id=\"{id}\">\n<details>\n<summary><h2>{}</h2></summary>\n{body}</details>\n</section>\n",
+        escape(title)
+    );
+}
+
 /// The review page of one flight.
 pub fn flight_page(f: &Flown) -> String {
     let (s, r) = (f.spec, f.result);
@@ -377,12 +464,9 @@ pub fn flight_page(f: &Flown) -> String {
     let title = format!("Flight review: {label} on {}", s.scenario);
     let mut out = head(&title);
     let _ = writeln!(out, "<h1>{}</h1>", escape(&title));
-    section(&mut out, "outcome", "Outcome", &outcome_html(&label, r));
-    if let Some(html) = arming_html(r) {
-        section(&mut out, "arming", "Arming and failsafe", &html);
-    }
-    section(&mut out, "settings", "Settings", &settings_html(s));
-    section(&mut out, "gains", "Gains", &gains_html(s));
+    let outcome = outcome_html(&label, r) + &glance_html(&label, r);
+    section(&mut out, "outcome", "Outcome", &outcome);
+    section(&mut out, "figures", "Figures", &figures_html(f.figures));
     section(&mut out, "metrics", "Metrics", &metrics_html(&label, r));
     section(
         &mut out,
@@ -390,7 +474,11 @@ pub fn flight_page(f: &Flown) -> String {
         "Constraints",
         &constraints_html(&label, r),
     );
-    section(&mut out, "figures", "Figures", &figures_html(f.figures));
+    if let Some(html) = arming_html(r) {
+        section(&mut out, "arming", "Arming and failsafe", &html);
+    }
+    folded(&mut out, "settings", "Settings", &settings_html(s));
+    folded(&mut out, "gains", "Gains", &gains_html(s));
     out.push_str("</body>\n</html>\n");
     out
 }
@@ -410,19 +498,16 @@ pub fn compare_page(b: &Flown, p: &Flown, table: &str, compare_figures: &[Figure
         let lp = format!("{np} ({})", p.spec.controller.gains_name());
         f(&lb, b.result) + &f(&lp, p.result)
     };
-    section(&mut out, "outcome", "Outcome", &both(outcome_html));
+    let outcome = both(outcome_html) + &both(glance_html);
+    section(&mut out, "outcome", "Outcome", &outcome);
+    let figures =
+        figures_html(compare_figures) + &figures_html(b.figures) + &figures_html(p.figures);
+    section(&mut out, "figures", "Figures", &figures);
     section(
         &mut out,
         "comparison",
         "Comparison",
-        &format!("<pre>{}</pre>\n", escape(table)),
-    );
-    section(&mut out, "settings", "Settings", &settings_html(b.spec));
-    section(
-        &mut out,
-        "gains",
-        "Gains",
-        &(gains_html(b.spec) + &gains_html(p.spec)),
+        &format!("<pre>{}</pre>\n", escape(&rounded(table))),
     );
     section(&mut out, "metrics", "Metrics", &both(metrics_html));
     section(
@@ -431,9 +516,13 @@ pub fn compare_page(b: &Flown, p: &Flown, table: &str, compare_figures: &[Figure
         "Constraints",
         &both(constraints_html),
     );
-    let figures =
-        figures_html(compare_figures) + &figures_html(b.figures) + &figures_html(p.figures);
-    section(&mut out, "figures", "Figures", &figures);
+    folded(&mut out, "settings", "Settings", &settings_html(b.spec));
+    folded(
+        &mut out,
+        "gains",
+        "Gains",
+        &(gains_html(b.spec) + &gains_html(p.spec)),
+    );
     out.push_str("</body>\n</html>\n");
     out
 }
@@ -443,4 +532,26 @@ pub fn write_page(mut file: crate::atomic::AtomicFile, page: &str) -> std::io::R
     use std::io::Write as _;
     file.write_all(page.as_bytes())?;
     file.commit()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_debug_text_reads_as_fields_with_rounded_numbers() {
+        let t =
+            rounded("Options { k: Some(0.060000002), yaw: None, v: [1.0, 0.30000000000000004] }");
+        assert_eq!(t, "(k: 0.06, yaw: off, v: [1, 0.3])");
+        assert_eq!(
+            fields(&t),
+            [
+                ("k".into(), "0.06".into()),
+                ("yaw".into(), "off".into()),
+                ("v".into(), "[1, 0.3]".into())
+            ]
+        );
+        // Integers and names with digits are left as they are.
+        assert_eq!(rounded("motor 12345678 d2 x1.5"), "motor 12345678 d2 x1.5");
+    }
 }
