@@ -114,7 +114,7 @@ fn the_drag_factor_is_identified_with_the_propeller_inertia_it_sees_and_logged()
     let f = |k: &str| field(id, k);
     // This draw's nominal k is 12.9 % above the plant's and its propeller inertia 9.2 % below:
     // the transients see the two together, and the identified k lands 8.3 % below the plant's
-    // (README, "Identifying the vehicle"). The bounds: nearer the plant than the nominal
+    // (docs/book/src/errata/measured.md, "Identifying the vehicle"). The bounds: nearer the plant than the nominal
     // is, and the thrust factor still within 3 % of the effective one.
     let k_error = (f("k") / f("k_plant") - 1.0).abs();
     assert!(k_error < 0.1, "{id}");
@@ -143,7 +143,7 @@ fn the_controllers_own_factors_are_logged_reported_and_drawn() {
     let f = |k: &str| field(id, k);
     // Draw 3's nominal k is 6.6 % below the plant's. On measured rotor speeds without
     // disturbances the identification is within 1 % of the plant's after 5 s over 200 draws
-    // (README, "The drag factor, identified from the rotor speeds"; this draw 1.8 % with
+    // (docs/book/src/errata/measured.md, "The drag factor, identified from the rotor speeds"; this draw 1.8 % with
     // every disturbance over 100 s); 3 % leaves room for the rebuild step and still asks for
     // under half the nominal's error.
     assert!((f("k_nominal") / f("k_plant") - 1.0).abs() > 0.06, "{id}");

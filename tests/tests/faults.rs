@@ -113,7 +113,7 @@ fn fault_lists_are_checked() {
 #[test]
 fn sensors_gusts_and_mismatch_defeat_the_baseline_and_say_so() {
     // Lost at 1.486 s (its 10 ms inner filters on mocap sensors), 22.253 s and 1.892 s
-    // (README), each within 10 % ([`near`]).
+    // (docs/book/src/errata/measured.md), each within 10 % ([`near`]).
     for (args, lost_at) in [
         (&["--sensors", "mocap"][..], 1.486),
         (&["--faults", "gust"], 22.253),
@@ -265,9 +265,9 @@ fn a_position_low_pass_rides_out_the_sensor_noise_in_some_draws() {
     assert_eq!((flies(true), flies(false)), (5, 0));
 }
 
-/// The README's mismatch figure: all 200 seeded draws of a 20 % model mismatch complete
+/// The recorded mismatch figure: all 200 seeded draws of a 20 % model mismatch complete
 /// without disturbances. A deterministic figure of the seeded batch; a change in the
-/// controller or the draws that moves it must move the README with it.
+/// controller or the draws that moves it must move the record (docs/book/src/errata/measured.md) with it.
 #[test]
 fn the_readme_mismatch_batch_figure_holds() {
     let (code, v) = json(&[
@@ -311,7 +311,7 @@ fn d2_off_on_mocap(gains: &[&str]) -> (f64, f64) {
     (f("completed_fraction"), f("tracked_fraction"))
 }
 
-/// The README's figures of that batch, each seeded and deterministic: with the default,
+/// The recorded figures of that batch, each seeded and deterministic: with the default,
 /// `robust-id`, every flight completes and 193 track; with `robust` 199 complete and 184
 /// track (195 and 186 on `libm`'s trigonometry, before the f32 mathematics). Before the speed margin (`firmware_sim::sim::controller_model`) they were 200 and
 /// 197, and 200 and 191 (`tuned`: 39 complete). Exact: the batch is seeded, and which flights
@@ -322,7 +322,7 @@ fn robust_and_the_default_fly_the_physical_disturbances_on_sensors() {
     assert_eq!(d2_off_on_mocap(&[]), (1.0, 0.965));
 }
 
-/// The paper flight with every disturbance at full size completes, at the README's IAE, with
+/// The paper flight with every disturbance at full size completes, at the recorded IAE, with
 /// the default gains and with `robust`.
 #[test]
 fn the_default_completes_the_paper_flight() {
@@ -330,7 +330,7 @@ fn the_default_completes_the_paper_flight() {
     assert_eq!(code, 0, "{v}");
     assert_eq!(v["gains"], "robust-id");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
-    // The README prints two decimals.
+    // The record prints two decimals.
     for (a, want) in [("x", 5.00), ("y", 10.88), ("z", 9.58)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }
@@ -341,7 +341,7 @@ fn robust_completes_the_paper_flight() {
     let (code, v) = json(&["run", "--gains", "robust", "--json"]);
     assert_eq!(code, 0, "{v}");
     let iae = |a: &str| v["iae"][a].as_f64().unwrap();
-    // The README prints two decimals.
+    // The record prints two decimals.
     for (a, want) in [("x", 5.56), ("y", 10.54), ("z", 11.91)] {
         assert!((iae(a) - want).abs() < 0.005, "{a}: {}", iae(a));
     }

@@ -433,7 +433,7 @@ fn same_summary_on_one_and_two_threads(sensors: &str) {
 /// Every failed flight of a batch is counted once in `failure_modes`: a lost flight by what
 /// ended it, a completed one that did not track as `untracked`; `error_after_20s` agrees. The paper's gains are unstable
 /// at hover (every flight lost), 2 m/s^2 gusts leave the default gains completed but off by
-/// more than 0.5 m (README, "Faults and bad input"), and the default gains on a clean start fly
+/// more than 0.5 m (docs/book/src/errata/measured.md, "Faults and bad input"), and the default gains on a clean start fly
 /// and track every flight.
 #[test]
 fn batch_failure_modes_count_every_failed_flight_once() {
@@ -612,7 +612,7 @@ fn compare_takes_no_ratio_over_flights_of_different_length() {
 /// spread allows and no more. Without disturbances it yields yaw at the take-off's thrust cap
 /// and takes it back at 0.93 s through the reacquire turn (`YawYield::reacquire_rate`): its
 /// yaw IAE is bounded at 1 rad s, against 0.41 measured (0.39 to 0.57 over the same rates)
-/// and 15.7 when yaw waited for the reference to come round (README, "A faster position
+/// and 15.7 when yaw waited for the reference to come round (docs/book/src/errata/measured.md, "A faster position
 /// loop"). The flights are deterministic; the bounds are the issue's or stated here, not the
 /// measured values (3.63, 8.16, 6.71 and 2.21, 1.94, 5.14).
 #[test]
@@ -642,7 +642,7 @@ fn the_fast_position_example_flies_the_paper_inside_the_iae_bounds() {
 /// completes at least nine in ten flights of everything at once (the robust-flight issue's
 /// bound: every disturbance at full size, every fault, a 20 % mismatch), here over the
 /// batch's first 100 flights, and more than the identified example completes of the same
-/// flights. Measured: 97 and 76 of the 100 (README, "Yaw last at the motors' top"); the bound
+/// flights. Measured: 97 and 76 of the 100 (docs/book/src/errata/measured.md, "Yaw last at the motors' top"); the bound
 /// is the issue's, and the flights are deterministic. Every command is in range and finite.
 #[test]
 fn the_default_completes_nine_in_ten_of_everything_at_once() {

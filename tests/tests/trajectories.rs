@@ -34,8 +34,8 @@ fn scenario(name: &str, duration: f64, trajectory: &str) -> PathBuf {
     )
 }
 
-/// The README's examples, as shipped in `examples/`, with the figures it prints (default
-/// gains). The flights are deterministic; the tolerances are the README's last printed digit.
+/// The examples as shipped in `examples/`, with the figures docs/book/src/errata/measured.md recorded (default
+/// gains). The flights are deterministic; the tolerances are the last digit docs/book/src/errata/measured.md recorded.
 #[test]
 fn the_readme_examples_fly_with_their_figures() {
     let ex = |f: &str| {
@@ -47,7 +47,7 @@ fn the_readme_examples_fly_with_their_figures() {
         serde_json::from_str::<serde_json::Value>(&out).unwrap()
     };
     // The step through `robust`'s setpoint shaper: the acceptance bounds (overshoot at most
-    // 15 %, settled to 2 cm within 5 s), and the figures the README prints.
+    // 15 %, settled to 2 cm within 5 s), and the figures recorded there.
     let step = ex("step.toml");
     let figure = |k: &str| step["step"][k].as_f64().unwrap();
     assert!(
@@ -57,7 +57,7 @@ fn the_readme_examples_fly_with_their_figures() {
     assert!(figure("overshoot") < 0.001, "{step}");
     assert!((figure("rise_s") - 2.26).abs() < 0.01, "{step}");
     assert!((figure("settling_s") - 4.15).abs() < 0.01, "{step}");
-    // RMS per axis, m, within the README's last printed digit.
+    // RMS per axis, m, within the last digit docs/book/src/errata/measured.md recorded.
     for (f, x, y, digit) in [
         ("circle.toml", 0.193, 0.073, 1e-3),
         ("figure-eight.toml", 0.148, 0.134, 1e-3),
@@ -256,9 +256,9 @@ fn the_envelope_gives_every_speed_and_the_thrust_edge() {
 }
 
 /// `examples/feedforward.toml`, the reference fed past the filters (66) and (75): the envelope
-/// figures of the README. The figures are deterministic flights; 5e-4 m is the README's last
+/// figures recorded in docs/book/src/errata/measured.md. The figures are deterministic flights; 5e-4 m is the recorded last
 /// printed digit (they print 0.0045, 0.0133 and 0.075), and anything else is a change of the
-/// law. 2 m/s is lost, as the README says.
+/// law. 2 m/s is lost, as the record says.
 #[test]
 fn the_feedforward_example_tracks_the_figure_eight() {
     let gains = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples/feedforward.toml");

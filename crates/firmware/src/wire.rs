@@ -12,7 +12,7 @@
 //! Every malformed frame is a typed [`WireError`]; nothing here panics or allocates.
 //!
 //! Sizes, bytes on the wire including COBS and the delimiter (`tests` in this module measure
-//! them, the README tabulates them):
+//! them, the book's "On the MCU" tabulates them):
 //!
 //! | frame | bytes |
 //! |---|---|

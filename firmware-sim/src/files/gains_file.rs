@@ -45,7 +45,7 @@ use serde::Deserialize;
 use std::path::Path;
 use toml::Spanned;
 
-/// The preset the README's commands fly when `--gains` is not given.
+/// The preset flown when `--gains` is not given.
 pub const DEFAULT_GAINS: &str = "robust-id";
 
 /// Gains, options and the name they go by.
