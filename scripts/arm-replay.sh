@@ -18,6 +18,7 @@
 # Exits 1 when the hashes differ. Needs the thumbv7em-none-eabihf target and qemu-system-arm.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/board-config.sh
 ticks=${1:-10000}
 controller=${2:-bctt}
 record=record
@@ -31,12 +32,12 @@ board=boards/stm32f405
 elf=$board/target/thumbv7em-none-eabihf/release/bctt-stm32f405
 
 cargo build --release -q -p firmware-sim --bin bctt-replay
-(cd $board && cargo build --release -q)
+(cd $board && cargo build --release -q "${BOARD_CONFIG[@]}")
 read -r flash_vt flash_text flash_ro flash_data static_bss < <(size -A "$elf" | awk '
   $1 == ".vector_table" { vt = $2 } $1 == ".text" { t = $2 } $1 == ".rodata" { r = $2 }
   $1 == ".data" { d = $2 } $1 == ".bss" || $1 == ".uninit" { b += $2 }
   END { print vt + 0, t + 0, r + 0, d + 0, b + 0 }')
-(cd $board && cargo build --release -q --features "$features")
+(cd $board && cargo build --release -q "${BOARD_CONFIG[@]}" --features "$features")
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

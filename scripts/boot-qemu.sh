@@ -11,11 +11,12 @@
 # Needs the thumbv7em-none-eabihf target and qemu-system-arm.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/board-config.sh
 board=boards/stm32f405
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
-(cd $board && cargo build --release -q && cargo build --release -q --features qemu-boot --target-dir target/boot)
+(cd $board && cargo build --release -q "${BOARD_CONFIG[@]}" && cargo build --release -q "${BOARD_CONFIG[@]}" --features qemu-boot --target-dir target/boot)
 read -r flash data bss < <(size -A $board/target/thumbv7em-none-eabihf/release/bctt-stm32f405 | awk '
   $1 == ".vector_table" || $1 == ".text" || $1 == ".rodata" { f += $2 } $1 == ".data" { d = $2 }
   $1 == ".bss" || $1 == ".uninit" { b += $2 } END { print f + d, d + 0, b + 0 }')

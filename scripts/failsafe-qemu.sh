@@ -6,6 +6,7 @@
 # Needs the thumbv7em-none-eabihf target and qemu-system-arm.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/board-config.sh
 board=boards/stm32f405
 elf=$board/target/thumbv7em-none-eabihf/release/bctt-stm32f405
 work=$(mktemp -d)
@@ -15,7 +16,7 @@ cargo build --release -q -p firmware-sim --bin bctt-replay
 target/release/bctt-replay record "$work/replay.bin" 3000 > /dev/null
 bad=0
 for feature in panic-test hardfault-test; do
-    (cd $board && cargo build --release -q --features "$feature")
+    (cd $board && cargo build --release -q "${BOARD_CONFIG[@]}" --features "$feature")
     rc=0
     (cd "$work" && timeout 300 qemu-system-arm -machine netduinoplus2 -nographic -monitor none \
         -serial none -semihosting-config enable=on,target=native -icount shift=0 \

@@ -4,5 +4,6 @@
 # target directory, where `firmware-sim pil --qemu` looks for it.
 set -euo pipefail
 cd "$(dirname "$0")/../boards/stm32f405"
-cargo build --release --features pil,qemu --target-dir target/pil
+source ../../scripts/board-config.sh
+cargo build --release "${BOARD_CONFIG[@]}" --features pil,qemu --target-dir target/pil
 echo "boards/stm32f405/target/pil/thumbv7em-none-eabihf/release/bctt-stm32f405"

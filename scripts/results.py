@@ -117,9 +117,23 @@ BOOT_ROWS = [
 PERIOD_CYCLES = 168_000
 
 
+def boot_text(boot_file, cache={}):
+    if "text" not in cache:
+        cache["text"] = pathlib.Path(boot_file).read_text() if boot_file else subprocess.run(
+            ["bash", "scripts/boot-qemu.sh"], cwd=ROOT, capture_output=True, text=True,
+            check=True).stdout
+    return cache["text"]
+
+
+def boot_report(boot_file):
+    """What the booted image says of itself, and its sizes."""
+    keep = ("gyro:", "motors:", "event:", "loop:", "boot_flash_bytes", "boot_ram_bytes")
+    lines = [l for l in boot_text(boot_file).splitlines() if l.startswith(keep)]
+    return "```text\n" + "\n".join(lines) + "\n```\n"
+
+
 def boot(boot_file):
-    text = pathlib.Path(boot_file).read_text() if boot_file else subprocess.run(
-        ["bash", "scripts/boot-qemu.sh"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    text = boot_text(boot_file)
     got = {}
     for line in text.splitlines():
         m = re.match(r"([a-z_]+) (\d+)(?: \(longest (\d+))?", line)
@@ -154,6 +168,7 @@ BLOCKS = {
     "paper-flights": paper_flights,
     "cost": None,
     "boot": None,
+    "boot-report": None,
 }
 
 
@@ -179,7 +194,8 @@ def main():
                 raise SystemExit(f"{page.relative_to(ROOT)}: unknown results block `{name}`")
             if name not in made:
                 made[name] = (cost(cost_file) if name == "cost" else boot(boot_file)
-                              if name == "boot" else BLOCKS[name]())
+                              if name == "boot" else boot_report(boot_file)
+                              if name == "boot-report" else BLOCKS[name]())
             seen += 1
             if m.group(3) != made[name]:
                 stale.append(f"{page.relative_to(ROOT)}: `{name}`")
