@@ -7,33 +7,24 @@ pub fn sig(x: f64, n: usize) -> String {
     if !x.is_finite() {
         return x.to_string();
     }
-    if x == 0.0 {
-        return "0".into();
-    }
     let n = n.max(1);
-    let mag = x.abs().log10().floor() as i32;
-    let trim = |t: String| {
+    let trim = |t: &str| {
         if t.contains('.') {
             t.trim_end_matches('0').trim_end_matches('.').to_owned()
         } else {
-            t
+            t.to_owned()
         }
     };
-    if (-4..n as i32).contains(&mag) {
-        let decimals = (n as i32 - 1 - mag).max(0) as usize;
-        let t = trim(format!("{x:.decimals$}"));
-        // Rounding may carry into one more digit (999.9996 to 1000.000): count again.
-        let digits = t.chars().filter(char::is_ascii_digit).count();
-        let lead = t.trim_start_matches(['-', '0', '.']).len();
-        if lead <= n || digits <= n {
-            return t;
-        }
-        return trim(format!("{x:.0$}", decimals.saturating_sub(1)));
-    }
+    // The exponent after rounding to `n` digits (999.9996 is 1.00000e3), so that the fixed
+    // form below has exactly `n` significant digits.
     let e = format!("{x:.0$e}", n - 1);
-    match e.split_once('e') {
-        Some((m, exp)) => format!("{}e{exp}", trim(m.to_owned())),
-        None => e,
+    let (mantissa, exp) = e.split_once('e').unwrap_or((&e, "0"));
+    let exp: i32 = exp.parse().unwrap_or(0);
+    if (-4..n as i32).contains(&exp) {
+        let decimals = (n as i32 - 1 - exp).max(0) as usize;
+        trim(&format!("{x:.decimals$}"))
+    } else {
+        format!("{}e{exp}", trim(mantissa))
     }
 }
 
@@ -69,30 +60,45 @@ pub fn rounded(text: &str) -> String {
             i += 1;
         }
     }
-    let mut s = out.replace("Some(", "(").replace("(None)", "none");
-    // `Name { a: 1, b: 2 }` to `a: 1, b: 2`.
-    while let Some(open) = s.find(" { ") {
-        let name_start = s[..open]
-            .rfind(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
-            .map_or(0, |k| k + 1);
+    let mut s = out;
+    // `Some(v)` to `v`, with its own closing parenthesis.
+    while let Some(open) = s.find("Some(") {
+        let inner = open + "Some(".len();
+        let mut depth = 1;
+        let Some(close) = s[inner..].find(|c| {
+            depth += match c {
+                '(' => 1,
+                ')' => -1,
+                _ => 0,
+            };
+            depth == 0
+        }) else {
+            break;
+        };
+        s = format!(
+            "{}{}{}",
+            &s[..open],
+            &s[inner..inner + close],
+            &s[inner + close + 1..]
+        );
+    }
+    // `Name { a: 1, b: 2 }` to `(a: 1, b: 2)`, the innermost first.
+    while let Some(open) = s.rfind(" { ") {
         let Some(close) = s[open..].find(" }").map(|k| k + open) else {
             break;
         };
-        let inner = s[open + 3..close].to_owned();
-        s = format!("{}({inner}){}", &s[..name_start], &s[close + 2..]);
+        let name_start = s[..open]
+            .rfind(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+            .map_or(0, |k| k + 1);
+        s = format!(
+            "{}({}){}",
+            &s[..name_start],
+            &s[open + 3..close],
+            &s[close + 2..]
+        );
     }
-    // A single value in parentheses (what was `Some(v)`) reads as the value.
-    let mut from = 0;
-    while let Some(open) = s[from..].find('(').map(|k| k + from) {
-        match s[open + 1..]
-            .find(['(', ')', ',', ':'])
-            .map(|k| k + open + 1)
-        {
-            Some(close) if s.as_bytes()[close] == b')' => {
-                s = format!("{}{}{}", &s[..open], &s[open + 1..close], &s[close + 1..]);
-            }
-            _ => from = open + 1,
-        }
+    if s == "None" {
+        return "off".into();
     }
     s.replace(": None", ": off")
 }
@@ -108,6 +114,8 @@ mod tests {
         assert_eq!(sig(2.5e-7, 6), "2.5e-7");
         assert_eq!(sig(-0.0156125, 3), "-0.0156");
         assert_eq!(sig(999.9996, 6), "1000");
+        assert_eq!(sig(999999.7, 6), "1e6");
+        assert_eq!(sig(0.0, 6), "0");
         assert_eq!(sig(123456789.0, 6), "1.23457e8");
         assert_eq!(sig(30.0, 6), "30");
         assert_eq!(sig(f64::NAN, 6), "NaN");

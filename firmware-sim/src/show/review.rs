@@ -66,16 +66,13 @@ fn head(title: &str) -> String {
 /// or bracket is open.
 fn fields(text: &str) -> Vec<(String, String)> {
     let (mut out, mut depth, mut start) = (Vec::new(), 0i32, 0);
-    let t = text.trim_start_matches('(').trim_end_matches(')');
+    let t = text
+        .strip_prefix('(')
+        .and_then(|t| t.strip_suffix(')'))
+        .unwrap_or(text);
     let mut push = |part: &str| {
         if let Some((k, v)) = part.split_once(": ") {
-            let v = v.trim();
-            // `Some(Struct { .. })` became `((..))`.
-            let v = match v.strip_prefix("((").and_then(|v| v.strip_suffix("))")) {
-                Some(inner) => format!("({inner})"),
-                None => v.to_owned(),
-            };
-            out.push((k.trim().to_owned(), v));
+            out.push((k.trim().to_owned(), v.trim().to_owned()));
         }
     };
     for (i, c) in t.char_indices() {
@@ -119,9 +116,7 @@ fn outcome_html(label: &str, r: &FlightResult) -> String {
 /// the tilt (m, rad; three significant digits).
 fn glance_html(label: &str, r: &FlightResult) -> String {
     let m = &r.metrics;
-    let v = &m.violations;
-    let broken =
-        v.voltage + v.motor_speed + v.propeller_speed + v.negative_square_demand + v.non_finite;
+    let broken = m.violations.total();
     let late = m.after_20s().map_or_else(
         || "never reached".to_owned(),
         |e| format!("{} m", sig(e[0].max(e[1]).max(e[2]), 3)),
@@ -551,7 +546,16 @@ mod tests {
                 ("v".into(), "[1, 0.3]".into())
             ]
         );
-        // Integers and names with digits are left as they are.
+        // Integers and names with digits are left as they are, and so are the parentheses
+        // of prose.
         assert_eq!(rounded("motor 12345678 d2 x1.5"), "motor 12345678 d2 x1.5");
+        assert_eq!(
+            rounded("wind (drawn from the seed)"),
+            "wind (drawn from the seed)"
+        );
+        assert_eq!(
+            rounded("y: Some(Yaw { after_s: 0.2110000001, lost: None })"),
+            "y: (after_s: 0.211, lost: off)"
+        );
     }
 }
