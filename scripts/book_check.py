@@ -28,6 +28,15 @@ BOOK = ROOT / "docs" / "book"
 COMMAND = re.compile(r"^(cargo run |bash scripts/|python3 scripts/)")
 
 
+def report(bad, ok):
+    """Print each failure, or `ok` when there is none; the exit status."""
+    for b in bad:
+        print("FAIL:", b)
+    if not bad:
+        print(ok)
+    return 1 if bad else 0
+
+
 class Links(html.parser.HTMLParser):
     def __init__(self):
         super().__init__()
@@ -63,11 +72,7 @@ def links():
                 ids = pages[target].ids if target in pages else set()
                 if frag not in ids:
                     bad.append(f"{p.relative_to(build)}: `{link}`: no `#{frag}` on the page")
-    for b in bad:
-        print("FAIL:", b)
-    if not bad:
-        print(f"the book's {n} internal links resolve ({len(pages)} pages)")
-    return 1 if bad else 0
+    return report(bad, f"the book's {n} internal links resolve ({len(pages)} pages)")
 
 
 def command_blocks():
@@ -101,11 +106,7 @@ def commands():
                                stderr=subprocess.PIPE, text=True)
             if r.returncode not in (0, 1):
                 bad.append(f"{page.relative_to(ROOT)}: `{line}` exited {r.returncode}: {r.stderr[-400:]}")
-    for b in bad:
-        print("FAIL:", b)
-    if not bad:
-        print(f"the chapters' {n} commands ran")
-    return 1 if bad else 0
+    return report(bad, f"the chapters' {n} commands ran")
 
 
 if __name__ == "__main__":

@@ -89,9 +89,7 @@ COST_ROWS = [
 ]
 
 
-def cost(cost_file):
-    text = pathlib.Path(cost_file).read_text() if cost_file else subprocess.run(
-        ["bash", "scripts/cost.sh"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+def cost(text):
     got = {}
     for line in text.splitlines():
         parts = line.split()
@@ -117,23 +115,22 @@ BOOT_ROWS = [
 PERIOD_CYCLES = 168_000
 
 
-def boot_text(boot_file, cache={}):
-    if "text" not in cache:
-        cache["text"] = pathlib.Path(boot_file).read_text() if boot_file else subprocess.run(
-            ["bash", "scripts/boot-qemu.sh"], cwd=ROOT, capture_output=True, text=True,
-            check=True).stdout
-    return cache["text"]
+def script_output(script, file):
+    """What `bash scripts/SCRIPT` printed: read from `file` when given, else run it."""
+    if file:
+        return pathlib.Path(file).read_text()
+    return subprocess.run(["bash", f"scripts/{script}"], cwd=ROOT, capture_output=True,
+                          text=True, check=True).stdout
 
 
-def boot_report(boot_file):
+def boot_report(text):
     """What the booted image says of itself, and its sizes."""
     keep = ("gyro:", "motors:", "event:", "loop:", "boot_flash_bytes", "boot_ram_bytes")
-    lines = [l for l in boot_text(boot_file).splitlines() if l.startswith(keep)]
+    lines = [l for l in text.splitlines() if l.startswith(keep)]
     return "```text\n" + "\n".join(lines) + "\n```\n"
 
 
-def boot(boot_file):
-    text = boot_text(boot_file)
+def boot(text):
     got = {}
     for line in text.splitlines():
         m = re.match(r"([a-z_]+) (\d+)(?: \(longest (\d+))?", line)
@@ -161,14 +158,15 @@ def boot(boot_file):
             + f"of RAM ({n(got['stack_bytes'][0])} of them the stack's high-water mark).\n")
 
 
+# Each block from `out(script)`, the output of a measuring script, read once.
 BLOCKS = {
-    "compare": compare,
-    "params": params,
-    "rc": rc,
-    "paper-flights": paper_flights,
-    "cost": None,
-    "boot": None,
-    "boot-report": None,
+    "compare": lambda out: compare(),
+    "params": lambda out: params(),
+    "rc": lambda out: rc(),
+    "paper-flights": lambda out: paper_flights(),
+    "cost": lambda out: cost(out("cost.sh")),
+    "boot": lambda out: boot(out("boot-qemu.sh")),
+    "boot-report": lambda out: boot_report(out("boot-qemu.sh")),
 }
 
 
@@ -181,8 +179,15 @@ def pages():
 def main():
     args = sys.argv[1:]
     check = "--check" in args
-    cost_file = args[args.index("--cost") + 1] if "--cost" in args else None
-    boot_file = args[args.index("--boot") + 1] if "--boot" in args else None
+    files = {script: args[args.index(flag) + 1] if flag in args else None
+             for flag, script in [("--cost", "cost.sh"), ("--boot", "boot-qemu.sh")]}
+    outputs = {}
+
+    def out(script):
+        if script not in outputs:
+            outputs[script] = script_output(script, files[script])
+        return outputs[script]
+
     made, stale, seen = {}, [], 0
     for page in pages():
         text = page.read_text()
@@ -193,9 +198,7 @@ def main():
             if name not in BLOCKS:
                 raise SystemExit(f"{page.relative_to(ROOT)}: unknown results block `{name}`")
             if name not in made:
-                made[name] = (cost(cost_file) if name == "cost" else boot(boot_file)
-                              if name == "boot" else boot_report(boot_file)
-                              if name == "boot-report" else BLOCKS[name]())
+                made[name] = BLOCKS[name](out)
             seen += 1
             if m.group(3) != made[name]:
                 stale.append(f"{page.relative_to(ROOT)}: `{name}`")
