@@ -12,7 +12,7 @@
 use crate::flight::metrics::{AXES, SETTLE_S};
 use crate::flight::sim::{FlightResult, Outcome};
 use crate::flight::spec::{ControllerSpec, FlightSpec};
-pub use crate::show::numbers::{rounded, sig};
+use crate::show::numbers::{rounded, sig};
 use crate::show::plots::Figure;
 use std::fmt::Write;
 
